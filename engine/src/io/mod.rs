@@ -1,0 +1,3 @@
+//! Reading and writing files: session files and the CSV outputs.
+
+pub mod session;

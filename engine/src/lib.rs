@@ -1,0 +1,17 @@
+//! # sagitta_engine
+//!
+//! The measurement engine of Sagitta: everything that turns a side-view video of a walking
+//! subject into sagittal joint angles, with no user interface.
+//! The GUI and the command line of the `sagitta` package are thin shells over it.
+//!
+//! Entry points:
+//! - [`video::open`] opens a video file or a folder of numbered images as a [`video::FrameSource`].
+//! - [`io::session::Session`] reads and writes `*.sagitta.json` session files.
+//! - [`kinematics`] holds the protocols, their landmarks and the spec's angle formulas.
+//! - [`job::Progress`] is what long loops report to their caller, who may cancel them.
+
+pub mod geometry;
+pub mod io;
+pub mod job;
+pub mod kinematics;
+pub mod video;
