@@ -6,10 +6,36 @@
 //! with bounded memory, and recently decoded frames are kept in a small cache so stepping
 //! backwards (backward tracking, scrubbing) does not decode a whole group of pictures per step.
 
-use std::path::PathBuf;
+mod cache;
+mod ffmpeg;
+mod folder;
+
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use image::{GrayImage, RgbImage};
+
+pub use self::ffmpeg::FfmpegSource;
+pub use self::folder::{natural_cmp, ImageFolderSource, IMAGE_EXTENSIONS};
+
+/// Opens a video file or a folder of numbered images.
+///
+/// `fps` is required for folders (their frames carry no times); for video files it is
+/// ignored, since every frame's time is its presentation timestamp.
+///
+/// # Errors
+/// See [`VideoError`]: a missing path, a file that is not a video, an empty folder, images of
+/// different sizes, a folder without `fps`.
+pub fn open(path: &Path, fps: Option<f64>) -> Result<Box<dyn FrameSource>, VideoError> {
+    if path.is_dir() {
+        let fps = fps.ok_or_else(|| VideoError::MissingFps {
+            path: path.to_path_buf(),
+        })?;
+        Ok(Box::new(ImageFolderSource::open(path, fps)?))
+    } else {
+        Ok(Box::new(FfmpegSource::open(path)?))
+    }
+}
 
 /// One decoded frame.
 #[derive(Clone, Debug)]
@@ -114,7 +140,9 @@ pub enum VideoError {
         fps: f64,
     },
     /// Images of one folder differ in size.
-    #[error("image {found_w}x{found_h} differs from the first image's {first_w}x{first_h}: {path}")]
+    #[error(
+        "image {found_w}x{found_h} differs from the first image's {first_w}x{first_h}: {path}"
+    )]
     SizeMismatch {
         /// Width of the first image.
         first_w: u32,
