@@ -1,0 +1,280 @@
+//! The `sagitta` binary end to end, in temporary folders: generated image-folder and MP4
+//! sessions, and the bad inputs a user can give it.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use image::{Rgb, RgbImage};
+
+fn sagitta(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sagitta"))
+        .args(args)
+        .output()
+        .expect("run sagitta")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn write_frames(dir: &Path, count: u32) {
+    std::fs::create_dir_all(dir).expect("mkdir");
+    for n in 0..count {
+        RgbImage::from_fn(64, 48, |x, y| {
+            Rgb([(x * 4) as u8, (y * 5) as u8, (n * 9) as u8])
+        })
+        .save(dir.join(format!("frame_{n}.png")))
+        .expect("png");
+    }
+}
+
+fn session_json(
+    video: &str,
+    fps: Option<f64>,
+    frame_range: Option<[usize; 2]>,
+    reference: usize,
+) -> String {
+    let mut trial = serde_json::json!({
+        "name": "walk01",
+        "video": video,
+        "protocol": "knee",
+        "side": "right",
+        "direction": "left-to-right",
+        "reference_frame": reference,
+        // Thigh vertical, shank turned 30 degrees backwards: knee flexion 30.
+        "landmarks": {
+            "GT": [30.0, 2.0], "LE": [30.0, 22.0],
+            "HF": [30.0, 22.0], "LM": [20.0, 39.320_508_075_688_77]
+        },
+        "patches": [
+            { "segment": "shank", "role": "front", "center": [33.0, 30.0], "size": [8, 10], "angle_deg": 0 }
+        ],
+        "operator_note": "kept on save"
+    });
+    if let Some(fps) = fps {
+        trial["fps"] = fps.into();
+    }
+    if let Some(range) = frame_range {
+        trial["frame_range"] = serde_json::json!(range);
+    }
+    serde_json::json!({ "format": "sagitta-session", "version": 1, "trials": [trial] }).to_string()
+}
+
+/// Parses `angles.csv` into (header, rows of cells).
+fn read_csv(path: &Path) -> (String, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).expect("read csv");
+    let mut lines = text.lines();
+    let header = lines.next().expect("header").to_string();
+    let rows = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    (header, rows)
+}
+
+#[test]
+fn run_on_an_image_folder_session() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_frames(&dir.path().join("frames"), 12);
+    let session = dir.path().join("s.sagitta.json");
+    std::fs::write(
+        &session,
+        session_json("frames", Some(50.0), Some([2, 9]), 5),
+    )
+    .expect("write");
+    let out = dir.path().join("out");
+    let o = sagitta(&[
+        "run",
+        session.to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let (header, rows) = read_csv(&out.join("walk01/angles.csv"));
+    assert_eq!(header, "frame,time_s,knee_flexion_deg,quality");
+    assert_eq!(rows.len(), 8, "one row per frame of frame_range [2, 9]");
+    for (i, row) in rows.iter().enumerate() {
+        let frame: usize = row[0].parse().expect("frame");
+        assert_eq!(frame, i + 2);
+        let time_s: f64 = row[1].parse().expect("time");
+        assert!((time_s - frame as f64 / 50.0).abs() < 1e-6);
+        if frame == 5 {
+            let knee: f64 = row[2].parse().expect("knee angle on the reference frame");
+            assert!((knee - 30.0).abs() < 1e-3, "knee {knee}");
+        } else {
+            assert_eq!(row[2], "", "no made-up number on frame {frame}");
+        }
+    }
+    let (header, rows) = read_csv(&out.join("walk01/tracking.csv"));
+    assert_eq!(
+        header,
+        "frame,patch,segment,role,x,y,angle_deg,score,active"
+    );
+    assert_eq!(rows[0][..4], ["5", "0", "shank", "front"]);
+}
+
+#[test]
+fn run_on_an_mp4_session_uses_presentation_times() {
+    let have_ffmpeg = Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !have_ffmpeg {
+        eprintln!("skipped: no ffmpeg command-line tool to encode the test video");
+        return;
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_frames(&dir.path().join("frames"), 20);
+    let video = dir.path().join("walk.mp4");
+    let status = Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-framerate",
+            "30",
+            "-start_number",
+            "0",
+            "-i",
+        ])
+        .arg(dir.path().join("frames/frame_%d.png"))
+        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-bf", "2"])
+        .arg(&video)
+        .status()
+        .expect("ffmpeg");
+    assert!(status.success());
+    let session = dir.path().join("s.sagitta.json");
+    std::fs::write(&session, session_json("walk.mp4", None, None, 10)).expect("write");
+    let out = dir.path().join("out");
+    let o = sagitta(&[
+        "run",
+        session.to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+        "--trial",
+        "walk01",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (_, rows) = read_csv(&out.join("walk01/angles.csv"));
+    assert_eq!(rows.len(), 20, "the whole video without frame_range");
+    for (i, row) in rows.iter().enumerate() {
+        assert_eq!(row[0], i.to_string());
+        let time_s: f64 = row[1].parse().expect("time");
+        assert!(
+            (time_s - i as f64 / 30.0).abs() < 1e-4,
+            "frame {i} at {time_s}"
+        );
+    }
+
+    let o = sagitta(&["probe", video.to_str().expect("utf8")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("frames: 20"), "{text}");
+    assert!(text.contains("codec: h264"), "{text}");
+    assert!(text.contains("size: 64x48"), "{text}");
+    assert!(text.contains("variable_frame_rate: no"), "{text}");
+}
+
+#[test]
+fn bad_inputs_fail_with_one_clear_line() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out");
+    let out = out.to_str().expect("utf8");
+    let run = |session_text: &str| {
+        let path = dir.path().join("bad.sagitta.json");
+        std::fs::write(&path, session_text).expect("write");
+        sagitta(&["run", path.to_str().expect("utf8"), "--out", out])
+    };
+    let last_line = |o: &Output| stderr(o).lines().last().unwrap_or_default().to_string();
+
+    // Malformed JSON.
+    let o = run("{ \"format\": \"sagitta-session\", ");
+    assert!(!o.status.success());
+    assert!(
+        last_line(&o).starts_with("Error: ") && last_line(&o).contains("line"),
+        "{}",
+        stderr(&o)
+    );
+
+    // A missing video names the trial and the field.
+    let o = run(&session_json("nowhere.mp4", None, None, 0));
+    assert!(!o.status.success());
+    let line = last_line(&o);
+    assert!(
+        line.contains("walk01") && line.contains("video") && line.contains("nowhere.mp4"),
+        "{line}"
+    );
+
+    // A text file renamed .mp4.
+    std::fs::write(
+        dir.path().join("fake.mp4"),
+        "not a video at all\n".repeat(100),
+    )
+    .expect("write");
+    let o = run(&session_json("fake.mp4", None, None, 0));
+    assert!(!o.status.success());
+    assert!(
+        last_line(&o).contains("not a readable video"),
+        "{}",
+        stderr(&o)
+    );
+
+    // An empty folder, and a folder without fps.
+    std::fs::create_dir_all(dir.path().join("empty")).expect("mkdir");
+    let o = run(&session_json("empty", Some(25.0), None, 0));
+    assert!(
+        last_line(&o).contains("no numbered image files"),
+        "{}",
+        stderr(&o)
+    );
+    write_frames(&dir.path().join("frames"), 5);
+    let o = run(&session_json("frames", None, None, 0));
+    assert!(last_line(&o).contains("fps"), "{}", stderr(&o));
+
+    // A frame range past the end of the video.
+    let o = run(&session_json("frames", Some(25.0), Some([0, 10]), 0));
+    assert!(last_line(&o).contains("frame_range"), "{}", stderr(&o));
+
+    // A landmark that is not in the protocol.
+    let text = session_json("frames", Some(25.0), None, 0).replace("\"GT\"", "\"ASIS\"");
+    let o = run(&text);
+    let line = last_line(&o);
+    assert!(
+        line.contains("walk01") && line.contains("landmarks.ASIS"),
+        "{line}"
+    );
+
+    // Wrong types and a newer version.
+    let o = run(&session_json("frames", Some(25.0), None, 0)
+        .replace("\"reference_frame\":0", "\"reference_frame\":\"zero\""));
+    assert!(
+        last_line(&o).contains("trials[0].reference_frame"),
+        "{}",
+        stderr(&o)
+    );
+    let o =
+        run(&session_json("frames", Some(25.0), None, 0).replace("\"version\":1", "\"version\":7"));
+    assert!(last_line(&o).contains("newer"), "{}", stderr(&o));
+
+    // An unknown trial.
+    let path = dir.path().join("ok.sagitta.json");
+    std::fs::write(&path, session_json("frames", Some(25.0), None, 0)).expect("write");
+    let o = sagitta(&[
+        "run",
+        path.to_str().expect("utf8"),
+        "--out",
+        out,
+        "--trial",
+        "walk99",
+    ]);
+    assert!(
+        last_line(&o).contains("walk99") && last_line(&o).contains("walk01"),
+        "{}",
+        stderr(&o)
+    );
+
+    // Probe on a missing file.
+    let o = sagitta(&["probe", "/no/such/video.mp4"]);
+    assert!(!o.status.success());
+    assert!(last_line(&o).contains("no such file"), "{}", stderr(&o));
+}
