@@ -50,6 +50,9 @@ pub struct ProbeArgs {
     /// Frame rate of an image folder.
     #[arg(long)]
     pub fps: Option<f64>,
+    /// Also decode every frame, checking that each one decodes, and report the speed.
+    #[arg(long)]
+    pub decode: bool,
 }
 
 /// Runs a subcommand.
