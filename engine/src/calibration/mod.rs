@@ -1,0 +1,546 @@
+//! Camera calibration from photos of a checkerboard.
+//!
+//! - [`find_checkerboard`] finds a board's inner corners in a photo or video frame, to
+//!   sub-pixel, in a fixed row-major order ([`BoardCorners`]).
+//! - [`calibrate_plane`]: one view of a board lying in the walking plane gives the homography
+//!   image → plane (mm) and `mm_per_px` at the board's centre ([`PlaneCalibration`]).
+//! - [`calibrate_camera`]: several views give the intrinsics and the lens distortion (Zhang's
+//!   method refined by Levenberg–Marquardt, [`CameraFit`]), so that points and frames can be
+//!   undistorted ([`Intrinsics::undistort_point`], [`undistort_image`]).
+//! - [`calibrate_from_images`] does all of it for image files, as `sagitta calibrate` needs,
+//!   and returns a [`CalibrationReport`] whose [`CameraCalibration`] is what `calib.json`
+//!   holds.
+
+mod camera;
+mod checkerboard;
+mod homography;
+mod linalg;
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+pub use camera::{
+    board_in_camera, calibrate_camera, undistort_image, BoardPose, CameraFit, CameraParams,
+    Intrinsics,
+};
+pub use checkerboard::{find_checkerboard, refine_corners_subpix, BoardCorners, DetectParams};
+pub use homography::{
+    board_points_mm, calibrate_plane, fit_homography, Homography, PlaneCalibration,
+};
+
+use crate::job::{Progress, ProgressFn};
+
+/// Fewest views of the board that determine the intrinsics.
+pub const MIN_VIEWS: usize = 3;
+
+/// What can go wrong calibrating. The path, where there is one, is given last.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CalibError {
+    /// The pattern size is too small to be a checkerboard.
+    #[error("a checkerboard needs at least 2×2 inner corners, got {cols}×{rows}")]
+    InvalidPattern {
+        /// Inner corners per row asked for.
+        cols: u32,
+        /// Rows of inner corners asked for.
+        rows: u32,
+    },
+    /// The square size is not a positive number.
+    #[error("the square size must be a positive number of mm, got {square_mm}")]
+    InvalidSquareSize {
+        /// The size given.
+        square_mm: f64,
+    },
+    /// No board of this size was found in the image.
+    #[error("no checkerboard with {cols}×{rows} inner corners was found (is all of it in view, sharp and lit?)")]
+    BoardNotFound {
+        /// Inner corners per row asked for.
+        cols: u32,
+        /// Rows of inner corners asked for.
+        rows: u32,
+    },
+    /// Too few views of the board were usable to calibrate the camera.
+    #[error(
+        "only {usable} usable views of the checkerboard, {needed} needed{}",
+        skipped_list(skipped)
+    )]
+    TooFewViews {
+        /// Views where the board was found.
+        usable: usize,
+        /// Views needed.
+        needed: usize,
+        /// Images where the board was not found.
+        skipped: Vec<PathBuf>,
+    },
+    /// The data do not determine the result (collinear points, parallel views...).
+    #[error("cannot compute the {what}")]
+    Degenerate {
+        /// What could not be computed, and why where known.
+        what: &'static str,
+    },
+    /// Views of one calibration differ in size.
+    #[error("image {width}x{height} differs from the first image's {expected_width}x{expected_height}: {path}")]
+    ImageSizeMismatch {
+        /// Width of this image.
+        width: u32,
+        /// Height of this image.
+        height: u32,
+        /// Width of the first image.
+        expected_width: u32,
+        /// Height of the first image.
+        expected_height: u32,
+        /// The odd image.
+        path: PathBuf,
+    },
+    /// An image file could not be read or decoded.
+    #[error("cannot read image ({reason}): {path}")]
+    ReadImage {
+        /// What the decoder said.
+        reason: String,
+        /// The image.
+        path: PathBuf,
+    },
+    /// A calibration file could not be read or written.
+    #[error("cannot {action} calibration file ({reason}): {path}")]
+    CalibrationFile {
+        /// `read` or `write`.
+        action: &'static str,
+        /// What went wrong.
+        reason: String,
+        /// The file.
+        path: PathBuf,
+    },
+    /// The caller asked the job to stop.
+    #[error("calibration cancelled")]
+    Cancelled,
+}
+
+fn skipped_list(skipped: &[PathBuf]) -> String {
+    if skipped.is_empty() {
+        return String::new();
+    }
+    let names: Vec<String> = skipped.iter().map(|p| p.display().to_string()).collect();
+    format!(" (board not found in {})", names.join(", "))
+}
+
+/// A camera calibration as saved in `calib.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraCalibration {
+    /// Focal length along `x`, pixels.
+    pub fx_px: f64,
+    /// Focal length along `y`, pixels.
+    pub fy_px: f64,
+    /// Principal point, column, pixels.
+    pub cx_px: f64,
+    /// Principal point, row, pixels.
+    pub cy_px: f64,
+    /// Lens distortion `[k1, k2, p1, p2, k3]` (OpenCV's model and order).
+    pub distortion: [f64; 5],
+    /// RMS reprojection error over all corners of the views used, pixels.
+    pub rms_px: f64,
+    /// How many views the intrinsics come from.
+    pub views_used: usize,
+    /// Size of the calibrated images, `[width, height]` pixels.
+    pub image_size_px: [u32; 2],
+    /// The board: inner corners `[per row, rows]`.
+    pub inner_corners: [u32; 2],
+    /// The board's square size, mm.
+    pub square_mm: f64,
+    /// For a board in the walking plane: scale at the board's centre, mm per pixel of the
+    /// undistorted image.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mm_per_px: Option<f64>,
+    /// For a board in the walking plane: undistorted image pixels → plane mm, 3×3 row-major
+    /// (plane origin at the board's corner 0, `x` along its rows, `y` down its columns).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plane_from_image: Option<Homography>,
+}
+
+impl CameraCalibration {
+    /// The camera model of this calibration.
+    pub fn intrinsics(&self) -> Intrinsics {
+        Intrinsics {
+            fx_px: self.fx_px,
+            fy_px: self.fy_px,
+            cx_px: self.cx_px,
+            cy_px: self.cy_px,
+            distortion: self.distortion,
+        }
+    }
+
+    /// Writes the calibration as pretty JSON to `path`.
+    ///
+    /// # Errors
+    /// [`CalibError::CalibrationFile`] when the file cannot be written.
+    pub fn save(&self, path: &Path) -> Result<(), CalibError> {
+        let fail = |reason: String| CalibError::CalibrationFile {
+            action: "write",
+            reason,
+            path: path.to_path_buf(),
+        };
+        let text = serde_json::to_string_pretty(self).map_err(|e| fail(e.to_string()))?;
+        std::fs::write(path, text + "\n").map_err(|e| fail(e.to_string()))
+    }
+
+    /// Reads a calibration written by [`CameraCalibration::save`].
+    ///
+    /// # Errors
+    /// [`CalibError::CalibrationFile`] when the file cannot be read or parsed.
+    pub fn load(path: &Path) -> Result<Self, CalibError> {
+        let fail = |reason: String| CalibError::CalibrationFile {
+            action: "read",
+            reason,
+            path: path.to_path_buf(),
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| fail(e.to_string()))?;
+        serde_json::from_str(&text).map_err(|e| fail(e.to_string()))
+    }
+}
+
+/// How one image took part in a calibration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ViewReport {
+    /// The image.
+    pub path: PathBuf,
+    /// RMS reprojection error of its corners, pixels.
+    pub rms_px: f64,
+}
+
+/// An image left out of a calibration, and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SkippedView {
+    /// The image.
+    pub path: PathBuf,
+    /// Why it was left out (for the user).
+    pub reason: String,
+}
+
+/// The result of [`calibrate_from_images`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct CalibrationReport {
+    /// What `calib.json` holds.
+    pub calibration: CameraCalibration,
+    /// The views used, in the order given.
+    pub views: Vec<ViewReport>,
+    /// The images where the board was not found.
+    pub skipped: Vec<SkippedView>,
+    /// The image that gave `mm_per_px` and the homography (the first image given, when the
+    /// board was found there).
+    pub plane_view: Option<PathBuf>,
+}
+
+/// What a calibration from image files needs to know.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CalibrationSetup {
+    /// The board's inner corners, `(per row, rows)`, e.g. `(9, 6)`.
+    pub inner_corners: (u32, u32),
+    /// The board's square size, mm.
+    pub square_mm: f64,
+    /// Corner detection settings.
+    pub detect: DetectParams,
+    /// Camera model settings.
+    pub camera: CameraParams,
+}
+
+fn load_gray(path: &Path) -> Result<image::GrayImage, CalibError> {
+    image::open(path)
+        .map(|img| img.to_luma8())
+        .map_err(|e| CalibError::ReadImage {
+            reason: e.to_string(),
+            path: path.to_path_buf(),
+        })
+}
+
+/// Calibrates the camera from photos of a checkerboard, with default settings: see
+/// [`calibrate_from_images_with`].
+///
+/// # Errors
+/// As [`calibrate_from_images_with`].
+pub fn calibrate_from_images(
+    paths: &[PathBuf],
+    inner_corners: (u32, u32),
+    square_mm: f64,
+) -> Result<CalibrationReport, CalibError> {
+    let setup = CalibrationSetup {
+        inner_corners,
+        square_mm,
+        detect: DetectParams::default(),
+        camera: CameraParams::default(),
+    };
+    calibrate_from_images_with(paths, &setup, &mut crate::job::ignore_progress)
+}
+
+/// Calibrates the camera from photos of a checkerboard (`sagitta calibrate`).
+///
+/// The board is looked for in every image; images where it is not found are skipped and
+/// named in the report. The intrinsics and distortion come from all usable views
+/// ([`calibrate_camera`]). The first image is taken as the board lying in the walking plane:
+/// when its board was found, its corners are undistorted and give `mm_per_px` and
+/// `plane_from_image` ([`calibrate_plane`]).
+///
+/// `on_progress` is told after each image (`done` of `total` images, then once more when the
+/// fit is done); returning `Break` stops with [`CalibError::Cancelled`].
+///
+/// # Errors
+/// [`CalibError::InvalidPattern`], [`CalibError::InvalidSquareSize`] for a bad setup;
+/// [`CalibError::ReadImage`] for an image that cannot be decoded;
+/// [`CalibError::ImageSizeMismatch`] when images differ in size;
+/// [`CalibError::TooFewViews`] when the board is found in fewer than [`MIN_VIEWS`] images;
+/// [`CalibError::Degenerate`] when the views do not determine the camera.
+pub fn calibrate_from_images_with(
+    paths: &[PathBuf],
+    setup: &CalibrationSetup,
+    on_progress: &mut ProgressFn<'_>,
+) -> Result<CalibrationReport, CalibError> {
+    let (cols, rows) = setup.inner_corners;
+    if cols < 2 || rows < 2 {
+        return Err(CalibError::InvalidPattern { cols, rows });
+    }
+    if !(setup.square_mm > 0.0 && setup.square_mm.is_finite()) {
+        return Err(CalibError::InvalidSquareSize {
+            square_mm: setup.square_mm,
+        });
+    }
+    let total = Some(paths.len() as u64 + 1);
+    let mut size: Option<(u32, u32)> = None;
+    let mut found: Vec<(PathBuf, BoardCorners)> = Vec::new();
+    let mut skipped = Vec::new();
+    for (done, path) in paths.iter().enumerate() {
+        let image = load_gray(path)?;
+        let dims = image.dimensions();
+        match size {
+            None => size = Some(dims),
+            Some((ew, eh)) if (ew, eh) != dims => {
+                return Err(CalibError::ImageSizeMismatch {
+                    width: dims.0,
+                    height: dims.1,
+                    expected_width: ew,
+                    expected_height: eh,
+                    path: path.clone(),
+                })
+            }
+            Some(_) => {}
+        }
+        match find_checkerboard(&image, setup.inner_corners, &setup.detect) {
+            Ok(corners) => found.push((path.clone(), corners)),
+            Err(e) => skipped.push(SkippedView {
+                path: path.clone(),
+                reason: e.to_string(),
+            }),
+        }
+        let progress = Progress {
+            done: done as u64 + 1,
+            total,
+        };
+        if on_progress(progress).is_break() {
+            return Err(CalibError::Cancelled);
+        }
+    }
+    if found.len() < MIN_VIEWS {
+        return Err(CalibError::TooFewViews {
+            usable: found.len(),
+            needed: MIN_VIEWS,
+            skipped: skipped.into_iter().map(|s| s.path).collect(),
+        });
+    }
+    let image_size = size.unwrap_or((0, 0));
+    let board = board_points_mm(cols, rows, setup.square_mm);
+    let views: Vec<Vec<crate::geometry::ImagePoint>> =
+        found.iter().map(|(_, c)| c.corners.clone()).collect();
+    let fit = calibrate_camera(&views, &board, image_size, &setup.camera)?;
+
+    let plane_view = found.first().filter(|(p, _)| Some(p) == paths.first());
+    let plane = match plane_view {
+        Some((_, corners)) => {
+            let undistorted = BoardCorners {
+                cols,
+                rows,
+                corners: fit.intrinsics.undistort_points(&corners.corners),
+            };
+            Some(calibrate_plane(&undistorted, setup.square_mm)?)
+        }
+        None => None,
+    };
+    if let ControlFlow::Break(()) = on_progress(Progress {
+        done: paths.len() as u64 + 1,
+        total,
+    }) {
+        return Err(CalibError::Cancelled);
+    }
+    let k = fit.intrinsics;
+    Ok(CalibrationReport {
+        calibration: CameraCalibration {
+            fx_px: k.fx_px,
+            fy_px: k.fy_px,
+            cx_px: k.cx_px,
+            cy_px: k.cy_px,
+            distortion: k.distortion,
+            rms_px: fit.rms_px,
+            views_used: found.len(),
+            image_size_px: [image_size.0, image_size.1],
+            inner_corners: [cols, rows],
+            square_mm: setup.square_mm,
+            mm_per_px: plane.map(|p| p.mm_per_px),
+            plane_from_image: plane.map(|p| p.plane_from_image),
+        },
+        views: found
+            .iter()
+            .zip(&fit.poses)
+            .map(|((path, _), pose)| ViewReport {
+                path: path.clone(),
+                rms_px: pose.rms_px,
+            })
+            .collect(),
+        skipped,
+        plane_view: plane_view.map(|(p, _)| p.clone()),
+    })
+}
+
+/// The plane calibration from one photo of a board lying in the walking plane, without lens
+/// distortion (the session's `calibration` of kind `checkerboard`).
+///
+/// # Errors
+/// [`CalibError::ReadImage`], [`CalibError::BoardNotFound`], [`CalibError::InvalidPattern`],
+/// [`CalibError::InvalidSquareSize`], [`CalibError::Degenerate`].
+pub fn calibrate_plane_from_image(
+    path: &Path,
+    inner_corners: (u32, u32),
+    square_mm: f64,
+) -> Result<PlaneCalibration, CalibError> {
+    let image = load_gray(path)?;
+    let corners = find_checkerboard(&image, inner_corners, &DetectParams::default())?;
+    calibrate_plane(&corners, square_mm)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample_dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../shared/data/calibration/opencv_samples_left")
+    }
+
+    fn sample_images() -> Option<Vec<PathBuf>> {
+        let dir = sample_dir();
+        let mut paths: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .ok()?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "jpg"))
+            .collect();
+        paths.sort();
+        (!paths.is_empty()).then_some(paths)
+    }
+
+    /// Reads `name: !!opencv-matrix ... data: [ ... ]` from an OpenCV YAML file.
+    fn yaml_matrix(text: &str, name: &str) -> Vec<f64> {
+        let start = text.find(&format!("{name}:")).expect("matrix present");
+        let rest = &text[start..];
+        let open = rest.find('[').expect("data");
+        let close = rest.find(']').expect("data end");
+        rest[open + 1..close]
+            .split(',')
+            .map(|v| v.trim().parse().expect("number"))
+            .collect()
+    }
+
+    #[test]
+    fn opencv_left_samples_match_the_reference_intrinsics() {
+        let Some(paths) = sample_images() else {
+            println!("skipped: no shared data");
+            return;
+        };
+        let text =
+            std::fs::read_to_string(sample_dir().join("left_intrinsics.yml")).expect("reference");
+        let k = yaml_matrix(&text, "camera_matrix");
+        let (fx, fy, cx, cy) = (k[0], k[4], k[2], k[5]);
+        let report = calibrate_from_images(&paths, (9, 6), 25.0).expect("calibrates");
+        let c = &report.calibration;
+        println!(
+            "opencv left: fx {:.2} (ref {fx:.2}), fy {:.2} (ref {fy:.2}), cx {:.2} (ref {cx:.2}), cy {:.2} (ref {cy:.2}), \
+             distortion {:?}, rms {:.3} px, views used {}, skipped {:?}",
+            c.fx_px,
+            c.fy_px,
+            c.cx_px,
+            c.cy_px,
+            c.distortion,
+            c.rms_px,
+            c.views_used,
+            report.skipped
+        );
+        for v in &report.views {
+            println!("  {}: {:.3} px", v.path.display(), v.rms_px);
+        }
+        assert!((c.fx_px / fx - 1.0).abs() < 0.01, "fx {} vs {fx}", c.fx_px);
+        assert!((c.fy_px / fy - 1.0).abs() < 0.01, "fy {} vs {fy}", c.fy_px);
+        assert!((c.cx_px - cx).abs() < 5.0, "cx {} vs {cx}", c.cx_px);
+        assert!((c.cy_px - cy).abs() < 5.0, "cy {} vs {cy}", c.cy_px);
+        assert!(c.views_used >= 10);
+        assert!(c.mm_per_px.is_some_and(|s| s > 0.0));
+    }
+
+    #[test]
+    fn calibration_file_round_trips() {
+        let calib = CameraCalibration {
+            fx_px: 535.9,
+            fy_px: 536.1,
+            cx_px: 342.3,
+            cy_px: 235.6,
+            distortion: [-0.27, -0.04, 0.0018, -0.0003, 0.24],
+            rms_px: 0.39,
+            views_used: 13,
+            image_size_px: [640, 480],
+            inner_corners: [9, 6],
+            square_mm: 25.0,
+            mm_per_px: Some(0.5),
+            plane_from_image: Some(Homography::new([
+                [0.5, 0.0, -10.0],
+                [0.0, 0.5, -20.0],
+                [0.0, 0.0, 1.0],
+            ])),
+        };
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("calib.json");
+        calib.save(&path).expect("saved");
+        let text = std::fs::read_to_string(&path).expect("written");
+        for key in [
+            "fx_px",
+            "fy_px",
+            "cx_px",
+            "cy_px",
+            "distortion",
+            "rms_px",
+            "views_used",
+            "mm_per_px",
+            "plane_from_image",
+        ] {
+            assert!(text.contains(key), "{key} missing from {text}");
+        }
+        assert_eq!(CameraCalibration::load(&path).expect("loaded"), calib);
+    }
+
+    #[test]
+    fn too_few_views_names_the_skipped_images() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut paths = Vec::new();
+        for i in 0..3 {
+            let path = dir.path().join(format!("blank{i}.png"));
+            image::GrayImage::from_pixel(64, 48, image::Luma([200]))
+                .save(&path)
+                .expect("saved");
+            paths.push(path);
+        }
+        let err = calibrate_from_images(&paths, (9, 6), 25.0).expect_err("no board anywhere");
+        assert!(matches!(
+            err,
+            CalibError::TooFewViews {
+                usable: 0,
+                needed: 3,
+                ..
+            }
+        ));
+        assert!(err.to_string().contains("blank1.png"), "{err}");
+    }
+}
