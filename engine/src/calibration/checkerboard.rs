@@ -959,4 +959,127 @@ pub(crate) mod tests {
         assert!(find_checkerboard(&img, (7, 5), &DetectParams::default()).is_err());
         assert!(find_checkerboard(&img, (10, 6), &DetectParams::default()).is_err());
     }
+
+    /// A deterministic pseudo-random number in `[-1, 1)`.
+    fn noise(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    /// Blurs by `blur_sigma_px` (none at 0), adds uniform noise of `noise_amp` grey levels and
+    /// maps the grey levels linearly so that 30 → `dark` and 225 → `bright`.
+    fn degrade(
+        img: &GrayImage,
+        blur_sigma_px: f64,
+        noise_amp: f64,
+        dark: f64,
+        bright: f64,
+    ) -> GrayImage {
+        let plane = Plane::from_gray(img);
+        let plane = if blur_sigma_px > 0.0 {
+            gaussian_blur(&plane, blur_sigma_px)
+        } else {
+            plane
+        };
+        let mut seed = 11;
+        let data = plane
+            .data
+            .iter()
+            .map(|&v| {
+                let v = dark + (f64::from(v) - 30.0) * (bright - dark) / 195.0;
+                (v + noise_amp * noise(&mut seed)).round().clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        GrayImage::from_raw(img.width(), img.height(), data).expect("size")
+    }
+
+    /// RMS distance of the found corners to the truth (`image_from_plane` of the board).
+    fn corner_rms(found: &BoardCorners, truth: impl Fn([f64; 2]) -> [f64; 2], square: f64) -> f64 {
+        let pts = crate::calibration::board_points_mm(found.cols, found.rows, square);
+        let sum_sq: f64 = found
+            .corners
+            .iter()
+            .zip(&pts)
+            .map(|(p, t)| {
+                let q = truth(*t);
+                (p.x - q[0]).powi(2) + (p.y - q[1]).powi(2)
+            })
+            .sum();
+        (sum_sq / pts.len() as f64).sqrt()
+    }
+
+    #[test]
+    fn survives_noise_blur_and_low_contrast() {
+        let h = tilted_view();
+        let clean = render_board(640, 480, 9, 6, 30.0, &h, 2);
+        for (blur, noise_amp, dark, bright, max_rms) in [
+            (1.5, 8.0, 30.0, 225.0, 0.15),
+            (0.0, 4.0, 100.0, 150.0, 0.15),
+            (2.5, 3.0, 60.0, 200.0, 0.15),
+        ] {
+            let img = degrade(&clean, blur, noise_amp, dark, bright);
+            let found =
+                find_checkerboard(&img, (9, 6), &DetectParams::default()).unwrap_or_else(|e| {
+                    panic!("blur {blur}, noise {noise_amp}, contrast {dark}-{bright}: {e}")
+                });
+            let rms = corner_rms(&found, |t| h.apply(t).expect("finite"), 30.0);
+            println!("blur {blur} px, noise ±{noise_amp}, grey {dark}-{bright}: RMS {rms:.3} px");
+            assert!(rms < max_rms, "RMS {rms}");
+        }
+    }
+
+    #[test]
+    fn finds_small_and_steeply_tilted_boards() {
+        // Squares about 11 px wide.
+        let small = Homography::new([[0.95, 0.1, 200.0], [-0.08, 0.9, 150.0], [2e-4, 1e-4, 1.0]]);
+        // A board tilted away sharply: squares shrink from 66 px to 16 px wide across it.
+        let steep = Homography::new([[2.2, 0.0, 100.0], [0.3, 1.6, 80.0], [3.5e-3, 0.0, 1.0]]);
+        for (name, hom, square) in [("small", small, 12.0), ("steep", steep, 30.0)] {
+            let img = render_board(640, 480, 9, 6, square, &hom, 6);
+            let found = find_checkerboard(&img, (9, 6), &DetectParams::default())
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            let rms = corner_rms(&found, |t| hom.apply(t).expect("finite"), square);
+            println!("{name} board: RMS {rms:.3} px");
+            assert!(rms < 0.1, "{name}: RMS {rms}");
+        }
+    }
+
+    #[test]
+    fn ignores_a_cluttered_background() {
+        // Dark and bright rectangles all over the background, some touching the board margin.
+        let h = tilted_view();
+        let mut img = render_board(640, 480, 9, 6, 30.0, &h, 2);
+        let plane_from_image = h.inverse().expect("invertible");
+        let mut seed = 5;
+        let mut rects = Vec::new();
+        for _ in 0..60 {
+            let x = (320.0 + 320.0 * noise(&mut seed)) as i64;
+            let y = (240.0 + 240.0 * noise(&mut seed)) as i64;
+            let w = (25.0 + 20.0 * noise(&mut seed)) as i64;
+            let hgt = (25.0 + 20.0 * noise(&mut seed)) as i64;
+            let v = if noise(&mut seed) > 0.0 { 20u8 } else { 240u8 };
+            rects.push((x, y, w, hgt, v));
+        }
+        for (px, py, pixel) in img.enumerate_pixels_mut() {
+            let p = plane_from_image
+                .apply([f64::from(px), f64::from(py)])
+                .expect("finite");
+            // Leave the board and its margin as they are.
+            if p[0] > -70.0 && p[0] < 8.0 * 30.0 + 70.0 && p[1] > -70.0 && p[1] < 5.0 * 30.0 + 70.0
+            {
+                continue;
+            }
+            for &(x, y, w, hgt, v) in &rects {
+                if (x..x + w).contains(&i64::from(px)) && (y..y + hgt).contains(&i64::from(py)) {
+                    pixel.0[0] = v;
+                }
+            }
+        }
+        let found = find_checkerboard(&img, (9, 6), &DetectParams::default()).expect("board found");
+        let rms = corner_rms(&found, |t| h.apply(t).expect("finite"), 30.0);
+        println!("cluttered background: RMS {rms:.3} px");
+        assert!(rms < 0.1, "RMS {rms}");
+    }
 }
