@@ -851,6 +851,29 @@ pub(crate) mod tests {
     /// Renders a `cols`×`rows`-inner-corner board (squares `square` units, a white margin of
     /// one square, grey background) under `image_from_plane`, anti-aliased by `ss`×`ss`
     /// supersampling. The square inside the grid next to corner 0 is dark.
+    /// The grey level of a board with `cols`×`rows` inner corners and squares `square` units
+    /// wide at the point `p` of its plane: dark 30, bright 225, a bright margin one square
+    /// wide, grey 110 beyond. The square inside the grid next to corner 0 is dark.
+    pub(crate) fn board_shade(p: [f64; 2], cols: u32, rows: u32, square: f64) -> f64 {
+        let (c, r) = (f64::from(cols), f64::from(rows));
+        let (a, b) = ((p[0] / square).floor(), (p[1] / square).floor());
+        let on_squares = a >= -1.0 && a <= c - 1.0 && b >= -1.0 && b <= r - 1.0;
+        let on_margin = a >= -2.0 && a <= c && b >= -2.0 && b <= r;
+        if on_squares {
+            if (a + b).rem_euclid(2.0) == 0.0 {
+                30.0
+            } else {
+                225.0
+            }
+        } else if on_margin {
+            225.0
+        } else {
+            110.0
+        }
+    }
+
+    /// Renders a board (see [`board_shade`]) under `image_from_plane`, anti-aliased by
+    /// `ss`×`ss` supersampling of each pixel.
     pub(crate) fn render_board(
         width: u32,
         height: u32,
@@ -861,23 +884,6 @@ pub(crate) mod tests {
         ss: u32,
     ) -> GrayImage {
         let plane_from_image = image_from_plane.inverse().expect("invertible");
-        let (c, r) = (f64::from(cols), f64::from(rows));
-        let shade = |p: [f64; 2]| -> f64 {
-            let (a, b) = ((p[0] / square).floor(), (p[1] / square).floor());
-            let on_squares = a >= -1.0 && a <= c - 1.0 && b >= -1.0 && b <= r - 1.0;
-            let on_margin = a >= -2.0 && a <= c && b >= -2.0 && b <= r;
-            if on_squares {
-                if (a + b).rem_euclid(2.0) == 0.0 {
-                    30.0
-                } else {
-                    225.0
-                }
-            } else if on_margin {
-                225.0
-            } else {
-                110.0
-            }
-        };
         let mut img = GrayImage::new(width, height);
         let step = 1.0 / f64::from(ss);
         for y in 0..height {
@@ -887,7 +893,9 @@ pub(crate) mod tests {
                     for sx in 0..ss {
                         let px = f64::from(x) - 0.5 + (f64::from(sx) + 0.5) * step;
                         let py = f64::from(y) - 0.5 + (f64::from(sy) + 0.5) * step;
-                        acc += plane_from_image.apply([px, py]).map_or(110.0, shade);
+                        acc += plane_from_image
+                            .apply([px, py])
+                            .map_or(110.0, |p| board_shade(p, cols, rows, square));
                     }
                 }
                 img.put_pixel(

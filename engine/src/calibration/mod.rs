@@ -543,4 +543,185 @@ mod tests {
         ));
         assert!(err.to_string().contains("blank1.png"), "{err}");
     }
+
+    /// Renders the board seen by a distorting camera at `pose`: each pixel centre is
+    /// undistorted by Newton's method (warm-started from its left neighbour), its `ss`×`ss`
+    /// sub-samples through the local inverse Jacobian of the distortion.
+    fn render_distorted(
+        camera: &Intrinsics,
+        pose: &BoardPose,
+        cols: u32,
+        rows: u32,
+        square_mm: f64,
+        ss: u32,
+    ) -> image::GrayImage {
+        use checkerboard::tests::board_shade;
+        let rot = linalg::rotation_from_vector(pose.rotation_rad);
+        let t = pose.translation_mm;
+        // Ideal normalised image from board plane: [r1 r2 t].
+        let g = Homography::new([
+            [rot[0][0], rot[0][1], t[0]],
+            [rot[1][0], rot[1][1], t[1]],
+            [rot[2][0], rot[2][1], t[2]],
+        ]);
+        let board_from_ideal = g.inverse().expect("invertible");
+        let (w, h) = (640u32, 480u32);
+        let mut img = image::GrayImage::new(w, h);
+        for v in 0..h {
+            let yd = (f64::from(v) - camera.cy_px) / camera.fy_px;
+            let mut guess = [(0.0 - camera.cx_px) / camera.fx_px, yd];
+            for u in 0..w {
+                let xd = (f64::from(u) - camera.cx_px) / camera.fx_px;
+                // Newton from the previous pixel's solution.
+                let mut q = guess;
+                let jac = |q: [f64; 2]| {
+                    let e = 1e-7;
+                    let a = camera.distort_normalized(q[0] + e, q[1]);
+                    let b = camera.distort_normalized(q[0] - e, q[1]);
+                    let c = camera.distort_normalized(q[0], q[1] + e);
+                    let d = camera.distort_normalized(q[0], q[1] - e);
+                    [
+                        [(a[0] - b[0]) / (2.0 * e), (c[0] - d[0]) / (2.0 * e)],
+                        [(a[1] - b[1]) / (2.0 * e), (c[1] - d[1]) / (2.0 * e)],
+                    ]
+                };
+                let inv = |j: [[f64; 2]; 2], r: [f64; 2]| {
+                    let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+                    [
+                        (j[1][1] * r[0] - j[0][1] * r[1]) / det,
+                        (j[0][0] * r[1] - j[1][0] * r[0]) / det,
+                    ]
+                };
+                for _ in 0..20 {
+                    let d = camera.distort_normalized(q[0], q[1]);
+                    let r = [d[0] - xd, d[1] - yd];
+                    if r[0].abs() < 1e-13 && r[1].abs() < 1e-13 {
+                        break;
+                    }
+                    let step = inv(jac(q), r);
+                    q = [q[0] - step[0], q[1] - step[1]];
+                }
+                guess = q;
+                let j = jac(q);
+                let mut acc = 0.0;
+                for sy in 0..ss {
+                    for sx in 0..ss {
+                        let du = (f64::from(sx) + 0.5) / f64::from(ss) - 0.5;
+                        let dv = (f64::from(sy) + 0.5) / f64::from(ss) - 0.5;
+                        let dq = inv(j, [du / camera.fx_px, dv / camera.fy_px]);
+                        acc += board_from_ideal
+                            .apply([q[0] + dq[0], q[1] + dq[1]])
+                            .map_or(110.0, |p| board_shade(p, cols, rows, square_mm));
+                    }
+                }
+                img.put_pixel(
+                    u,
+                    v,
+                    image::Luma([(acc / f64::from(ss * ss)).round() as u8]),
+                );
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn rendered_views_through_a_distorting_lens_give_back_the_camera() {
+        let camera = Intrinsics {
+            fx_px: 610.0,
+            fy_px: 600.0,
+            cx_px: 325.0,
+            cy_px: 236.0,
+            distortion: [-0.22, 0.06, 0.0008, -0.0005, 0.0],
+        };
+        let rotations = [
+            [0.25, 0.3, 0.05],
+            [-0.3, 0.2, -0.1],
+            [0.1, -0.35, 0.15],
+            [-0.25, -0.3, -0.05],
+            [0.35, -0.1, 0.25],
+            [0.0, 0.1, -0.3],
+        ];
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut paths = Vec::new();
+        for (i, r) in rotations.iter().enumerate() {
+            // Board centre roughly on the optical axis, 480–560 mm away.
+            let rot = linalg::rotation_from_vector(*r);
+            let centre = linalg::mul3_vec(&rot, [100.0, 62.5, 0.0]);
+            let z = 480.0 + 16.0 * i as f64;
+            let shift = [-40.0 + 16.0 * i as f64, 25.0 - 10.0 * i as f64];
+            let pose = BoardPose {
+                rotation_rad: *r,
+                translation_mm: [shift[0] - centre[0], shift[1] - centre[1], z - centre[2]],
+                rms_px: 0.0,
+            };
+            let img = render_distorted(&camera, &pose, 9, 6, 25.0, 2);
+            let path = dir.path().join(format!("view{i}.png"));
+            img.save(&path).expect("saved");
+            paths.push(path);
+        }
+        let report = calibrate_from_images(&paths, (9, 6), 25.0).expect("calibrates");
+        let c = &report.calibration;
+        println!(
+            "rendered, distorted: fx {:.2} fy {:.2} cx {:.2} cy {:.2} distortion {:?} rms {:.3} px, {} views",
+            c.fx_px, c.fy_px, c.cx_px, c.cy_px, c.distortion, c.rms_px, c.views_used
+        );
+        assert_eq!(c.views_used, rotations.len());
+        assert!(c.rms_px < 0.1, "rms {}", c.rms_px);
+        assert!(
+            (c.fx_px / camera.fx_px - 1.0).abs() < 0.005
+                && (c.fy_px / camera.fy_px - 1.0).abs() < 0.005
+        );
+        assert!((c.cx_px - camera.cx_px).abs() < 2.0 && (c.cy_px - camera.cy_px).abs() < 2.0);
+        // What matters for measuring: undistortion agrees with the true lens where the boards
+        // were seen (about x 170–470, y 150–330 px here). Outside that region k2 and k3 are
+        // extrapolated and can be far off: the views must cover the part of the image used.
+        let k = c.intrinsics();
+        for &(u, v) in &[
+            (170.0, 150.0),
+            (470.0, 150.0),
+            (320.0, 240.0),
+            (170.0, 330.0),
+            (470.0, 330.0),
+        ] {
+            let p = crate::geometry::ImagePoint::new(u, v);
+            let (a, b) = (k.undistort_point(p), camera.undistort_point(p));
+            // Both in their own ideal pixels; compare as normalised directions times fx.
+            let da = ((a.x - k.cx_px) / k.fx_px, (a.y - k.cy_px) / k.fy_px);
+            let db = (
+                (b.x - camera.cx_px) / camera.fx_px,
+                (b.y - camera.cy_px) / camera.fy_px,
+            );
+            let err_px = camera.fx_px * (da.0 - db.0).hypot(da.1 - db.1);
+            println!("  ray through ({u}, {v}) off by {err_px:.3} px");
+            assert!(err_px < 1.0, "ray through ({u}, {v}) off by {err_px} px");
+        }
+    }
+
+    #[test]
+    fn a_board_in_the_walking_plane_gives_its_scale() {
+        // Fronto-parallel, 2.5 px per mm: 0.4 mm per px, board corner 0 at (150, 120).
+        let hom = Homography::new([[2.5, 0.0, 150.0], [0.0, 2.5, 120.0], [0.0, 0.0, 1.0]]);
+        let img = checkerboard::tests::render_board(640, 480, 9, 6, 20.0, &hom, 4);
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("calib.png");
+        img.save(&path).expect("saved");
+        let plane = calibrate_plane_from_image(&path, (9, 6), 20.0).expect("calibrates");
+        println!(
+            "walking plane: {:.5} mm/px, rms {:.3} px",
+            plane.mm_per_px, plane.rms_px
+        );
+        assert!(
+            (plane.mm_per_px - 0.4).abs() < 0.4e-3,
+            "{}",
+            plane.mm_per_px
+        );
+        let corner = plane
+            .plane_from_image
+            .apply([150.0 + 2.5 * 160.0, 120.0 + 2.5 * 100.0])
+            .expect("finite");
+        assert!(
+            (corner[0] - 160.0).abs() < 0.05 && (corner[1] - 100.0).abs() < 0.05,
+            "{corner:?}"
+        );
+    }
 }
