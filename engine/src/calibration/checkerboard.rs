@@ -110,7 +110,8 @@ impl Plane {
 /// Separable Gaussian blur with clamped borders.
 fn gaussian_blur(src: &Plane, sigma: f64) -> Plane {
     let radius = (3.0 * sigma).ceil().max(1.0) as usize;
-    let mut kernel: Vec<f32> = (0..=2 * radius)
+    let taps = 2 * radius + 1;
+    let mut kernel: Vec<f32> = (0..taps)
         .map(|i| {
             let d = i as f64 - radius as f64;
             (-d * d / (2.0 * sigma * sigma)).exp() as f32
@@ -119,27 +120,33 @@ fn gaussian_blur(src: &Plane, sigma: f64) -> Plane {
     let sum: f32 = kernel.iter().sum();
     kernel.iter_mut().for_each(|k| *k /= sum);
     let (w, h) = (src.width, src.height);
+    // Horizontal pass through a row padded by clamping, then a vertical pass adding whole
+    // shifted rows: plain index loops, which stay fast in unoptimised builds too.
     let mut tmp = vec![0.0f32; w * h];
+    let mut padded = vec![0.0f32; w + 2 * radius];
     for y in 0..h {
         let row = &src.data[y * w..(y + 1) * w];
+        for (i, p) in padded.iter_mut().enumerate() {
+            *p = row[i.saturating_sub(radius).min(w - 1)];
+        }
         let out = &mut tmp[y * w..(y + 1) * w];
-        for (x, o) in out.iter_mut().enumerate() {
+        for x in 0..w {
+            let window = &padded[x..x + taps];
             let mut acc = 0.0;
-            for (k, &kv) in kernel.iter().enumerate() {
-                let xi = (x + k).saturating_sub(radius).min(w - 1);
-                acc += kv * row[xi];
+            for k in 0..taps {
+                acc += kernel[k] * window[k];
             }
-            *o = acc;
+            out[x] = acc;
         }
     }
     let mut data = vec![0.0f32; w * h];
-    for (k, &kv) in kernel.iter().enumerate() {
-        for y in 0..h {
+    for y in 0..h {
+        let out = &mut data[y * w..(y + 1) * w];
+        for (k, &kv) in kernel.iter().enumerate() {
             let yi = (y + k).saturating_sub(radius).min(h - 1);
             let src_row = &tmp[yi * w..(yi + 1) * w];
-            let out = &mut data[y * w..(y + 1) * w];
-            for (o, &s) in out.iter_mut().zip(src_row) {
-                *o += kv * s;
+            for x in 0..w {
+                out[x] += kv * src_row[x];
             }
         }
     }
@@ -222,22 +229,40 @@ fn refine_corner(
         {
             return None;
         }
+        // The Gaussian weight is separable: one exponential per column and per row.
+        let span = (2 * half_window_px + 1) as usize;
+        let x0 = cx - half_window_px;
+        let y0 = cy - half_window_px;
+        let wx: Vec<f64> = (0..span)
+            .map(|k| {
+                let d = (x0 + k as i64) as f64 - q[0];
+                (-d * d * inv_two_sigma2).exp()
+            })
+            .collect();
+        let wy: Vec<f64> = (0..span)
+            .map(|k| {
+                let d = (y0 + k as i64) as f64 - q[1];
+                (-d * d * inv_two_sigma2).exp()
+            })
+            .collect();
         let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
-        for y in (cy - half_window_px)..=(cy + half_window_px) {
-            let dy = y as f64 - q[1];
-            let row = y as usize * prep.gx.width;
-            for x in (cx - half_window_px)..=(cx + half_window_px) {
-                let dx = x as f64 - q[0];
-                let wgt = (-(dx * dx + dy * dy) * inv_two_sigma2).exp();
-                let i = row + x as usize;
-                let gx = f64::from(prep.gx.data[i]);
-                let gy = f64::from(prep.gy.data[i]);
+        let width = prep.gx.width;
+        for (ky, &wgt_y) in wy.iter().enumerate() {
+            let y = (y0 as usize + ky) as f64;
+            let start = (y0 as usize + ky) * width + x0 as usize;
+            let gx_row = &prep.gx.data[start..start + span];
+            let gy_row = &prep.gy.data[start..start + span];
+            for kx in 0..span {
+                let x = (x0 as usize + kx) as f64;
+                let wgt = wgt_y * wx[kx];
+                let gx = f64::from(gx_row[kx]);
+                let gy = f64::from(gy_row[kx]);
                 let (gxx, gxy, gyy) = (wgt * gx * gx, wgt * gx * gy, wgt * gy * gy);
                 a11 += gxx;
                 a12 += gxy;
                 a22 += gyy;
-                b1 += gxx * x as f64 + gxy * y as f64;
-                b2 += gxy * x as f64 + gyy * y as f64;
+                b1 += gxx * x + gxy * y;
+                b2 += gxy * x + gyy * y;
             }
         }
         let det = a11 * a22 - a12 * a12;
@@ -638,7 +663,17 @@ fn neighbour_along(
     best.map(|(p, _)| p)
 }
 
-/// Grows a grid from `seed`; returns it when it has the pattern's size (either way round).
+/// What growing a grid from a seed gave.
+enum Growth {
+    /// No grid could start at the seed.
+    NoStart,
+    /// A grid that is not the pattern's size (too small or too large).
+    Misfit(Grid),
+    /// A grid of the pattern's size (either way round).
+    Fit(Grid),
+}
+
+/// Grows a grid from `seed` until no side can grow, or until it is larger than the pattern.
 fn grow_from(
     seed: &Candidate,
     candidates: &[Candidate],
@@ -647,16 +682,22 @@ fn grow_from(
     min_dist_px: f64,
     prep: &Prepared,
     params: &DetectParams,
-) -> Option<Grid> {
+) -> Growth {
     let [a, b] = seed.shape.edge_angles;
-    let pu = neighbour_along(seed, a, candidates, min_dist_px)?;
-    let pv = neighbour_along(seed, b, candidates, min_dist_px)?;
+    let (Some(pu), Some(pv)) = (
+        neighbour_along(seed, a, candidates, min_dist_px),
+        neighbour_along(seed, b, candidates, min_dist_px),
+    ) else {
+        return Growth::NoStart;
+    };
     let (du, dv) = (dist(seed.p, pu), dist(seed.p, pv));
     if du > 3.0 * dv || dv > 3.0 * du {
-        return None;
+        return Growth::NoStart;
     }
     let predicted = [pu[0] + pv[0] - seed.p[0], pu[1] + pv[1] - seed.p[1]];
-    let diagonal = corner_near(prep, predicted, du.min(dv), params)?;
+    let Some(diagonal) = corner_near(prep, predicted, du.min(dv), params) else {
+        return Growth::NoStart;
+    };
     let mut grid = Grid {
         rows: 2,
         cols: 2,
@@ -670,7 +711,7 @@ fn grow_from(
                 grid = bigger;
                 grew = true;
                 if grid.rows.max(grid.cols) > long || grid.rows.min(grid.cols) > short {
-                    return None;
+                    return Growth::Misfit(grid);
                 }
             }
         }
@@ -679,7 +720,11 @@ fn grow_from(
         }
     }
     let fits = (grid.rows == rows && grid.cols == cols) || (grid.rows == cols && grid.cols == rows);
-    fits.then_some(grid)
+    if fits {
+        Growth::Fit(grid)
+    } else {
+        Growth::Misfit(grid)
+    }
 }
 
 /// Refines every corner again, with a window sized by its distance to its neighbours.
@@ -790,8 +835,18 @@ pub fn find_checkerboard(
     for &sigma in &params.response_sigmas_px {
         let candidates = saddle_candidates(image, &prep, sigma, params);
         let min_dist = (2.5 * sigma).max(4.0);
-        for seed in candidates.iter().take(params.max_seeds) {
-            if let Some(mut grid) = grow_from(
+        // A misfit grid would grow again from any of its corners: those are not tried as seeds.
+        let mut spent = vec![false; candidates.len()];
+        let mut tried = 0;
+        for (index, seed) in candidates.iter().enumerate() {
+            if tried >= params.max_seeds {
+                break;
+            }
+            if spent[index] {
+                continue;
+            }
+            tried += 1;
+            match grow_from(
                 seed,
                 &candidates,
                 cols as usize,
@@ -800,16 +855,26 @@ pub fn find_checkerboard(
                 &prep,
                 params,
             ) {
-                final_refinement(&mut grid, &prep, params);
-                let corners = canonical_order(&grid, cols as usize, rows as usize, &prep)
-                    .into_iter()
-                    .map(|p| ImagePoint::new(p[0], p[1]))
-                    .collect();
-                return Ok(BoardCorners {
-                    cols,
-                    rows,
-                    corners,
-                });
+                Growth::NoStart => {}
+                Growth::Misfit(grid) => {
+                    for (c, used) in candidates.iter().zip(spent.iter_mut()) {
+                        if grid.pts.iter().any(|&p| dist(p, c.p) < 1.5) {
+                            *used = true;
+                        }
+                    }
+                }
+                Growth::Fit(mut grid) => {
+                    final_refinement(&mut grid, &prep, params);
+                    let corners = canonical_order(&grid, cols as usize, rows as usize, &prep)
+                        .into_iter()
+                        .map(|p| ImagePoint::new(p[0], p[1]))
+                        .collect();
+                    return Ok(BoardCorners {
+                        cols,
+                        rows,
+                        corners,
+                    });
+                }
             }
         }
     }
