@@ -155,7 +155,7 @@ pub fn undistort_image(image: &GrayImage, intrinsics: &Intrinsics) -> GrayImage 
     out
 }
 
-/// Settings of [`calibrate_camera`].
+/// Settings of [`calibrate_camera`] and [`calibrate_camera_robust`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CameraParams {
     /// Levenberg–Marquardt iterations at most. Default 100.
@@ -165,6 +165,11 @@ pub struct CameraParams {
     pub fix_aspect_ratio: bool,
     /// Keep `k3` at 0 (for lenses with little distortion or few views). Default `false`.
     pub fix_k3: bool,
+    /// [`calibrate_camera_robust`] leaves out a view whose RMS reprojection error exceeds both
+    /// this, in pixels, and `outlier_ratio` times the median view's. Default 1.0.
+    pub outlier_min_rms_px: f64,
+    /// See `outlier_min_rms_px`. Default 3.0.
+    pub outlier_ratio: f64,
 }
 
 impl Default for CameraParams {
@@ -173,6 +178,8 @@ impl Default for CameraParams {
             max_iterations: 100,
             fix_aspect_ratio: false,
             fix_k3: false,
+            outlier_min_rms_px: 1.0,
+            outlier_ratio: 3.0,
         }
     }
 }
@@ -568,6 +575,75 @@ pub fn calibrate_camera(
     })
 }
 
+/// A view [`calibrate_camera_robust`] left out.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RejectedView {
+    /// Its index in the views given.
+    pub index: usize,
+    /// Its RMS reprojection error in the fit with all views, pixels.
+    pub rms_px: f64,
+    /// The median view's RMS reprojection error in that fit, pixels.
+    pub median_rms_px: f64,
+}
+
+/// The result of [`calibrate_camera_robust`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobustCameraFit {
+    /// The fit from the views kept.
+    pub fit: CameraFit,
+    /// Indices of the views kept, in the order given; `fit.poses[k]` is view `used[k]`'s.
+    pub used: Vec<usize>,
+    /// The views left out.
+    pub rejected: Vec<RejectedView>,
+}
+
+/// [`calibrate_camera`], then once more without the views whose corners disagree with the
+/// others (see [`CameraParams::outlier_min_rms_px`]), as long as [`MIN_VIEWS`](super::MIN_VIEWS)
+/// remain.
+///
+/// # Errors
+/// As [`calibrate_camera`].
+pub fn calibrate_camera_robust(
+    views: &[Vec<ImagePoint>],
+    board_mm: &[[f64; 2]],
+    image_size: (u32, u32),
+    params: &CameraParams,
+) -> Result<RobustCameraFit, CalibError> {
+    let first = calibrate_camera(views, board_mm, image_size, params)?;
+    let mut sorted: Vec<f64> = first.poses.iter().map(|p| p.rms_px).collect();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    let limit = params.outlier_min_rms_px.max(params.outlier_ratio * median);
+    let rejected: Vec<RejectedView> = first
+        .poses
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.rms_px > limit)
+        .map(|(index, p)| RejectedView {
+            index,
+            rms_px: p.rms_px,
+            median_rms_px: median,
+        })
+        .collect();
+    if rejected.is_empty() || views.len() - rejected.len() < super::MIN_VIEWS {
+        return Ok(RobustCameraFit {
+            fit: first,
+            used: (0..views.len()).collect(),
+            rejected: Vec::new(),
+        });
+    }
+    let used: Vec<usize> = (0..views.len())
+        .filter(|i| rejected.iter().all(|r| r.index != *i))
+        .collect();
+    let kept: Vec<Vec<ImagePoint>> = used.iter().map(|&i| views[i].clone()).collect();
+    let fit = calibrate_camera(&kept, board_mm, image_size, params)?;
+    Ok(RobustCameraFit {
+        fit,
+        used,
+        rejected,
+    })
+}
+
 /// The board's corners in camera coordinates for a pose (used by tests and by callers who
 /// want to reproject).
 pub fn board_in_camera(pose: &BoardPose, board_mm: &[[f64; 2]]) -> Vec<[f64; 3]> {
@@ -733,5 +809,76 @@ mod tests {
         let img = GrayImage::from_fn(64, 48, |x, y| image::Luma([((x * 3 + y * 5) % 256) as u8]));
         let out = undistort_image(&img, &camera);
         assert_eq!(img, out);
+    }
+
+    #[test]
+    fn a_view_with_bad_corners_is_left_out() {
+        let (mut views, board) = synthetic_views(0.05);
+        // Corners of view 2 scrambled by ±3 px.
+        let mut seed = 99;
+        for p in &mut views[2] {
+            p.x += 3.0 * noise(&mut seed);
+            p.y += 3.0 * noise(&mut seed);
+        }
+        let robust = calibrate_camera_robust(&views, &board, (640, 480), &CameraParams::default())
+            .expect("calibrates");
+        assert_eq!(robust.rejected.len(), 1);
+        assert_eq!(robust.rejected[0].index, 2);
+        assert_eq!(robust.used, vec![0, 1, 3, 4, 5, 6]);
+        let (k, t) = (robust.fit.intrinsics, truth());
+        assert!((k.fx_px / t.fx_px - 1.0).abs() < 0.002, "{k:?}");
+        assert!(robust.fit.rms_px < 0.06, "rms {}", robust.fit.rms_px);
+    }
+
+    #[test]
+    fn square_pixels_can_be_imposed() {
+        let board = board_points_mm(9, 6, 25.0);
+        let mut camera = truth();
+        camera.fy_px = camera.fx_px;
+        let views: Vec<Vec<ImagePoint>> = poses()
+            .iter()
+            .map(|pose| {
+                board_in_camera(pose, &board)
+                    .into_iter()
+                    .map(|pc| camera.project(pc).expect("in front"))
+                    .collect()
+            })
+            .collect();
+        let params = CameraParams {
+            fix_aspect_ratio: true,
+            ..CameraParams::default()
+        };
+        let fit = calibrate_camera(&views, &board, (640, 480), &params).expect("calibrates");
+        assert_eq!(fit.intrinsics.fx_px, fit.intrinsics.fy_px);
+        assert!((fit.intrinsics.fx_px - camera.fx_px).abs() < 1e-3);
+        assert!(fit.rms_px < 1e-6);
+    }
+
+    #[test]
+    fn focal_lengths_with_a_known_centre() {
+        // OpenCV's fallback initialisation, on exact homographies of the true camera.
+        let camera = truth();
+        let k = camera.camera_matrix();
+        let homographies: Vec<Mat3> = poses()
+            .iter()
+            .map(|pose| {
+                let r = rotation_from_vector(pose.rotation_rad);
+                let t = pose.translation_mm;
+                mul3(
+                    &k,
+                    &[
+                        [r[0][0], r[0][1], t[0]],
+                        [r[1][0], r[1][1], t[1]],
+                        [r[2][0], r[2][1], t[2]],
+                    ],
+                )
+            })
+            .collect();
+        let (fx, fy) =
+            focal_with_centre(&homographies, camera.cx_px, camera.cy_px).expect("solves");
+        assert!(
+            (fx - camera.fx_px).abs() < 1e-6 && (fy - camera.fy_px).abs() < 1e-6,
+            "{fx} {fy}"
+        );
     }
 }

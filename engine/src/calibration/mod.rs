@@ -22,8 +22,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub use camera::{
-    board_in_camera, calibrate_camera, undistort_image, BoardPose, CameraFit, CameraParams,
-    Intrinsics,
+    board_in_camera, calibrate_camera, calibrate_camera_robust, undistort_image, BoardPose,
+    CameraFit, CameraParams, Intrinsics, RejectedView, RobustCameraFit,
 };
 pub use checkerboard::{find_checkerboard, refine_corners_subpix, BoardCorners, DetectParams};
 pub use homography::{
@@ -224,7 +224,7 @@ pub struct CalibrationReport {
     pub calibration: CameraCalibration,
     /// The views used, in the order given.
     pub views: Vec<ViewReport>,
-    /// The images where the board was not found.
+    /// The images left out: board not found, or corners that disagree with the other views.
     pub skipped: Vec<SkippedView>,
     /// The image that gave `mm_per_px` and the homography (the first image given, when the
     /// board was found there).
@@ -276,7 +276,8 @@ pub fn calibrate_from_images(
 ///
 /// The board is looked for in every image; images where it is not found are skipped and
 /// named in the report. The intrinsics and distortion come from all usable views
-/// ([`calibrate_camera`]). The first image is taken as the board lying in the walking plane:
+/// ([`calibrate_camera_robust`]: a view whose corners disagree with the others is skipped
+/// and named too). The first image is taken as the board lying in the walking plane:
 /// when its board was found, its corners are undistorted and give `mm_per_px` and
 /// `plane_from_image` ([`calibrate_plane`]).
 ///
@@ -349,7 +350,19 @@ pub fn calibrate_from_images_with(
     let board = board_points_mm(cols, rows, setup.square_mm);
     let views: Vec<Vec<crate::geometry::ImagePoint>> =
         found.iter().map(|(_, c)| c.corners.clone()).collect();
-    let fit = calibrate_camera(&views, &board, image_size, &setup.camera)?;
+    let robust = calibrate_camera_robust(&views, &board, image_size, &setup.camera)?;
+    for r in &robust.rejected {
+        skipped.push(SkippedView {
+            path: found[r.index].0.clone(),
+            reason: format!(
+                "its corners disagree with the other views (reprojection error {:.2} px, median {:.2} px)",
+                r.rms_px, r.median_rms_px
+            ),
+        });
+    }
+    let fit = robust.fit;
+    let found: Vec<(PathBuf, BoardCorners)> =
+        robust.used.iter().map(|&i| found[i].clone()).collect();
 
     let plane_view = found.first().filter(|(p, _)| Some(p) == paths.first());
     let plane = match plane_view {
@@ -723,5 +736,51 @@ mod tests {
             (corner[0] - 160.0).abs() < 0.05 && (corner[1] - 100.0).abs() < 0.05,
             "{corner:?}"
         );
+    }
+
+    #[test]
+    fn undistorting_a_frame_straightens_the_board() {
+        // A board filling much of a frame seen through strong barrel distortion: its corners
+        // fit a homography only after the frame is undistorted.
+        let camera = Intrinsics {
+            fx_px: 600.0,
+            fy_px: 600.0,
+            cx_px: 320.0,
+            cy_px: 240.0,
+            distortion: [-0.3, 0.08, 0.0, 0.0, 0.0],
+        };
+        let r = [0.15, -0.2, 0.05];
+        let rot = linalg::rotation_from_vector(r);
+        let centre = linalg::mul3_vec(&rot, [100.0, 62.5, 0.0]);
+        let pose = BoardPose {
+            rotation_rad: r,
+            translation_mm: [-centre[0], -centre[1], 340.0 - centre[2]],
+            rms_px: 0.0,
+        };
+        let distorted = render_distorted(&camera, &pose, 9, 6, 25.0, 4);
+        let straight = undistort_image(&distorted, &camera);
+        let params = DetectParams::default();
+        let bent = find_checkerboard(&distorted, (9, 6), &params).expect("board found");
+        let fixed = find_checkerboard(&straight, (9, 6), &params).expect("board found");
+        let bent_rms = calibrate_plane(&bent, 25.0).expect("fits").rms_px;
+        let fixed_rms = calibrate_plane(&fixed, 25.0).expect("fits").rms_px;
+        let moved = BoardCorners {
+            cols: 9,
+            rows: 6,
+            corners: camera.undistort_points(&bent.corners),
+        };
+        let moved_rms = calibrate_plane(&moved, 25.0).expect("fits").rms_px;
+        println!(
+            "homography residual: distorted {bent_rms:.3} px, undistorted frame {fixed_rms:.3} px, \
+             undistorted corners {moved_rms:.3} px"
+        );
+        assert!(bent_rms > 1.0, "{bent_rms}");
+        // The undistorted frame is resampled (bilinear, 8 bits), its corners a little less sharp.
+        assert!(fixed_rms < 0.15, "{fixed_rms}");
+        assert!(moved_rms < 0.1, "{moved_rms}");
+        // Undistorting the corners agrees with undistorting the frame.
+        for (a, b) in moved.corners.iter().zip(&fixed.corners) {
+            assert!((a.x - b.x).hypot(a.y - b.y) < 0.3, "{a:?} vs {b:?}");
+        }
     }
 }
