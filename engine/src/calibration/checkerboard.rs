@@ -57,8 +57,9 @@ impl Default for DetectParams {
 /// row `i`, column `j`. The order is fixed by the board, not by the view:
 /// - each of the `rows` rows holds `cols` corners (`cols` is the first number of a pattern
 ///   such as 9×6);
-/// - from corner 0, columns increase "to the right" of rows increasing "downwards", as `x`
-///   and `y` do in the image (the grid is never mirrored);
+/// - the grid is never mirrored: turning from the direction along a row (corner 0 → 1) to
+///   the direction down a column (corner 0 → `cols`) goes the way `x` turns to `y` in the
+///   image (clockwise on screen);
 /// - where `cols + rows` is odd (9×6), the square inside the grid next to corner 0 is a dark
 ///   one, which fixes the one remaining ambiguity (a half turn); otherwise corner 0 is the
 ///   one of the allowed orders nearest to the image's top-left.
@@ -891,6 +892,9 @@ pub fn refine_corners_subpix(
     half_window_px: u32,
     params: &DetectParams,
 ) -> usize {
+    if image.width() < 3 || image.height() < 3 {
+        return 0;
+    }
     let prep = Prepared::new(image);
     let mut refined = 0;
     for c in corners.iter_mut() {

@@ -200,7 +200,7 @@ impl CameraCalibration {
 }
 
 /// How one image took part in a calibration.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ViewReport {
     /// The image.
     pub path: PathBuf,
@@ -209,7 +209,7 @@ pub struct ViewReport {
 }
 
 /// An image left out of a calibration, and why.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SkippedView {
     /// The image.
     pub path: PathBuf,
@@ -411,8 +411,11 @@ pub fn calibrate_from_images_with(
     })
 }
 
-/// The plane calibration from one photo of a board lying in the walking plane, without lens
-/// distortion (the session's `calibration` of kind `checkerboard`).
+/// The plane calibration from one photo of a board lying in the walking plane (the
+/// session's `calibration` of kind `checkerboard`). With `intrinsics` (from an earlier
+/// [`calibrate_from_images`], e.g. read back from `calib.json`) the corners are undistorted
+/// first, and the homography then applies to undistorted pixels; without, lens distortion is
+/// ignored.
 ///
 /// # Errors
 /// [`CalibError::ReadImage`], [`CalibError::BoardNotFound`], [`CalibError::InvalidPattern`],
@@ -421,9 +424,13 @@ pub fn calibrate_plane_from_image(
     path: &Path,
     inner_corners: (u32, u32),
     square_mm: f64,
+    intrinsics: Option<&Intrinsics>,
 ) -> Result<PlaneCalibration, CalibError> {
     let image = load_gray(path)?;
-    let corners = find_checkerboard(&image, inner_corners, &DetectParams::default())?;
+    let mut corners = find_checkerboard(&image, inner_corners, &DetectParams::default())?;
+    if let Some(k) = intrinsics {
+        corners.corners = k.undistort_points(&corners.corners);
+    }
     calibrate_plane(&corners, square_mm)
 }
 
@@ -718,7 +725,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("calib.png");
         img.save(&path).expect("saved");
-        let plane = calibrate_plane_from_image(&path, (9, 6), 20.0).expect("calibrates");
+        let plane = calibrate_plane_from_image(&path, (9, 6), 20.0, None).expect("calibrates");
         println!(
             "walking plane: {:.5} mm/px, rms {:.3} px",
             plane.mm_per_px, plane.rms_px
