@@ -501,6 +501,60 @@ mod tests {
         assert!(c.mm_per_px.is_some_and(|s| s > 0.0));
     }
 
+    /// Reads `name="value"` from the first `<intrinsic .../>` element after `serial="cam"`.
+    fn qca_attribute(text: &str, cam: &str, name: &str) -> f64 {
+        let camera = text
+            .find(&format!("serial=\"{cam}\""))
+            .expect("camera present");
+        let intrinsic = camera + text[camera..].find("<intrinsic").expect("intrinsics");
+        let key = format!(" {name}=\"");
+        let start = intrinsic + text[intrinsic..].find(&key).expect("attribute") + key.len();
+        let end = start + text[start..].find('"').expect("closing quote");
+        text[start..end].parse().expect("number")
+    }
+
+    #[test]
+    fn pose2sim_photos_match_the_lab_focal_length() {
+        // Real photos of a hand-held 4×7, 60 mm board, 1088×1920: the focal length must agree
+        // with the lab's own (Qualisys) calibration of the same camera within 1 %. The
+        // principal point is printed, not checked: over the four cameras OpenCV's calibration
+        // of these photos gives cx 538–565 and cy 928–938 px against Qualisys' 513–540 and
+        // 948–964 (shared/data/PROVENANCE.md); six views of a board held near the centre do
+        // not pin it down to 5 px.
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../shared/data/calibration/pose2sim_intrinsics");
+        let Ok(entries) = std::fs::read_dir(dir.join("cam01")) else {
+            println!("skipped: no shared data");
+            return;
+        };
+        let mut paths: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "jpg"))
+            .collect();
+        paths.sort();
+        let qca = std::fs::read_to_string(dir.join("Calib.qca.txt")).expect("reference");
+        // Qualisys stores these in 1/64 pixel.
+        let reference = |name| qca_attribute(&qca, "cam01", name) / 64.0;
+        let (fx, fy) = (reference("focalLengthU"), reference("focalLengthV"));
+        let (cx, cy) = (reference("centerPointU"), reference("centerPointV"));
+        let report = calibrate_from_images(&paths, (4, 7), 60.0).expect("calibrates");
+        let c = &report.calibration;
+        let skipped: Vec<String> = report
+            .skipped
+            .iter()
+            .map(|s| s.path.display().to_string())
+            .collect();
+        println!(
+            "pose2sim cam01: fx {:.1} (ref {fx:.1}), fy {:.1} (ref {fy:.1}), cx {:.1} (ref {cx:.1}), cy {:.1} (ref {cy:.1}), \
+             rms {:.3} px, views used {}, skipped {skipped:?}",
+            c.fx_px, c.fy_px, c.cx_px, c.cy_px, c.rms_px, c.views_used
+        );
+        assert!((c.fx_px / fx - 1.0).abs() < 0.01, "fx {} vs {fx}", c.fx_px);
+        assert!((c.fy_px / fy - 1.0).abs() < 0.01, "fy {} vs {fy}", c.fy_px);
+        assert!(c.views_used >= 6, "{} views", c.views_used);
+        assert!(c.rms_px < 0.5);
+    }
+
     #[test]
     fn calibration_file_round_trips() {
         let calib = CameraCalibration {
