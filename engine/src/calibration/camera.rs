@@ -56,15 +56,21 @@ impl Intrinsics {
     /// Where `p` (a pixel of the distorted image) would be seen by the same camera without
     /// distortion: the inverse of the distortion, by Newton's method, mapped back to pixels
     /// with the same focal lengths and principal point.
-    pub fn undistort_point(&self, p: ImagePoint) -> ImagePoint {
+    ///
+    /// `None` where the model cannot be inverted: far outside the region the calibration
+    /// views covered, a fitted distortion polynomial may fold back on itself.
+    pub fn undistort_point(&self, p: ImagePoint) -> Option<ImagePoint> {
         let xd = (p.x - self.cx_px) / self.fx_px;
         let yd = (p.y - self.cy_px) / self.fy_px;
-        let [x, y] = undistort_normalized(&self.distortion, xd, yd);
-        ImagePoint::new(self.fx_px * x + self.cx_px, self.fy_px * y + self.cy_px)
+        let [x, y] = undistort_normalized(&self.distortion, xd, yd)?;
+        Some(ImagePoint::new(
+            self.fx_px * x + self.cx_px,
+            self.fy_px * y + self.cy_px,
+        ))
     }
 
-    /// [`Intrinsics::undistort_point`] of each point.
-    pub fn undistort_points(&self, points: &[ImagePoint]) -> Vec<ImagePoint> {
+    /// [`Intrinsics::undistort_point`] of each point; `None` when any cannot be undistorted.
+    pub fn undistort_points(&self, points: &[ImagePoint]) -> Option<Vec<ImagePoint>> {
         points.iter().map(|&p| self.undistort_point(p)).collect()
     }
 
@@ -87,30 +93,64 @@ fn distort(d: &[f64; 5], x: f64, y: f64) -> [f64; 2] {
     ]
 }
 
-/// Solves `distort(x, y) = (xd, yd)` by Newton's method from `(xd, yd)`.
-fn undistort_normalized(d: &[f64; 5], xd: f64, yd: f64) -> [f64; 2] {
-    let (mut x, mut y) = (xd, yd);
+/// The Jacobian `∂(x_d, y_d)/∂(x, y)` of the distortion at `(x, y)`, by central differences.
+fn distortion_jacobian(d: &[f64; 5], x: f64, y: f64) -> [[f64; 2]; 2] {
     const H: f64 = 1e-7;
-    for _ in 0..30 {
+    let [ux1, vx1] = distort(d, x + H, y);
+    let [ux0, vx0] = distort(d, x - H, y);
+    let [uy1, vy1] = distort(d, x, y + H);
+    let [uy0, vy0] = distort(d, x, y - H);
+    [
+        [(ux1 - ux0) / (2.0 * H), (uy1 - uy0) / (2.0 * H)],
+        [(vx1 - vx0) / (2.0 * H), (vy1 - vy0) / (2.0 * H)],
+    ]
+}
+
+/// Whether the radial part of the distortion, `r ↦ r (1 + k1 r² + k2 r⁴ + k3 r⁶)`, increases
+/// all the way from 0 to `r` (checked at 64 steps).
+fn radial_increasing(d: &[f64; 5], r: f64) -> bool {
+    const STEPS: u32 = 64;
+    let g = |t: f64| {
+        let t2 = t * t;
+        t * (1.0 + t2 * (d[0] + t2 * (d[1] + t2 * d[4])))
+    };
+    if r < 1e-9 {
+        return true;
+    }
+    let mut previous = 0.0;
+    for i in 1..=STEPS {
+        let value = g(r * f64::from(i) / f64::from(STEPS));
+        if value <= previous {
+            return false;
+        }
+        previous = value;
+    }
+    true
+}
+
+/// Solves `distort(x, y) = (xd, yd)` by Newton's method from `(xd, yd)`; `None` unless it
+/// converges to a point on the physical branch of the polynomial (radial part increasing up
+/// to it, orientation kept).
+fn undistort_normalized(d: &[f64; 5], xd: f64, yd: f64) -> Option<[f64; 2]> {
+    const TOLERANCE: f64 = 1e-12;
+    let (mut x, mut y) = (xd, yd);
+    for _ in 0..50 {
         let [u, v] = distort(d, x, y);
         let (ex, ey) = (u - xd, v - yd);
-        if ex.abs() < 1e-15 && ey.abs() < 1e-15 {
-            break;
+        if ex.abs() < TOLERANCE && ey.abs() < TOLERANCE {
+            let j = distortion_jacobian(d, x, y);
+            let keeps_orientation = j[0][0] * j[1][1] - j[0][1] * j[1][0] > 0.0;
+            return (keeps_orientation && radial_increasing(d, x.hypot(y))).then_some([x, y]);
         }
-        let [ux1, vx1] = distort(d, x + H, y);
-        let [ux0, vx0] = distort(d, x - H, y);
-        let [uy1, vy1] = distort(d, x, y + H);
-        let [uy0, vy0] = distort(d, x, y - H);
-        let (a, b) = ((ux1 - ux0) / (2.0 * H), (uy1 - uy0) / (2.0 * H));
-        let (c, e) = ((vx1 - vx0) / (2.0 * H), (vy1 - vy0) / (2.0 * H));
-        let det = a * e - b * c;
+        let j = distortion_jacobian(d, x, y);
+        let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
         if det.is_nan() || det.abs() <= 1e-12 {
-            break;
+            return None;
         }
-        x -= (e * ex - b * ey) / det;
-        y -= (a * ey - c * ex) / det;
+        x -= (j[1][1] * ex - j[0][1] * ey) / det;
+        y -= (j[0][0] * ey - j[1][0] * ex) / det;
     }
-    [x, y]
+    None
 }
 
 /// The image as the same camera would see it without lens distortion (same size, same
@@ -796,7 +836,7 @@ mod tests {
                 camera.fx_px * xd + camera.cx_px,
                 camera.fy_px * yd + camera.cy_px,
             );
-            let ideal = camera.undistort_point(distorted);
+            let ideal = camera.undistort_point(distorted).expect("invertible");
             assert!((ideal.x - (camera.fx_px * x + camera.cx_px)).abs() < 1e-8);
             assert!((ideal.y - (camera.fy_px * y + camera.cy_px)).abs() < 1e-8);
         }
@@ -880,5 +920,24 @@ mod tests {
             (fx - camera.fx_px).abs() < 1e-6 && (fy - camera.fy_px).abs() < 1e-6,
             "{fx} {fy}"
         );
+    }
+
+    #[test]
+    fn undistortion_refuses_where_the_model_folds_back() {
+        // Strong barrel distortion: r (1 + k1 r²) peaks at r = 1/√3 (x_d ≈ 0.385) and
+        // nothing undistorts beyond it.
+        let camera = Intrinsics {
+            fx_px: 500.0,
+            fy_px: 500.0,
+            cx_px: 320.0,
+            cy_px: 240.0,
+            distortion: [-1.0, 0.0, 0.0, 0.0, 0.0],
+        };
+        assert!(camera
+            .undistort_point(ImagePoint::new(320.0 + 500.0 * 0.3, 240.0))
+            .is_some());
+        assert!(camera
+            .undistort_point(ImagePoint::new(320.0 + 500.0 * 0.45, 240.0))
+            .is_none());
     }
 }

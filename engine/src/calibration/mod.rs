@@ -370,7 +370,11 @@ pub fn calibrate_from_images_with(
             let undistorted = BoardCorners {
                 cols,
                 rows,
-                corners: fit.intrinsics.undistort_points(&corners.corners),
+                corners: fit.intrinsics.undistort_points(&corners.corners).ok_or(
+                    CalibError::Degenerate {
+                        what: "undistorted corners (the lens model cannot be inverted there)",
+                    },
+                )?,
             };
             Some(calibrate_plane(&undistorted, setup.square_mm)?)
         }
@@ -429,7 +433,11 @@ pub fn calibrate_plane_from_image(
     let image = load_gray(path)?;
     let mut corners = find_checkerboard(&image, inner_corners, &DetectParams::default())?;
     if let Some(k) = intrinsics {
-        corners.corners = k.undistort_points(&corners.corners);
+        corners.corners = k
+            .undistort_points(&corners.corners)
+            .ok_or(CalibError::Degenerate {
+                what: "undistorted corners (the lens model cannot be inverted there)",
+            })?;
     }
     calibrate_plane(&corners, square_mm)
 }
@@ -758,7 +766,8 @@ mod tests {
             (470.0, 330.0),
         ] {
             let p = crate::geometry::ImagePoint::new(u, v);
-            let (a, b) = (k.undistort_point(p), camera.undistort_point(p));
+            let a = k.undistort_point(p).expect("invertible");
+            let b = camera.undistort_point(p).expect("invertible");
             // Both in their own ideal pixels; compare as normalised directions times fx.
             let da = ((a.x - k.cx_px) / k.fx_px, (a.y - k.cy_px) / k.fy_px);
             let db = (
@@ -828,7 +837,7 @@ mod tests {
         let moved = BoardCorners {
             cols: 9,
             rows: 6,
-            corners: camera.undistort_points(&bent.corners),
+            corners: camera.undistort_points(&bent.corners).expect("invertible"),
         };
         let moved_rms = calibrate_plane(&moved, 25.0).expect("fits").rms_px;
         println!(
