@@ -819,6 +819,31 @@ fn canonical_order(grid: &Grid, cols: usize, rows: usize, prep: &Prepared) -> Ve
 /// # Errors
 /// [`CalibError::InvalidPattern`] for fewer than 2 corners either way;
 /// [`CalibError::BoardNotFound`] when no grid of that size is found.
+///
+/// # Example
+/// ```
+/// use image::{GrayImage, Luma};
+/// use sagitta_engine::calibration::{find_checkerboard, DetectParams};
+///
+/// // 5×4 squares of 20 px from (40, 40), so 4×3 inner corners; a white margin, grey beyond.
+/// let image = GrayImage::from_fn(200, 160, |x, y| {
+///     let (a, b) = ((x as i32 - 40).div_euclid(20), (y as i32 - 40).div_euclid(20));
+///     let shade = if (0..5).contains(&a) && (0..4).contains(&b) {
+///         if (a + b) % 2 == 0 { 30 } else { 220 }
+///     } else if (-1..6).contains(&a) && (-1..5).contains(&b) {
+///         220
+///     } else {
+///         120
+///     };
+///     Luma([shade])
+/// });
+/// let board = find_checkerboard(&image, (4, 3), &DetectParams::default())?;
+/// // Pixel centres are integers, so the first corner is between pixels 59 and 60.
+/// let first = board.corners[0];
+/// assert!((first.x - 59.5).abs() < 0.05 && (first.y - 59.5).abs() < 0.05);
+/// assert_eq!(board.corners.len(), 12);
+/// # Ok::<(), sagitta_engine::calibration::CalibError>(())
+/// ```
 pub fn find_checkerboard(
     image: &GrayImage,
     inner_corners: (u32, u32),

@@ -244,6 +244,19 @@ pub struct CalibrationSetup {
     pub camera: CameraParams,
 }
 
+impl CalibrationSetup {
+    /// A setup for a board with `inner_corners = (per row, rows)` and squares of `square_mm`,
+    /// with default detection and camera settings.
+    pub fn new(inner_corners: (u32, u32), square_mm: f64) -> Self {
+        Self {
+            inner_corners,
+            square_mm,
+            detect: DetectParams::default(),
+            camera: CameraParams::default(),
+        }
+    }
+}
+
 fn load_gray(path: &Path) -> Result<image::GrayImage, CalibError> {
     image::open(path)
         .map(|img| img.to_luma8())
@@ -263,12 +276,7 @@ pub fn calibrate_from_images(
     inner_corners: (u32, u32),
     square_mm: f64,
 ) -> Result<CalibrationReport, CalibError> {
-    let setup = CalibrationSetup {
-        inner_corners,
-        square_mm,
-        detect: DetectParams::default(),
-        camera: CameraParams::default(),
-    };
+    let setup = CalibrationSetup::new(inner_corners, square_mm);
     calibrate_from_images_with(paths, &setup, &mut crate::job::ignore_progress)
 }
 
