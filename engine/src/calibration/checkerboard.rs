@@ -798,7 +798,27 @@ fn canonical_order(grid: &Grid, cols: usize, rows: usize, prep: &Prepared) -> Ve
                         let y = ps.iter().map(|p| p[1]).sum::<f64>() / 4.0;
                         prep.smooth.bilinear(x, y).unwrap_or(0.0)
                     };
-                    if cell(0, 0) > cell(r - 2, c - 2) {
+                    // How much darker a cell is than the cells beside it (always of the other
+                    // colour): local, so an illumination gradient across the board does not
+                    // matter.
+                    let darkness = |i: usize, j: usize| {
+                        let beside = [
+                            (i.checked_sub(1), Some(j)),
+                            (Some(i + 1).filter(|&n| n + 1 < r), Some(j)),
+                            (Some(i), j.checked_sub(1)),
+                            (Some(i), Some(j + 1).filter(|&n| n + 1 < c)),
+                        ];
+                        let (sum, n) = beside
+                            .iter()
+                            .filter_map(|&(a, b)| Some(cell(a?, b?)))
+                            .fold((0.0, 0), |(s, n), v| (s + v, n + 1));
+                        if n == 0 {
+                            0.0
+                        } else {
+                            sum / n as f32 - cell(i, j)
+                        }
+                    };
+                    if darkness(0, 0) < darkness(r - 2, c - 2) {
                         continue;
                     }
                 }
@@ -1183,5 +1203,25 @@ pub(crate) mod tests {
         let rms = corner_rms(&found, |t| h.apply(t).expect("finite"), 30.0);
         println!("cluttered background: RMS {rms:.3} px");
         assert!(rms < 0.1, "RMS {rms}");
+    }
+
+    #[test]
+    fn order_survives_an_illumination_gradient() {
+        // Light falls off tenfold from the board's left edge (x ≈ 190) to its right edge
+        // (x ≈ 380), so the dark squares on the left are brighter than the bright squares on
+        // the right: comparing the first and last cells directly would turn the order round.
+        let h = tilted_view();
+        let mut img = render_board(640, 480, 9, 6, 30.0, &h, 2);
+        for (x, _, p) in img.enumerate_pixels_mut() {
+            let gain = 0.85 * (-(f64::from(x) - 190.0) * 10f64.ln() / 190.0).exp();
+            p.0[0] = (f64::from(p.0[0]) * gain).round().clamp(0.0, 255.0) as u8;
+        }
+        let params = DetectParams {
+            min_contrast: 10.0,
+            ..DetectParams::default()
+        };
+        let found = find_checkerboard(&img, (9, 6), &params).expect("board found");
+        let rms = corner_rms(&found, |t| h.apply(t).expect("finite"), 30.0);
+        assert!(rms < 0.15, "order or corners wrong: RMS {rms} px");
     }
 }
