@@ -61,6 +61,16 @@ pub enum CalibError {
         /// Rows of inner corners asked for.
         rows: u32,
     },
+    /// No board was found in the photo named as the board in the walking plane.
+    #[error("no checkerboard with {cols}×{rows} inner corners was found in the walking-plane image: {path}")]
+    PlaneBoardNotFound {
+        /// Inner corners per row asked for.
+        cols: u32,
+        /// Rows of inner corners asked for.
+        rows: u32,
+        /// The walking-plane image.
+        path: PathBuf,
+    },
     /// Too few views of the board were usable to calibrate the camera.
     #[error(
         "only {usable} usable views of the checkerboard, {needed} needed{}",
@@ -226,8 +236,8 @@ pub struct CalibrationReport {
     pub views: Vec<ViewReport>,
     /// The images left out: board not found, or corners that disagree with the other views.
     pub skipped: Vec<SkippedView>,
-    /// The image that gave `mm_per_px` and the homography (the first image given, when the
-    /// board was found there).
+    /// The image that gave `mm_per_px` and the homography, if any (see
+    /// [`CalibrationSetup::plane_image`]).
     pub plane_view: Option<PathBuf>,
 }
 
@@ -242,6 +252,10 @@ pub struct CalibrationSetup {
     pub detect: DetectParams,
     /// Camera model settings.
     pub camera: CameraParams,
+    /// The photo of the board lying in the walking plane, which gives `mm_per_px` and the
+    /// homography: one of the calibration images or another photo of the same size from the
+    /// same camera. `None`: the first calibration image, when its board is found and used.
+    pub plane_image: Option<PathBuf>,
 }
 
 impl CalibrationSetup {
@@ -253,6 +267,7 @@ impl CalibrationSetup {
             square_mm,
             detect: DetectParams::default(),
             camera: CameraParams::default(),
+            plane_image: None,
         }
     }
 }
@@ -285,8 +300,8 @@ pub fn calibrate_from_images(
 /// The board is looked for in every image; images where it is not found are skipped and
 /// named in the report. The intrinsics and distortion come from all usable views
 /// ([`calibrate_camera_robust`]: a view whose corners disagree with the others is skipped
-/// and named too). The first image is taken as the board lying in the walking plane:
-/// when its board was found, its corners are undistorted and give `mm_per_px` and
+/// and named too). The board in the walking plane ([`CalibrationSetup::plane_image`], by
+/// default the first image) has its corners undistorted, and they give `mm_per_px` and
 /// `plane_from_image` ([`calibrate_plane`]).
 ///
 /// `on_progress` is told after each image (`done` of `total` images, then once more when the
@@ -297,6 +312,7 @@ pub fn calibrate_from_images(
 /// [`CalibError::ReadImage`] for an image that cannot be decoded;
 /// [`CalibError::ImageSizeMismatch`] when images differ in size;
 /// [`CalibError::TooFewViews`] when the board is found in fewer than [`MIN_VIEWS`] images;
+/// [`CalibError::PlaneBoardNotFound`] when a `plane_image` named in the setup has no board;
 /// [`CalibError::Degenerate`] when the views do not determine the camera.
 pub fn calibrate_from_images_with(
     paths: &[PathBuf],
@@ -369,11 +385,40 @@ pub fn calibrate_from_images_with(
         });
     }
     let fit = robust.fit;
-    let found: Vec<(PathBuf, BoardCorners)> =
+    let used: Vec<(PathBuf, BoardCorners)> =
         robust.used.iter().map(|&i| found[i].clone()).collect();
 
-    let plane_view = found.first().filter(|(p, _)| Some(p) == paths.first());
-    let plane = match plane_view {
+    let plane_view: Option<(PathBuf, BoardCorners)> = match &setup.plane_image {
+        Some(path) => match found.iter().find(|(p, _)| p == path) {
+            Some(view) => Some(view.clone()),
+            None => {
+                let image = load_gray(path)?;
+                let dims = image.dimensions();
+                if dims != image_size {
+                    return Err(CalibError::ImageSizeMismatch {
+                        width: dims.0,
+                        height: dims.1,
+                        expected_width: image_size.0,
+                        expected_height: image_size.1,
+                        path: path.clone(),
+                    });
+                }
+                let corners = find_checkerboard(&image, setup.inner_corners, &setup.detect)
+                    .map_err(|_| CalibError::PlaneBoardNotFound {
+                        cols,
+                        rows,
+                        path: path.clone(),
+                    })?;
+                Some((path.clone(), corners))
+            }
+        },
+        None => used
+            .first()
+            .filter(|(p, _)| Some(p) == paths.first())
+            .cloned(),
+    };
+    let found = used;
+    let plane = match &plane_view {
         Some((_, corners)) => {
             let undistorted = BoardCorners {
                 cols,
@@ -749,7 +794,31 @@ mod tests {
             img.save(&path).expect("saved");
             paths.push(path);
         }
-        let report = calibrate_from_images(&paths, (9, 6), 25.0).expect("calibrates");
+        // The walking plane: a board square to the optical axis, 520 mm away, centred on it.
+        let plane_pose = BoardPose {
+            rotation_rad: [0.0, 0.0, 0.0],
+            translation_mm: [-100.0, -62.5, 520.0],
+            rms_px: 0.0,
+        };
+        let plane_path = dir.path().join("walking_plane.png");
+        render_distorted(&camera, &plane_pose, 9, 6, 25.0, 2)
+            .save(&plane_path)
+            .expect("saved");
+        let setup = CalibrationSetup {
+            plane_image: Some(plane_path.clone()),
+            ..CalibrationSetup::new((9, 6), 25.0)
+        };
+        let report = calibrate_from_images_with(&paths, &setup, &mut crate::job::ignore_progress)
+            .expect("calibrates");
+        assert_eq!(report.plane_view.as_ref(), Some(&plane_path));
+        // In undistorted pixels a square-on board at Z mm has Z / f mm per px.
+        let expected = 520.0 / (camera.fx_px * camera.fy_px).sqrt();
+        let mm_per_px = report.calibration.mm_per_px.expect("plane calibrated");
+        println!("walking plane: {mm_per_px:.5} mm/px (expected {expected:.5})");
+        assert!(
+            (mm_per_px / expected - 1.0).abs() < 0.005,
+            "{mm_per_px} vs {expected}"
+        );
         let c = &report.calibration;
         println!(
             "rendered, distorted: fx {:.2} fy {:.2} cx {:.2} cy {:.2} distortion {:?} rms {:.3} px, {} views",
