@@ -464,7 +464,7 @@ pub fn calibrate_from_images_with(
             })
             .collect(),
         skipped,
-        plane_view: plane_view.map(|(p, _)| p.clone()),
+        plane_view: plane_view.map(|(p, _)| p),
     })
 }
 
