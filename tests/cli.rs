@@ -278,3 +278,67 @@ fn bad_inputs_fail_with_one_clear_line() {
     assert!(!o.status.success());
     assert!(last_line(&o).contains("no such file"), "{}", stderr(&o));
 }
+
+#[test]
+fn calibrate_from_the_shared_checkerboard_photos() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/calibration/opencv_samples_left");
+    if !dir.is_dir() {
+        eprintln!("skipped: no shared data");
+        return;
+    }
+    let mut images: Vec<String> = std::fs::read_dir(&dir)
+        .expect("list")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    images.sort();
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("calib.json");
+    let mut args = vec!["calibrate"];
+    args.extend(images.iter().map(String::as_str));
+    args.extend([
+        "--inner-corners",
+        "9x6",
+        "--square-mm",
+        "25",
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    let o = sagitta(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let calib: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).expect("read")).expect("json");
+    // OpenCV's reference (left_intrinsics.yml): fx = fy = 535.92, cx = 342.28, cy = 235.57.
+    let fx = calib["fx_px"].as_f64().expect("fx");
+    assert!((fx / 535.92 - 1.0).abs() < 0.01, "fx {fx}");
+    assert!((calib["cx_px"].as_f64().expect("cx") - 342.28).abs() < 5.0);
+    assert_eq!(calib["views_used"].as_u64(), Some(images.len() as u64));
+    assert_eq!(calib["distortion"].as_array().map(Vec::len), Some(5));
+
+    // Two views are too few: a clear error, no file.
+    let out2 = tmp.path().join("two.json");
+    let o = sagitta(&[
+        "calibrate",
+        &images[0],
+        &images[1],
+        "--inner-corners",
+        "9x6",
+        "--square-mm",
+        "25",
+        "--out",
+        out2.to_str().expect("utf8"),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o)
+            .lines()
+            .last()
+            .unwrap_or_default()
+            .starts_with("Error: calibration failed"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out2.exists());
+}

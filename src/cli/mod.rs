@@ -3,6 +3,7 @@
 //! Every subcommand prints progress to stderr and returns an error that `main` prints on one
 //! line before exiting non-zero.
 
+mod calibrate;
 mod probe;
 mod progress;
 mod run;
@@ -25,6 +26,8 @@ pub struct Cli {
 pub enum Command {
     /// Measure every trial of a session (or one) and write the result tables.
     Run(RunArgs),
+    /// Calibrate the camera from checkerboard photos and write `calib.json`.
+    Calibrate(CalibrateArgs),
     /// Print a video's frame count, rate, size, codec and whether its frame rate varies.
     Probe(ProbeArgs),
 }
@@ -40,6 +43,38 @@ pub struct RunArgs {
     /// Only this trial.
     #[arg(long, value_name = "NAME")]
     pub trial: Option<String>,
+}
+
+/// Arguments of `sagitta calibrate`.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// Photos (or video frames saved as images) of the board, at least three views.
+    #[arg(required = true)]
+    pub images: Vec<PathBuf>,
+    /// Inner corners of the board, COLUMNSxROWS (e.g. 9x6).
+    #[arg(long, value_name = "COLSxROWS", value_parser = parse_corners)]
+    pub inner_corners: (u32, u32),
+    /// Side of one square, millimetres.
+    #[arg(long)]
+    pub square_mm: f64,
+    /// The view whose board lies in the walking plane (default: the first image).
+    #[arg(long, value_name = "IMAGE")]
+    pub plane_image: Option<PathBuf>,
+    /// Where to write the calibration.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+fn parse_corners(text: &str) -> Result<(u32, u32), String> {
+    let (c, r) = text
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected COLUMNSxROWS such as 9x6, got {text:?}"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .map_err(|_| format!("expected COLUMNSxROWS such as 9x6, got {text:?}"))
+    };
+    Ok((parse(c)?, parse(r)?))
 }
 
 /// Arguments of `sagitta probe`.
@@ -62,6 +97,7 @@ pub struct ProbeArgs {
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Run(args) => run::run(&args),
+        Command::Calibrate(args) => calibrate::calibrate(&args),
         Command::Probe(args) => probe::probe(&args),
     }
 }
