@@ -22,8 +22,13 @@ pub struct ImageFolderSource {
 }
 
 /// Compares two file names in natural order: digit runs by their value (`f2` < `f10`),
-/// other runs by their characters, ignoring case.
+/// other runs by their characters, ignoring case; names equal in that order (`f2`, `f02`,
+/// `F2`) are ordered by their bytes, so the order is total.
 pub fn natural_cmp(a: &str, b: &str) -> Ordering {
+    natural_cmp_loose(a, b).then_with(|| a.cmp(b))
+}
+
+fn natural_cmp_loose(a: &str, b: &str) -> Ordering {
     let (mut a, mut b) = (a, b);
     loop {
         match (a.is_empty(), b.is_empty()) {
@@ -39,16 +44,9 @@ pub fn natural_cmp(a: &str, b: &str) -> Ordering {
         let order = match (a_digits, b_digits) {
             (true, true) => {
                 let (ta, tb) = (ra.trim_start_matches('0'), rb.trim_start_matches('0'));
-                ta.len()
-                    .cmp(&tb.len())
-                    .then_with(|| ta.cmp(tb))
-                    // Equal values: fewer leading zeros first, so the order is total.
-                    .then_with(|| ra.len().cmp(&rb.len()))
+                ta.len().cmp(&tb.len()).then_with(|| ta.cmp(tb))
             }
-            (false, false) => ra
-                .to_lowercase()
-                .cmp(&rb.to_lowercase())
-                .then_with(|| ra.cmp(rb)),
+            (false, false) => ra.to_lowercase().cmp(&rb.to_lowercase()),
             (true, false) => Ordering::Less,
             (false, true) => Ordering::Greater,
         };
@@ -215,7 +213,7 @@ mod tests {
         names.sort_by(|a, b| natural_cmp(a, b));
         assert_eq!(
             names,
-            ["a.png", "f1.png", "f2.png", "f02.png", "F3.png", "f10.png"]
+            ["a.png", "f1.png", "f02.png", "f2.png", "F3.png", "f10.png"]
         );
         assert_eq!(natural_cmp("img_0009", "img_0010"), Ordering::Less);
         assert_eq!(
