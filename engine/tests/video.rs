@@ -341,3 +341,54 @@ fn real_demo_video() {
         assert_eq!(frame.index, i);
     }
 }
+
+#[test]
+fn variable_frame_rate_is_detected_and_true_times_kept() {
+    if !have_ffmpeg_cli() {
+        eprintln!("skipped: no ffmpeg command-line tool to encode test videos");
+        return;
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_frames(dir.path(), 12, 64, 48);
+    // Frame n lasts 40 ms when n is even, 80 ms when odd (25 and 12.5 frames/s).
+    let durations_s: Vec<f64> = (0..12)
+        .map(|n| if n % 2 == 0 { 0.04 } else { 0.08 })
+        .collect();
+    let mut list = String::from("ffconcat version 1.0\n");
+    for (n, d) in durations_s.iter().enumerate() {
+        list.push_str(&format!("file 'f{}.png'\nduration {d}\n", n + 1));
+    }
+    // The concat demuxer needs the last file twice for its duration to count.
+    list.push_str("file 'f12.png'\n");
+    let list_path = dir.path().join("list.txt");
+    std::fs::write(&list_path, list).expect("write list");
+    let path = dir.path().join("vfr.mkv");
+    let status = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-f", "concat", "-safe", "0", "-i"])
+        .arg(&list_path)
+        .args(["-vsync", "vfr", "-c:v", "libx264", "-pix_fmt", "yuv420p"])
+        .arg(&path)
+        .status()
+        .expect("run ffmpeg");
+    assert!(status.success());
+    let mut source = video::open(&path, None).expect("open");
+    let info = source.info().clone();
+    assert!(info.variable_frame_rate, "{info:?}");
+    assert!(info.frame_count >= 12, "{info:?}");
+    let mut expected_s = 0.0;
+    for n in 0..12 {
+        let frame = source.frame(n).expect("frame");
+        assert!(
+            (frame.time_s - expected_s).abs() < 2e-3,
+            "frame {n}: {} s, expected {expected_s} s",
+            frame.time_s
+        );
+        let own = mse(&frame.rgb, &synthetic_frame(n as u32, 64, 48));
+        let next = mse(&frame.rgb, &synthetic_frame(n as u32 + 1, 64, 48));
+        assert!(
+            own * 3.0 < next,
+            "frame {n}: MSE {own} to its picture, {next} to the next"
+        );
+        expected_s += durations_s[n];
+    }
+}
