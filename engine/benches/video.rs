@@ -1,1 +1,2 @@
-fn main(){}
+//! Video decoding benchmarks (to be written with the video module).
+fn main() {}
