@@ -10,6 +10,7 @@
 //! - [`kinematics`] holds the protocols, their landmarks and the spec's angle formulas.
 //! - [`job::Progress`] is what long loops report to their caller, who may cancel them.
 
+pub mod compare;
 pub mod geometry;
 pub mod io;
 pub mod job;
