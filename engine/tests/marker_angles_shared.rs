@@ -107,3 +107,84 @@ fn projected_knee_flexion_tracks_the_model_angles() {
     }
     assert!(failures.is_empty(), "{failures:#?}");
 }
+
+/// Files with C3D events and heel and toe markers.
+const WITH_EVENTS: &[&str] = &[
+    "c3d_org_samples/sample00_vicon_nexus_cgm24/pyCGM2_lower_limb_CGM24_Walking01.c3d",
+    "qualisys_cgm2_uploader/ForMeasurementSectionTest/processed/Gait_CGM2_1.c3d",
+    "qualisys_cgm2_uploader/ClinicalGaitExample/with_events/Gait_CGM2_1.c3d",
+    "qualisys_cgm2_uploader/ClinicalGaitExample/with_events/Gait_CGM2_2.c3d",
+    "qualisys_cgm2_uploader/WithForceData/processed/Gait_CGM2_1.c3d",
+    "btkdata/PiG/PiG_Motion3_FF.c3d",
+    "btkdata/PiG/PiG_Motion-FlatFoot-Full.c3d",
+    "btkdata/others/FunctionalWalk.c3d",
+    "c3d_org_samples/sample32/vicon_zerowire.c3d",
+    "c3d_org_samples/sample00_motion_analysis/Walk1.c3d",
+];
+
+#[test]
+fn marker_events_land_near_the_files_events() {
+    use sagitta_engine::compare::events::{marker_events, ZeniParams};
+    use sagitta_engine::compare::marker_angles::MarkerPreset;
+
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
+    if !dir.is_dir() {
+        println!("skipped: no shared data");
+        return;
+    }
+    let (mut hs_diffs, mut to_diffs) = (Vec::new(), Vec::new());
+    for rel in WITH_EVENTS {
+        let path = dir.join(rel);
+        let c3d = C3dFile::read(&path).expect("shared file loads");
+        for side in [Side::Right, Side::Left] {
+            let preset =
+                MarkerPreset::detect(&c3d, side, Protocol::LowerLimb).expect("a preset fits");
+            let ours = marker_events(&c3d, &path, &preset.map(side), ZeniParams::default())
+                .expect("events from markers");
+            let file = leg_events(&c3d, side);
+            for (theirs, mine, diffs) in [
+                (&file.heel_strike, &ours.heel_strike, &mut hs_diffs),
+                (&file.toe_off, &ours.toe_off, &mut to_diffs),
+            ] {
+                for &t in theirs {
+                    // Events the markers cannot show (next to a gap or an end) are skipped:
+                    // only the nearest detection within a quarter stride is paired.
+                    let nearest = mine
+                        .iter()
+                        .map(|&m| m as i64 - t as i64)
+                        .min_by_key(|d| d.abs())
+                        .filter(|d| (d.abs() as f64) < 0.25 * c3d.point_rate_hz);
+                    if let Some(d) = nearest {
+                        diffs.push(d);
+                    }
+                }
+            }
+            println!(
+                "{rel} {side:?}: file HS {:?} TO {:?}; markers HS {:?} TO {:?}",
+                file.heel_strike, file.toe_off, ours.heel_strike, ours.toe_off
+            );
+        }
+    }
+    println!("heel strike diffs {hs_diffs:?}");
+    println!("toe off diffs {to_diffs:?}");
+    let within = |d: &[i64], k: i64| d.iter().filter(|x| x.abs() <= k).count();
+    let mean = |d: &[i64]| d.iter().sum::<i64>() as f64 / d.len().max(1) as f64;
+    println!(
+        "heel strike: {} paired, {} within 2 frames, mean (markers − file) {:+.2} frames",
+        hs_diffs.len(),
+        within(&hs_diffs, 2),
+        mean(&hs_diffs)
+    );
+    println!(
+        "toe off: {} paired, {} within 2 frames, mean (markers − file) {:+.2} frames",
+        to_diffs.len(),
+        within(&to_diffs, 2),
+        mean(&to_diffs)
+    );
+    assert!(hs_diffs.len() >= 20 && to_diffs.len() >= 20);
+    // Measured: toe off 47 of 53 within 2 frames; heel strike exact on the Qualisys files
+    // (whose events come from the same kinematic method) but 3–11 frames early on the Vicon
+    // ones (force-plate or hand-marked events): Zeni's known early heel strike.
+    assert!(within(&to_diffs, 2) * 10 >= to_diffs.len() * 8);
+    assert!(hs_diffs.iter().all(|d| d.abs() <= 12));
+}

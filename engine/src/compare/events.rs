@@ -8,9 +8,18 @@
 //!
 //! Events at exactly 0.0 s are deleted-event placeholders and are ignored, and so are events
 //! outside the stored frames.
+//!
+//! [`zeni_events`] finds the events from the markers themselves (Zeni, Richards & Higginson
+//! 2008, "Two simple methods for determining gait events during treadmill and overground
+//! walking using kinematic data", Gait & Posture 27:710–714): heel strike where the heel is
+//! furthest ahead of the pelvis along progression, toe off where the toe is furthest behind.
+
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::marker_angles::{detect_sagittal_frame, MarkerMap};
+use super::CompareError;
 use crate::io::c3d::{C3dEvent, C3dFile};
 
 /// The leg an event belongs to.
@@ -156,9 +165,146 @@ pub fn phases(leg: &LegEvents, stance: bool) -> Vec<(usize, usize)> {
     out
 }
 
+/// Settings of [`zeni_events`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ZeniParams {
+    /// Shortest time between two events of one kind and leg, seconds. Default 0.5 s (a
+    /// stride lasts about 1 s in adults, 0.8 s in children).
+    pub min_interval_s: f64,
+}
+
+impl Default for ZeniParams {
+    fn default() -> Self {
+        Self {
+            min_interval_s: 0.5,
+        }
+    }
+}
+
+/// Indices of local maxima of `x`: the largest value within `half_window` samples each side,
+/// with every sample of that window present (no peak next to a gap or an end).
+fn local_maxima(x: &[Option<f64>], half_window: usize) -> Vec<usize> {
+    let mut out: Vec<usize> = Vec::new();
+    let n = x.len();
+    for i in half_window..n.saturating_sub(half_window) {
+        let Some(v) = x[i] else { continue };
+        let window = &x[i - half_window..=i + half_window];
+        let is_max = window.iter().enumerate().all(|(k, w)| match w {
+            // Ties: only the first of equal samples counts.
+            Some(w) => *w < v || (*w == v && k >= half_window),
+            None => false,
+        });
+        if is_max && out.last().is_none_or(|&l| i - l > half_window) {
+            out.push(i);
+        }
+    }
+    out
+}
+
+/// Heel strikes and toe offs from forward positions (along progression) of the heel, the
+/// toe and the pelvis centre, one value per frame: heel strike at maxima of
+/// `heel − pelvis`, toe off at minima of `toe − pelvis` (Zeni et al. 2008).
+pub fn zeni_events(
+    heel_forward: &[Option<f64>],
+    toe_forward: &[Option<f64>],
+    pelvis_forward: &[Option<f64>],
+    rate_hz: f64,
+    params: ZeniParams,
+) -> LegEvents {
+    let half_window = ((params.min_interval_s * rate_hz / 2.0).round() as usize).max(1);
+    let relative = |a: &[Option<f64>], sign: f64| -> Vec<Option<f64>> {
+        a.iter()
+            .zip(pelvis_forward)
+            .map(|(a, p)| Some(sign * ((*a)? - (*p)?)))
+            .collect()
+    };
+    LegEvents {
+        heel_strike: local_maxima(&relative(heel_forward, 1.0), half_window),
+        toe_off: local_maxima(&relative(toe_forward, -1.0), half_window),
+    }
+}
+
+/// [`zeni_events`] on a C3D file's markers for `side`: heel `CA`, toe `TOE`, pelvis centre
+/// the mean of the mapped `ASIS` and `PSIS` of that side (either alone when the other is
+/// missing), along the progression axis detected from the data.
+///
+/// # Errors
+/// [`CompareError::MarkerAngles`] when the heel, toe or pelvis is not mapped, or the
+/// progression axis cannot be found.
+pub fn marker_events(
+    c3d: &C3dFile,
+    path: &Path,
+    map: &MarkerMap,
+    params: ZeniParams,
+) -> Result<LegEvents, CompareError> {
+    let fail = |what: &str| CompareError::MarkerAngles {
+        reason: format!("{what} is not mapped to a point of the file"),
+        path: path.to_path_buf(),
+    };
+    let frame = detect_sagittal_frame(c3d, map, path)?;
+    let forward = |name: &str| {
+        map.resolve(c3d, name).map(|(i, _)| {
+            c3d.trajectory(i)
+                .into_iter()
+                .map(|p| p.map(|p| frame.forward.component(p)))
+                .collect::<Vec<_>>()
+        })
+    };
+    let heel = forward("CA").ok_or_else(|| fail("the heel (CA)"))?;
+    let toe = forward("TOE").ok_or_else(|| fail("the toe (TOE)"))?;
+    let pelvis = match (forward("ASIS"), forward("PSIS")) {
+        (Some(a), Some(p)) => a
+            .iter()
+            .zip(&p)
+            .map(|(a, p)| match (a, p) {
+                (Some(a), Some(p)) => Some(0.5 * (a + p)),
+                _ => None,
+            })
+            .collect(),
+        (Some(one), None) | (None, Some(one)) => one,
+        (None, None) => return Err(fail("the pelvis (ASIS or PSIS)")),
+    };
+    Ok(zeni_events(&heel, &toe, &pelvis, c3d.point_rate_hz, params))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn zeni_finds_the_extremes_of_a_synthetic_stride() {
+        // 100 Hz, stride 1 s: heel − pelvis = 300 cos(2π(t − 0.1)) peaks at 0.1, 1.1, 2.1 s;
+        // toe − pelvis = 300 cos(2π(t − 0.7)) is lowest at 0.2, 1.2, 2.2 s.
+        let n = 250;
+        let t = |i: usize| i as f64 / 100.0;
+        let pelvis: Vec<Option<f64>> = (0..n).map(|i| Some(1400.0 * t(i))).collect();
+        let heel: Vec<Option<f64>> = (0..n)
+            .map(|i| {
+                let w = 2.0 * std::f64::consts::PI * (t(i) - 0.1);
+                Some(1400.0 * t(i) + 300.0 * w.cos())
+            })
+            .collect();
+        let toe: Vec<Option<f64>> = (0..n)
+            .map(|i| {
+                let w = 2.0 * std::f64::consts::PI * (t(i) - 0.7);
+                Some(1400.0 * t(i) + 300.0 * w.cos())
+            })
+            .collect();
+        let ev = zeni_events(&heel, &toe, &pelvis, 100.0, ZeniParams::default());
+        // 0.1 and 0.2 s lie within the first half window (0.25 s): not detected.
+        assert_eq!(ev.heel_strike, [110, 210]);
+        assert_eq!(ev.toe_off, [120, 220]);
+    }
+
+    #[test]
+    fn no_event_next_to_a_gap() {
+        let mut x: Vec<Option<f64>> = (0..100)
+            .map(|i| Some(-((i as f64 - 50.0).powi(2))))
+            .collect();
+        assert_eq!(local_maxima(&x, 10), [50]);
+        x[45] = None;
+        assert!(local_maxima(&x, 10).is_empty());
+    }
 
     fn ev(label: &str, context: &str) -> C3dEvent {
         C3dEvent {
