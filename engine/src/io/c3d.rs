@@ -632,15 +632,16 @@ impl Decoder<'_> {
 
         // (group id, group) and (group id, parameter), resolved after the walk because a
         // parameter may come before its group.
-        let mut groups: Vec<(i8, Group)> = Vec::new();
-        let mut orphans: Vec<(i8, Parameter)> = Vec::new();
+        // Ids widened to i16: −(−128) does not fit an i8.
+        let mut groups: Vec<(i16, Group)> = Vec::new();
+        let mut orphans: Vec<(i16, Parameter)> = Vec::new();
         let mut pos = param_start + 4;
         loop {
             if pos + 2 > end {
                 break;
             }
             let name_len_raw = self.bytes[pos] as i8;
-            let id = self.bytes[pos + 1] as i8;
+            let id = i16::from(self.bytes[pos + 1] as i8);
             if name_len_raw == 0 || id == 0 {
                 break;
             }
@@ -1239,6 +1240,19 @@ pub(crate) mod tests {
         let full = C3dFile::from_bytes(&bytes).expect("loads");
         let exact = C3dFile::from_bytes(&bytes[..data_end]).expect("loads without padding");
         assert_eq!(full.points, exact.points);
+    }
+
+    #[test]
+    fn group_id_minus_128_is_not_a_panic() {
+        // Found by cargo-fuzz: −(−128) overflowed an i8 group id.
+        let mut bytes = synthetic_c3d(false, None);
+        bytes[BLOCK_BYTES + 4 + 1] = 0x80;
+        let c3d = C3dFile::from_bytes(&bytes).expect("still decodable");
+        assert!(c3d.parameters.group("POINT").is_some());
+        assert!(
+            c3d.parameters.group("GROUP1").is_some(),
+            "its parameters are kept apart"
+        );
     }
 
     #[test]
