@@ -124,7 +124,7 @@ const WITH_EVENTS: &[&str] = &[
 
 #[test]
 fn marker_events_land_near_the_files_events() {
-    use sagitta_engine::compare::events::{marker_events, ZeniParams};
+    use sagitta_engine::compare::events::{marker_events, HeelStrikeMethod, ZeniParams};
     use sagitta_engine::compare::marker_angles::MarkerPreset;
 
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
@@ -132,7 +132,7 @@ fn marker_events_land_near_the_files_events() {
         println!("skipped: no shared data");
         return;
     }
-    let (mut hs_diffs, mut to_diffs) = (Vec::new(), Vec::new());
+    let (mut hs_diffs, mut to_diffs, mut acc_diffs) = (Vec::new(), Vec::new(), Vec::new());
     for rel in WITH_EVENTS {
         let path = dir.join(rel);
         let c3d = C3dFile::read(&path).expect("shared file loads");
@@ -141,10 +141,17 @@ fn marker_events_land_near_the_files_events() {
                 MarkerPreset::detect(&c3d, side, Protocol::LowerLimb).expect("a preset fits");
             let ours = marker_events(&c3d, &path, &preset.map(side), ZeniParams::default())
                 .expect("events from markers");
+            let acc_params = ZeniParams {
+                heel_strike: HeelStrikeMethod::HeelAcceleration,
+                ..ZeniParams::default()
+            };
+            let acc = marker_events(&c3d, &path, &preset.map(side), acc_params)
+                .expect("events from markers");
             let file = leg_events(&c3d, side);
             for (theirs, mine, diffs) in [
                 (&file.heel_strike, &ours.heel_strike, &mut hs_diffs),
                 (&file.toe_off, &ours.toe_off, &mut to_diffs),
+                (&file.heel_strike, &acc.heel_strike, &mut acc_diffs),
             ] {
                 for &t in theirs {
                     // Events the markers cannot show (next to a gap or an end) are skipped:
@@ -166,6 +173,7 @@ fn marker_events_land_near_the_files_events() {
         }
     }
     println!("heel strike diffs {hs_diffs:?}");
+    println!("heel strike (acceleration) diffs {acc_diffs:?}");
     println!("toe off diffs {to_diffs:?}");
     let within = |d: &[i64], k: i64| d.iter().filter(|x| x.abs() <= k).count();
     let mean = |d: &[i64]| d.iter().sum::<i64>() as f64 / d.len().max(1) as f64;
@@ -174,6 +182,12 @@ fn marker_events_land_near_the_files_events() {
         hs_diffs.len(),
         within(&hs_diffs, 2),
         mean(&hs_diffs)
+    );
+    println!(
+        "heel strike (acceleration): {} paired, {} within 2 frames, mean (markers − file) {:+.2} frames",
+        acc_diffs.len(),
+        within(&acc_diffs, 2),
+        mean(&acc_diffs)
     );
     println!(
         "toe off: {} paired, {} within 2 frames, mean (markers − file) {:+.2} frames",

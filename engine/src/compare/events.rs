@@ -13,11 +13,16 @@
 //! 2008, "Two simple methods for determining gait events during treadmill and overground
 //! walking using kinematic data", Gait & Posture 27:710–714): heel strike where the heel is
 //! furthest ahead of the pelvis along progression, toe off where the toe is furthest behind.
+//! Zeni's heel strike tends to come early; [`HeelStrikeMethod::HeelAcceleration`] moves each
+//! one to the peak upward acceleration of the heel in the 0.2 s after it, the impact that
+//! stops the falling heel (Hreljac & Marshall 2000, "Algorithms to determine event timing
+//! during normal walking using kinematic data", J Biomech 33:783–786).
 
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::filter::{filtfilt_gaps, ButterworthParams};
 use super::marker_angles::{detect_sagittal_frame, MarkerMap};
 use super::CompareError;
 use crate::io::c3d::{C3dEvent, C3dFile};
@@ -165,20 +170,68 @@ pub fn phases(leg: &LegEvents, stance: bool) -> Vec<(usize, usize)> {
     out
 }
 
-/// Settings of [`zeni_events`].
+/// How [`marker_events`] places heel strikes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HeelStrikeMethod {
+    /// Zeni et al. 2008: heel furthest ahead of the pelvis.
+    #[default]
+    Zeni,
+    /// Zeni's estimate moved to the peak upward acceleration of the heel within
+    /// [`ZeniParams::acceleration_search_s`] after it (Hreljac & Marshall 2000).
+    HeelAcceleration,
+}
+
+/// Settings of [`zeni_events`] and [`marker_events`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ZeniParams {
     /// Shortest time between two events of one kind and leg, seconds. Default 0.5 s (a
     /// stride lasts about 1 s in adults, 0.8 s in children).
     pub min_interval_s: f64,
+    /// Heel-strike method of [`marker_events`]. Default [`HeelStrikeMethod::Zeni`].
+    pub heel_strike: HeelStrikeMethod,
+    /// Window after Zeni's heel strike searched for the acceleration peak, seconds.
+    /// Default 0.2 s.
+    pub acceleration_search_s: f64,
+    /// Low-pass cutoff applied to the heel height before differentiating, Hz. Default 10 Hz.
+    pub acceleration_cutoff_hz: f64,
 }
 
 impl Default for ZeniParams {
     fn default() -> Self {
         Self {
             min_interval_s: 0.5,
+            heel_strike: HeelStrikeMethod::Zeni,
+            acceleration_search_s: 0.2,
+            acceleration_cutoff_hz: 10.0,
         }
     }
+}
+
+/// Moves each heel strike to the frame of largest upward heel acceleration (second
+/// difference of `heel_up`) within `search` frames after it; strikes without a full
+/// neighbourhood of samples are kept as they are.
+pub fn refine_by_heel_acceleration(
+    heel_strikes: &[usize],
+    heel_up: &[Option<f64>],
+    search: usize,
+) -> Vec<usize> {
+    heel_strikes
+        .iter()
+        .map(|&p| {
+            let end = (p + search).min(heel_up.len().saturating_sub(1));
+            let mut best: Option<(usize, f64)> = None;
+            for i in p.max(1)..end {
+                if let (Some(a), Some(b), Some(c)) = (heel_up[i - 1], heel_up[i], heel_up[i + 1]) {
+                    let acceleration = a - 2.0 * b + c;
+                    if best.is_none_or(|(_, v)| acceleration > v) {
+                        best = Some((i, acceleration));
+                    }
+                }
+            }
+            best.map_or(p, |(i, _)| i)
+        })
+        .collect()
 }
 
 /// Indices of local maxima of `x`: the largest value within `half_window` samples each side,
@@ -226,11 +279,12 @@ pub fn zeni_events(
 
 /// [`zeni_events`] on a C3D file's markers for `side`: heel `CA`, toe `TOE`, pelvis centre
 /// the mean of the mapped `ASIS` and `PSIS` of that side (either alone when the other is
-/// missing), along the progression axis detected from the data.
+/// missing), along the progression axis detected from the data; heel strikes then refined
+/// as `params.heel_strike` says.
 ///
 /// # Errors
 /// [`CompareError::MarkerAngles`] when the heel, toe or pelvis is not mapped, or the
-/// progression axis cannot be found.
+/// progression axis cannot be found; filter errors for a bad acceleration cutoff.
 pub fn marker_events(
     c3d: &C3dFile,
     path: &Path,
@@ -264,7 +318,24 @@ pub fn marker_events(
         (Some(one), None) | (None, Some(one)) => one,
         (None, None) => return Err(fail("the pelvis (ASIS or PSIS)")),
     };
-    Ok(zeni_events(&heel, &toe, &pelvis, c3d.point_rate_hz, params))
+    let mut events = zeni_events(&heel, &toe, &pelvis, c3d.point_rate_hz, params);
+    if params.heel_strike == HeelStrikeMethod::HeelAcceleration {
+        let (i, _) = map
+            .resolve(c3d, "CA")
+            .ok_or_else(|| fail("the heel (CA)"))?;
+        let up: Vec<Option<f64>> = c3d
+            .trajectory(i)
+            .into_iter()
+            .map(|p| p.map(|p| frame.up.component(p)))
+            .collect();
+        let cutoff = ButterworthParams {
+            cutoff_hz: params.acceleration_cutoff_hz,
+        };
+        let up = filtfilt_gaps(&up, c3d.point_rate_hz, cutoff)?;
+        let search = (params.acceleration_search_s * c3d.point_rate_hz).round() as usize;
+        events.heel_strike = refine_by_heel_acceleration(&events.heel_strike, &up, search);
+    }
+    Ok(events)
 }
 
 #[cfg(test)]
@@ -294,6 +365,18 @@ mod tests {
         // 0.1 and 0.2 s lie within the first half window (0.25 s): not detected.
         assert_eq!(ev.heel_strike, [110, 210]);
         assert_eq!(ev.toe_off, [120, 220]);
+    }
+
+    #[test]
+    fn acceleration_refinement_finds_the_impact() {
+        // Heel falls at constant speed, then stops dead at frame 30: the largest upward
+        // acceleration (second difference) is at frame 30.
+        let up: Vec<Option<f64>> = (0..60)
+            .map(|i| Some(if i < 30 { 100.0 - 3.0 * i as f64 } else { 10.0 }))
+            .collect();
+        assert_eq!(refine_by_heel_acceleration(&[22], &up, 20), [30]);
+        // No full neighbourhood: kept.
+        assert_eq!(refine_by_heel_acceleration(&[59], &up, 20), [59]);
     }
 
     #[test]
