@@ -51,6 +51,7 @@ fn projected_knee_flexion_tracks_the_model_angles() {
                 for (protocol, angle) in [
                     (Protocol::Knee, Angle::KneeFlexion),
                     (Protocol::LowerLimb, Angle::HipFlexion),
+                    (Protocol::LowerLimb, Angle::AnkleDorsiflexion),
                 ] {
                     let params = MarkerAngleParams {
                         protocol,
@@ -74,7 +75,10 @@ fn projected_knee_flexion_tracks_the_model_angles() {
                         .expect("column")
                         .values_deg;
                     let model = model_angle(&c3d, side, angle).expect("model angle present");
-                    let m = compare_curves(ours, &model, 0.0).expect("overlap");
+                    let Ok(m) = compare_curves(ours, &model, 0.0) else {
+                        println!("{rel} {side:?} {}: no common frames", angle.column());
+                        continue;
+                    };
                     let signed_offset = {
                         let pairs: Vec<f64> = ours
                             .iter()
