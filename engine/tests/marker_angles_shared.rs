@@ -206,3 +206,57 @@ fn marker_events_land_near_the_files_events() {
     assert!(within(&to_diffs, 2) * 10 >= to_diffs.len() * 8);
     assert!(hs_diffs.iter().all(|d| d.abs() <= 12));
 }
+
+#[test]
+fn detected_axes_match_the_inventory_on_walking_trials() {
+    use sagitta_engine::compare::marker_angles::{detect_sagittal_frame, MarkerPreset};
+    use serde_json::Value;
+
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
+    let Ok(text) = std::fs::read_to_string(dir.join("_derived/c3d_inventory.json")) else {
+        println!("skipped: no shared data");
+        return;
+    };
+    let inventory: Vec<Value> = serde_json::from_str(&text).expect("inventory is JSON");
+    let (mut checked, mut mismatches) = (0, Vec::new());
+    for entry in &inventory {
+        let rel = entry["file"]
+            .as_str()
+            .unwrap_or("")
+            .trim_start_matches("./");
+        let progression = entry["progression_axis"].as_str().unwrap_or("-");
+        let speed = entry["mean_speed_m_s"].as_f64().unwrap_or(0.0);
+        // Walking trials only: static trials have no progression.
+        if progression == "-" || !(0.3..3.0).contains(&speed) {
+            continue;
+        }
+        // sample28's inventory entries come from ezc3d's misaligned read of the data (see
+        // tests/c3d_shared.rs, EZC3D_LAYOUT_MISREADS): its axes there are not evidence.
+        if rel.starts_with("c3d_org_samples/sample28/") {
+            continue;
+        }
+        let path = dir.join(rel);
+        let c3d = C3dFile::read(&path).expect("loads");
+        let Some(preset) = MarkerPreset::detect(&c3d, Side::Right, Protocol::LowerLimb) else {
+            println!("{rel}: no preset");
+            continue;
+        };
+        let Ok(frame) = detect_sagittal_frame(&c3d, &preset.map(Side::Right), &path) else {
+            println!("{rel}: axes not detected with {preset:?}");
+            continue;
+        };
+        checked += 1;
+        let vertical = entry["vertical_axis_guess"].as_str().unwrap_or("");
+        let up = frame.up.name();
+        println!(
+            "{rel}: {preset:?} forward {} (inventory {progression}), up {up} (inventory {vertical})",
+            frame.forward.name()
+        );
+        if frame.forward.name() != progression || !up.starts_with(vertical) {
+            mismatches.push(format!("{rel}: {} / {up}", frame.forward.name()));
+        }
+    }
+    println!("{checked} walking trials checked");
+    assert!(checked >= 20, "only {checked} trials had mappable markers");
+    assert!(mismatches.is_empty(), "{mismatches:#?}");
+}
