@@ -174,7 +174,7 @@ pub enum SyncMethod {
 }
 
 /// The filter applied to both systems, stated in the outputs.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct FilterInfo {
     /// Always `butterworth-zero-lag`.
     pub kind: &'static str,
