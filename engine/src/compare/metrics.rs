@@ -122,6 +122,18 @@ pub fn time_normalise(
         .collect())
 }
 
+/// Each phase (`(start, end)` frames, e.g. from [`super::events::phases`]) of `curve`
+/// time-normalised to [`NORMALISED_POINTS`] points; phases outside the curve are skipped.
+pub fn normalised_phases(
+    curve: &[Option<f64>],
+    phases: &[(usize, usize)],
+) -> Vec<Vec<Option<f64>>> {
+    phases
+        .iter()
+        .filter_map(|&(start, end)| time_normalise(curve, start as f64, end as f64).ok())
+        .collect()
+}
+
 /// Intra-subject variability of time-normalised curves (`rmsd_v_max`, `delta_v_max`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Variability {
@@ -316,6 +328,14 @@ mod tests {
         }
         assert!(time_normalise(&curve, 60.0, 10.0).is_err());
         assert!(time_normalise(&curve, 0.0, 100.0).is_err());
+    }
+
+    #[test]
+    fn phases_are_normalised_and_bad_ones_skipped() {
+        let curve: Vec<Option<f64>> = (0..300).map(|i| Some(i as f64)).collect();
+        let cycles = normalised_phases(&curve, &[(0, 100), (100, 200), (250, 400)]);
+        assert_eq!(cycles.len(), 2);
+        close(cycles[1][50].expect("inside"), 150.0, 1e-9);
     }
 
     #[test]
