@@ -11,6 +11,7 @@
 //! - [`job::Progress`] is what long loops report to their caller, who may cancel them.
 
 pub mod calibration;
+pub mod compare;
 pub mod geometry;
 pub mod io;
 pub mod job;

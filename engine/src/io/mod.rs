@@ -1,4 +1,5 @@
-//! Reading and writing files: session files and the CSV outputs.
+//! Reading and writing files: session files, C3D marker data and the CSV outputs.
 
+pub mod c3d;
 pub mod results;
 pub mod session;
