@@ -342,3 +342,57 @@ fn calibrate_from_the_shared_checkerboard_photos() {
     );
     assert!(!out2.exists());
 }
+
+#[test]
+fn mb_angles_from_a_shared_plug_in_gait_trial() {
+    let c3d = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/c3d_org_samples/sample00_vicon_nexus_cgm24/pyCGM2_lower_limb_CGM24_Walking01.c3d");
+    if !c3d.is_file() {
+        eprintln!("skipped: no shared data");
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("mb.csv");
+    let o = sagitta(&[
+        "mb-angles",
+        c3d.to_str().expect("utf8"),
+        "--protocol",
+        "knee",
+        "--side",
+        "right",
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (header, rows) = read_csv(&out);
+    assert_eq!(header, "time_s,knee_flexion_deg");
+    // 493 frames at 100 Hz (PROVENANCE.md).
+    assert_eq!(rows.len(), 493);
+    let knee: Vec<f64> = rows.iter().filter_map(|r| r[1].parse().ok()).collect();
+    let max = knee.iter().copied().fold(f64::MIN, f64::max);
+    // A normal adult knee flexes to about 60 degrees in swing.
+    assert!((50.0..75.0).contains(&max), "peak knee flexion {max}");
+
+    let o = sagitta(&[
+        "mb-angles",
+        "/no/such.c3d",
+        "--protocol",
+        "knee",
+        "--side",
+        "right",
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    assert!(!o.status.success());
+    let o = sagitta(&[
+        "mb-angles",
+        c3d.to_str().expect("utf8"),
+        "--protocol",
+        "elbow",
+        "--side",
+        "right",
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    assert!(!o.status.success());
+}

@@ -4,6 +4,7 @@
 //! line before exiting non-zero.
 
 mod calibrate;
+mod mb_angles;
 mod probe;
 mod progress;
 mod run;
@@ -28,6 +29,8 @@ pub enum Command {
     Run(RunArgs),
     /// Calibrate the camera from checkerboard photos and write `calib.json`.
     Calibrate(CalibrateArgs),
+    /// Sagittal angles from a marker-based C3D trial, as a reference CSV.
+    MbAngles(MbAnglesArgs),
     /// Print a video's frame count, rate, size, codec and whether its frame rate varies.
     Probe(ProbeArgs),
 }
@@ -77,6 +80,43 @@ fn parse_corners(text: &str) -> Result<(u32, u32), String> {
     Ok((parse(c)?, parse(r)?))
 }
 
+/// Arguments of `sagitta mb-angles`.
+#[derive(Debug, clap::Args)]
+pub struct MbAnglesArgs {
+    /// The marker-based trial.
+    pub c3d: PathBuf,
+    /// Protocol whose angles to compute: ankle-foot, knee, lower-limb.
+    #[arg(long, value_parser = parse_protocol)]
+    pub protocol: sagitta_engine::kinematics::Protocol,
+    /// Leg in focus.
+    #[arg(long, value_parser = parse_side)]
+    pub side: sagitta_engine::io::session::Side,
+    /// Landmark → marker map (JSON), e.g. {"GT": "RTHI", "PSIS": ["RPSI", "SACR"]}; default: the
+    /// preset (Plug-in Gait / CGM, Davis, Helen Hayes) that fits the file.
+    #[arg(long, value_name = "MAP.json")]
+    pub markers: Option<PathBuf>,
+    /// Use the file's own model angles (e.g. RKneeAngles, sagittal component) instead of markers.
+    #[arg(long)]
+    pub model_angles: bool,
+    /// Zero-lag Butterworth filter cut-off, Hz (2nd order, two passes); none by default.
+    #[arg(long, value_name = "HZ")]
+    pub filter_hz: Option<f64>,
+    /// Where to write the CSV (`time_s` then the protocol's angle columns).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+fn parse_protocol(text: &str) -> Result<sagitta_engine::kinematics::Protocol, String> {
+    sagitta_engine::kinematics::Protocol::parse(text).ok_or_else(|| {
+        format!("unknown protocol {text:?}; expected ankle-foot, knee, lower-limb or hybrid")
+    })
+}
+
+fn parse_side(text: &str) -> Result<sagitta_engine::io::session::Side, String> {
+    sagitta_engine::io::session::Side::parse(text)
+        .ok_or_else(|| format!("unknown side {text:?}; expected left or right"))
+}
+
 /// Arguments of `sagitta probe`.
 #[derive(Debug, clap::Args)]
 pub struct ProbeArgs {
@@ -98,6 +138,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Run(args) => run::run(&args),
         Command::Calibrate(args) => calibrate::calibrate(&args),
+        Command::MbAngles(args) => mb_angles::mb_angles(&args),
         Command::Probe(args) => probe::probe(&args),
     }
 }

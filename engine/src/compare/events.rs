@@ -27,34 +27,7 @@ use super::marker_angles::{detect_sagittal_frame, MarkerMap};
 use super::CompareError;
 use crate::io::c3d::{C3dEvent, C3dFile};
 
-/// The leg an event belongs to.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Side {
-    /// Left leg.
-    Left,
-    /// Right leg.
-    Right,
-}
-
-impl Side {
-    /// `L` or `R`, the prefix of Plug-in-Gait labels.
-    pub const fn letter(self) -> char {
-        match self {
-            Self::Left => 'L',
-            Self::Right => 'R',
-        }
-    }
-
-    /// Parses `left` / `right` (any case).
-    pub fn parse(name: &str) -> Option<Self> {
-        match name.to_ascii_lowercase().as_str() {
-            "left" | "l" => Some(Self::Left),
-            "right" | "r" => Some(Self::Right),
-            _ => None,
-        }
-    }
-}
+pub use crate::io::session::Side;
 
 /// Kind of gait event.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

@@ -132,6 +132,23 @@ impl Side {
             Self::Right => "right",
         }
     }
+
+    /// `L` or `R`, the prefix of Plug-in-Gait labels.
+    pub const fn letter(self) -> char {
+        match self {
+            Self::Left => 'L',
+            Self::Right => 'R',
+        }
+    }
+
+    /// Parses `left` / `right` / `l` / `r`, in any case.
+    pub fn parse(name: &str) -> Option<Self> {
+        match name.to_ascii_lowercase().as_str() {
+            "left" | "l" => Some(Self::Left),
+            "right" | "r" => Some(Self::Right),
+            _ => None,
+        }
+    }
 }
 
 /// One recorded walk.
