@@ -376,7 +376,7 @@ fn variable_frame_rate_is_detected_and_true_times_kept() {
     assert!(info.variable_frame_rate, "{info:?}");
     assert!(info.frame_count >= 12, "{info:?}");
     let mut expected_s = 0.0;
-    for n in 0..12 {
+    for (n, duration_s) in durations_s.iter().enumerate() {
         let frame = source.frame(n).expect("frame");
         assert!(
             (frame.time_s - expected_s).abs() < 2e-3,
@@ -389,6 +389,6 @@ fn variable_frame_rate_is_detected_and_true_times_kept() {
             own * 3.0 < next,
             "frame {n}: MSE {own} to its picture, {next} to the next"
         );
-        expected_s += durations_s[n];
+        expected_s += duration_s;
     }
 }
