@@ -126,7 +126,10 @@ mod tests {
         }
         // Pointing forward and a little down.
         let fwd_ltr = ImageVector { dx: 10.0, dy: 10.0 };
-        let fwd_rtl = ImageVector { dx: -10.0, dy: 10.0 };
+        let fwd_rtl = ImageVector {
+            dx: -10.0,
+            dy: 10.0,
+        };
         let a = theta_deg(walk_from_image(fwd_ltr, WalkingDirection::LeftToRight));
         let b = theta_deg(walk_from_image(fwd_rtl, WalkingDirection::RightToLeft));
         assert!((a + 45.0).abs() < 1e-12);

@@ -325,7 +325,10 @@ mod tests {
     #[test]
     fn landmarks_in_guided_order() {
         assert_eq!(Protocol::Knee.landmarks(), ["GT", "LE", "HF", "LM"]);
-        assert_eq!(Protocol::AnkleFoot.landmarks(), ["HF", "LM", "CA", "VM", "TOE"]);
+        assert_eq!(
+            Protocol::AnkleFoot.landmarks(),
+            ["HF", "LM", "CA", "VM", "TOE"]
+        );
         assert!(Protocol::Hybrid.landmarks().is_empty());
         assert_eq!(Protocol::parse("lower-limb"), Some(Protocol::LowerLimb));
     }

@@ -14,4 +14,5 @@ pub mod geometry;
 pub mod io;
 pub mod job;
 pub mod kinematics;
+pub mod tracking;
 pub mod video;

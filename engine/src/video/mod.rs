@@ -114,7 +114,9 @@ pub enum VideoError {
         fps: f64,
     },
     /// Images of one folder differ in size.
-    #[error("image {found_w}x{found_h} differs from the first image's {first_w}x{first_h}: {path}")]
+    #[error(
+        "image {found_w}x{found_h} differs from the first image's {first_w}x{first_h}: {path}"
+    )]
     SizeMismatch {
         /// Width of the first image.
         first_w: u32,

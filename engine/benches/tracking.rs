@@ -1,0 +1,2 @@
+//! Tracking benchmarks (filled in below).
+fn main() {}

@@ -1,0 +1,172 @@
+//! Patch tracking: normalised cross-correlation, translation and rotation search, and the
+//! trial tracker that turns patch poses into segment poses and joint angles.
+//!
+//! - [`ncc`]: the correlation coefficient at every position (Lewis 1995), direct or by FFT.
+//! - [`search`]: one patch in one frame: translation search, rotation search around the
+//!   predicted orientation, then sub-pixel and sub-degree refinement.
+//! - [`tracker`]: [`track_trial`] runs every patch of a trial through a
+//!   [`FrameSource`](crate::video::FrameSource), forward and backward from the reference
+//!   frame, with drift control, occlusion handling and the spec's angles.
+//!
+//! How this improves on the thesis (whole-pixel, whole-degree search with the last match as
+//! the next template, which drifts): the template is the reference-frame patch compared with
+//! the frame sampled on the patch's current rotated grid, refreshed only when a drift check
+//! against the reference agrees (Matthews, Ishikawa & Baker 2004); the pose is refined below
+//! a pixel and a degree by quadratic fits of the score; a segment's pose is a score-weighted
+//! rigid fit of all its trustworthy patches rather than one active patch.
+
+pub mod ncc;
+pub mod search;
+pub mod tracker;
+
+pub use search::{search_patch, Pose, SearchParams, SearchScratch};
+pub use tracker::{
+    track_trial, AngleValue, FrameTracking, PatchPose, PatchRole, PatchSpec, RigidTransform,
+    SegmentPose, TemplatePolicy, TrackerParams, TrackingReport, TrackingRun, TrialSetup,
+};
+
+use image::{GrayImage, ImageBuffer, Luma};
+
+use crate::kinematics::Segment;
+use crate::video::VideoError;
+
+/// A single-channel `f32` image: grey levels (0–255) or correlation scores.
+pub type FloatImage = ImageBuffer<Luma<f32>, Vec<f32>>;
+
+/// Grey levels as `f32`, into a caller-owned buffer (reallocated only when its size differs).
+pub fn float_from_gray(gray: &GrayImage, dst: &mut FloatImage) {
+    if dst.dimensions() != gray.dimensions() {
+        *dst = FloatImage::new(gray.width(), gray.height());
+    }
+    for (d, &s) in dst.as_mut().iter_mut().zip(gray.as_raw()) {
+        *d = f32::from(s);
+    }
+}
+
+/// What can go wrong while tracking.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TrackError {
+    /// The caller asked to stop.
+    #[error("tracking was cancelled")]
+    Cancelled,
+    /// A template has no contrast: nothing can be matched with it.
+    #[error("the patch has no contrast (flat template); place it on textured skin or cloth")]
+    FlatTemplate,
+    /// A template is larger than the image it is searched in.
+    #[error("template {template_w}x{template_h} is larger than the image {image_w}x{image_h}")]
+    TemplateLargerThanImage {
+        /// Template width, pixels.
+        template_w: usize,
+        /// Template height, pixels.
+        template_h: usize,
+        /// Image width, pixels.
+        image_w: usize,
+        /// Image height, pixels.
+        image_h: usize,
+    },
+    /// The trial setup is unusable as given (the reason says what to fix).
+    #[error("bad trial setup: {reason}")]
+    BadSetup {
+        /// What is wrong.
+        reason: String,
+    },
+    /// A landmark the protocol needs was not given.
+    #[error("landmark {name} is missing from the trial (the protocol needs it)")]
+    MissingLandmark {
+        /// The landmark's name (`GT`, `LE`, …).
+        name: String,
+    },
+    /// A segment the protocol measures has no patch.
+    #[error("segment {} has no patch to track", segment.as_str())]
+    NoPatchForSegment {
+        /// The segment.
+        segment: Segment,
+    },
+    /// The protocol is not tracked by patches (`hybrid` uses the garments).
+    #[error("protocol {protocol} is not tracked with patches")]
+    UnsupportedProtocol {
+        /// The protocol's name.
+        protocol: &'static str,
+    },
+    /// Reading a frame failed.
+    #[error(transparent)]
+    Video(#[from] VideoError),
+}
+
+#[cfg(test)]
+pub(crate) mod test_util {
+    //! Seeded random numbers and smooth synthetic textures for known-answer tests.
+
+    use super::FloatImage;
+
+    /// A small linear congruential generator: deterministic test data, no dependency.
+    pub struct Lcg(u64);
+
+    impl Lcg {
+        pub fn new(seed: u64) -> Self {
+            Self(
+                seed.wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407),
+            )
+        }
+
+        pub fn next_u64(&mut self) -> u64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            self.0 >> 11
+        }
+
+        /// Uniform in [0, 1).
+        pub fn unit(&mut self) -> f64 {
+            (self.next_u64() >> 11) as f64 / (1u64 << 42) as f64
+        }
+
+        /// Uniform integer in [0, n).
+        pub fn below(&mut self, n: u64) -> u64 {
+            self.next_u64() % n.max(1)
+        }
+    }
+
+    /// Uniform random grey levels in [0, 255).
+    pub fn random_image(rng: &mut Lcg, w: u32, h: u32) -> FloatImage {
+        FloatImage::from_fn(w, h, |_, _| image::Luma([(rng.unit() * 255.0) as f32]))
+    }
+
+    /// A smooth random texture: a sum of Gaussian blobs, defined at any real point.
+    pub struct Texture {
+        blobs: Vec<(f64, f64, f64, f64)>,
+        base: f64,
+    }
+
+    impl Texture {
+        /// `count` blobs of radius 2.5–6 px over `[0, extent)^2`.
+        pub fn new(rng: &mut Lcg, extent: f64, count: usize, base: f64) -> Self {
+            let blobs = (0..count)
+                .map(|_| {
+                    (
+                        rng.unit() * extent,
+                        rng.unit() * extent,
+                        2.5 + rng.unit() * 3.5,
+                        (rng.unit() - 0.5) * 160.0,
+                    )
+                })
+                .collect();
+            Self { blobs, base }
+        }
+
+        /// Grey level at `(x, y)`.
+        pub fn at(&self, x: f64, y: f64) -> f64 {
+            let mut v = self.base;
+            for &(bx, by, r, a) in &self.blobs {
+                let d2 = (x - bx).powi(2) + (y - by).powi(2);
+                if d2 < 16.0 * r * r {
+                    v += a * (-d2 / (2.0 * r * r)).exp();
+                }
+            }
+            v.clamp(0.0, 255.0)
+        }
+    }
+}

@@ -1,0 +1,562 @@
+//! The correlation coefficient of a template at every position of an image (Lewis 1995).
+//!
+//! `gamma(u, v) = sum (f - mean_f(u, v)) (t - mean_t) / sqrt(sum (f - mean_f(u, v))^2 * sum (t - mean_t)^2)`,
+//! in [-1, 1], for the window of `f` whose top-left pixel is `(u, v)`.
+//! With a zero-mean template the numerator is the plain correlation `sum f * (t - mean_t)`;
+//! the window sums and sums of squares of the denominator come from integral images, so
+//! they cost four look-ups per position whatever the template size.
+//! The numerator is computed either directly (an axpy per template pixel over a row of
+//! positions, which the compiler vectorises) or through the FFT (`rustfft`); see
+//! [`NumeratorMethod`] and `engine/benches/README.md` for which is faster when.
+
+use std::sync::Arc;
+
+use rustfft::num_complex::Complex;
+use rustfft::{Fft, FftPlanner};
+
+use super::{FloatImage, TrackError};
+
+/// Windows whose variance per pixel is below this (grey levels squared) count as flat:
+/// their score is 0, not an arbitrary ratio of two tiny numbers.
+pub const FLAT_VARIANCE_PER_PX: f64 = 1e-4;
+
+/// Summed-area tables of an image and of its square, in `f64`.
+#[derive(Clone, Debug, Default)]
+pub struct IntegralImages {
+    width: usize,
+    height: usize,
+    sum: Vec<f64>,
+    sum_sq: Vec<f64>,
+}
+
+impl IntegralImages {
+    /// The tables of `image`.
+    pub fn new(image: &FloatImage) -> Self {
+        let mut tables = Self::default();
+        tables.compute(image);
+        tables
+    }
+
+    /// Recomputes the tables for `image`, reusing the buffers.
+    pub fn compute(&mut self, image: &FloatImage) {
+        let (w, h) = (image.width() as usize, image.height() as usize);
+        self.width = w;
+        self.height = h;
+        let stride = w + 1;
+        self.sum.clear();
+        self.sum.resize(stride * (h + 1), 0.0);
+        self.sum_sq.clear();
+        self.sum_sq.resize(stride * (h + 1), 0.0);
+        let pixels = image.as_raw();
+        for y in 0..h {
+            let mut row_sum = 0.0;
+            let mut row_sq = 0.0;
+            for x in 0..w {
+                let v = f64::from(pixels[y * w + x]);
+                row_sum += v;
+                row_sq += v * v;
+                let i = (y + 1) * stride + x + 1;
+                self.sum[i] = self.sum[i - stride] + row_sum;
+                self.sum_sq[i] = self.sum_sq[i - stride] + row_sq;
+            }
+        }
+    }
+
+    /// Sum and sum of squares of the `w` x `h` window with top-left pixel `(x, y)`.
+    ///
+    /// # Panics
+    /// When the window does not lie inside the image.
+    pub fn window_sums(&self, x: usize, y: usize, w: usize, h: usize) -> (f64, f64) {
+        assert!(
+            x + w <= self.width && y + h <= self.height,
+            "window outside the image"
+        );
+        let stride = self.width + 1;
+        let (a, b) = (y * stride + x, y * stride + x + w);
+        let (c, d) = ((y + h) * stride + x, (y + h) * stride + x + w);
+        (
+            self.sum[d] - self.sum[b] - self.sum[c] + self.sum[a],
+            self.sum_sq[d] - self.sum_sq[b] - self.sum_sq[c] + self.sum_sq[a],
+        )
+    }
+}
+
+/// A template prepared for correlation: its pixels less their mean, and their energy.
+#[derive(Clone, Debug)]
+pub struct Template {
+    width: usize,
+    height: usize,
+    zero_mean: Vec<f32>,
+    energy: f64,
+}
+
+impl Template {
+    /// Prepares `image` as a template.
+    ///
+    /// # Errors
+    /// [`TrackError::FlatTemplate`] when the image is empty or has (almost) no contrast:
+    /// nothing can be matched with it.
+    pub fn new(image: &FloatImage) -> Result<Self, TrackError> {
+        let (width, height) = (image.width() as usize, image.height() as usize);
+        let n = width * height;
+        if n == 0 {
+            return Err(TrackError::FlatTemplate);
+        }
+        let mean = image.as_raw().iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64;
+        let zero_mean: Vec<f32> = image
+            .as_raw()
+            .iter()
+            .map(|&v| (f64::from(v) - mean) as f32)
+            .collect();
+        let energy: f64 = zero_mean.iter().map(|&v| f64::from(v) * f64::from(v)).sum();
+        if energy <= FLAT_VARIANCE_PER_PX * n as f64 {
+            return Err(TrackError::FlatTemplate);
+        }
+        Ok(Self {
+            width,
+            height,
+            zero_mean,
+            energy,
+        })
+    }
+
+    /// Width, pixels.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height, pixels.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Pixels less their mean, row-major.
+    pub fn zero_mean(&self) -> &[f32] {
+        &self.zero_mean
+    }
+
+    /// `sum (t - mean_t)^2`.
+    pub fn energy(&self) -> f64 {
+        self.energy
+    }
+
+    /// The correlation coefficient of the template with an image of the same size, row-major.
+    ///
+    /// # Panics
+    /// When `pixels` does not have `width * height` values.
+    pub fn score(&self, pixels: &[f32]) -> f64 {
+        assert_eq!(pixels.len(), self.zero_mean.len(), "size mismatch");
+        let n = pixels.len() as f64;
+        let (mut s1, mut s2, mut num) = (0.0f64, 0.0f64, 0.0f64);
+        for (&f, &t) in pixels.iter().zip(&self.zero_mean) {
+            let f = f64::from(f);
+            s1 += f;
+            s2 += f * f;
+            num += f * f64::from(t);
+        }
+        coefficient(num, s1, s2, n, self.energy)
+    }
+}
+
+/// The correlation coefficient from the numerator and the window's sums; 0 on a flat window.
+fn coefficient(numerator: f64, sum: f64, sum_sq: f64, n: f64, template_energy: f64) -> f64 {
+    let var = sum_sq - sum * sum / n;
+    if var <= FLAT_VARIANCE_PER_PX * n {
+        return 0.0;
+    }
+    (numerator / (var * template_energy).sqrt()).clamp(-1.0, 1.0)
+}
+
+/// How the numerator of the correlation coefficient is computed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum NumeratorMethod {
+    /// Sum of products at every position; cost `positions * template pixels`.
+    Direct,
+    /// Through the 2-D FFT of the image and of the template; cost about `3 N log N`
+    /// for an image of `N` pixels, whatever the template size.
+    Fft,
+    /// Direct when `positions * template pixels` is below [`FFT_CROSSOVER_MACS`], FFT above
+    /// (the crossover measured in `engine/benches/README.md`).
+    #[default]
+    Auto,
+}
+
+/// Multiply-adds of the direct numerator above which [`NumeratorMethod::Auto`] uses the FFT.
+pub const FFT_CROSSOVER_MACS: usize = 4_000_000;
+
+/// The correlation coefficient of `template` at every position of `image`.
+///
+/// `dst` becomes `(W - w + 1) x (H - h + 1)` (reallocated only when its size differs);
+/// `dst[(u, v)]` is the score of the window with top-left pixel `(u, v)`.
+/// Flat windows score 0.
+///
+/// # Errors
+/// [`TrackError::TemplateLargerThanImage`] when the template does not fit in the image.
+pub fn ncc_map(
+    image: &FloatImage,
+    integral: &IntegralImages,
+    template: &Template,
+    method: NumeratorMethod,
+    scratch: &mut NccScratch,
+    dst: &mut FloatImage,
+) -> Result<(), TrackError> {
+    let (iw, ih) = (image.width() as usize, image.height() as usize);
+    let (tw, th) = (template.width, template.height);
+    if tw > iw || th > ih {
+        return Err(TrackError::TemplateLargerThanImage {
+            template_w: tw,
+            template_h: th,
+            image_w: iw,
+            image_h: ih,
+        });
+    }
+    let (ow, oh) = (iw - tw + 1, ih - th + 1);
+    if dst.dimensions() != (ow as u32, oh as u32) {
+        *dst = FloatImage::new(ow as u32, oh as u32);
+    }
+    let method = match method {
+        NumeratorMethod::Auto if ow * oh * tw * th >= FFT_CROSSOVER_MACS => NumeratorMethod::Fft,
+        NumeratorMethod::Auto => NumeratorMethod::Direct,
+        m => m,
+    };
+    match method {
+        NumeratorMethod::Fft => numerator_fft(image, template, scratch, dst),
+        _ => numerator_direct(image, template, dst),
+    }
+    let n = (tw * th) as f64;
+    let out = dst.as_mut();
+    for v in 0..oh {
+        for u in 0..ow {
+            let (s1, s2) = integral.window_sums(u, v, tw, th);
+            let num = f64::from(out[v * ow + u]);
+            out[v * ow + u] = coefficient(num, s1, s2, n, template.energy) as f32;
+        }
+    }
+    Ok(())
+}
+
+/// `dst[(u, v)] = sum_ij image[(u + i, v + j)] * t0[(i, j)]`, row by row of positions.
+fn numerator_direct(image: &FloatImage, template: &Template, dst: &mut FloatImage) {
+    let iw = image.width() as usize;
+    let (tw, th) = (template.width, template.height);
+    let ow = dst.width() as usize;
+    let pixels = image.as_raw();
+    for (v, acc) in dst.as_mut().chunks_exact_mut(ow).enumerate() {
+        acc.fill(0.0);
+        for j in 0..th {
+            let row = &pixels[(v + j) * iw..(v + j + 1) * iw];
+            let trow = &template.zero_mean[j * tw..(j + 1) * tw];
+            for (i, &t) in trow.iter().enumerate() {
+                // An axpy over the positions of this row: vectorises.
+                for (a, &f) in acc.iter_mut().zip(&row[i..i + ow]) {
+                    *a += t * f;
+                }
+            }
+        }
+    }
+}
+
+/// Reusable buffers and FFT plans for [`ncc_map`] with [`NumeratorMethod::Fft`].
+#[derive(Default)]
+pub struct NccScratch {
+    planner: Option<FftPlanner<f32>>,
+    plans: Option<FftPlans>,
+    image_spectrum: Vec<Complex<f32>>,
+    template_spectrum: Vec<Complex<f32>>,
+    transposed: Vec<Complex<f32>>,
+    fft_scratch: Vec<Complex<f32>>,
+}
+
+impl std::fmt::Debug for NccScratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NccScratch").finish_non_exhaustive()
+    }
+}
+
+struct FftPlans {
+    width: usize,
+    height: usize,
+    row_forward: Arc<dyn Fft<f32>>,
+    row_inverse: Arc<dyn Fft<f32>>,
+    col_forward: Arc<dyn Fft<f32>>,
+    col_inverse: Arc<dyn Fft<f32>>,
+}
+
+/// The smallest size `>= n` whose only prime factors are 2, 3 and 5 (fast FFT lengths).
+fn fast_fft_len(n: usize) -> usize {
+    let mut m = n.max(1);
+    loop {
+        let mut r = m;
+        for p in [2, 3, 5] {
+            while r.is_multiple_of(p) {
+                r /= p;
+            }
+        }
+        if r == 1 {
+            return m;
+        }
+        m += 1;
+    }
+}
+
+impl NccScratch {
+    fn plans(&mut self, width: usize, height: usize) -> &FftPlans {
+        let stale = self
+            .plans
+            .as_ref()
+            .is_none_or(|p| p.width != width || p.height != height);
+        if stale {
+            let planner = self.planner.get_or_insert_with(FftPlanner::new);
+            self.plans = Some(FftPlans {
+                width,
+                height,
+                row_forward: planner.plan_fft_forward(width),
+                row_inverse: planner.plan_fft_inverse(width),
+                col_forward: planner.plan_fft_forward(height),
+                col_inverse: planner.plan_fft_inverse(height),
+            });
+        }
+        self.plans.as_ref().expect("plans were just set")
+    }
+}
+
+/// In-place 2-D FFT of a `w x h` row-major buffer: rows, transpose, rows (the columns).
+/// Leaves the result transposed (`h x w` ... i.e. column-major), which is all the product needs.
+fn fft2_transposed(
+    data: &mut [Complex<f32>],
+    transposed: &mut Vec<Complex<f32>>,
+    scratch: &mut Vec<Complex<f32>>,
+    w: usize,
+    h: usize,
+    rows: &Arc<dyn Fft<f32>>,
+    cols: &Arc<dyn Fft<f32>>,
+) {
+    let need = rows
+        .get_inplace_scratch_len()
+        .max(cols.get_inplace_scratch_len());
+    if scratch.len() < need {
+        scratch.resize(need, Complex::default());
+    }
+    rows.process_with_scratch(data, &mut scratch[..rows.get_inplace_scratch_len()]);
+    transpose(data, transposed, w, h);
+    cols.process_with_scratch(transposed, &mut scratch[..cols.get_inplace_scratch_len()]);
+}
+
+fn transpose(src: &[Complex<f32>], dst: &mut Vec<Complex<f32>>, w: usize, h: usize) {
+    dst.clear();
+    dst.resize(w * h, Complex::default());
+    for y in 0..h {
+        for x in 0..w {
+            dst[x * h + y] = src[y * w + x];
+        }
+    }
+}
+
+/// The numerator by correlation in the frequency domain: `IFFT(F * conj(T))`.
+/// The image is centred on its mean first, which keeps `f32` round-off small.
+fn numerator_fft(
+    image: &FloatImage,
+    template: &Template,
+    scratch: &mut NccScratch,
+    dst: &mut FloatImage,
+) {
+    let (iw, ih) = (image.width() as usize, image.height() as usize);
+    let (tw, th) = (template.width, template.height);
+    let (ow, oh) = (dst.width() as usize, dst.height() as usize);
+    // Circular correlation is exact at the valid positions when the size covers the image.
+    let (pw, ph) = (fast_fft_len(iw), fast_fft_len(ih));
+    let plans = scratch.plans(pw, ph);
+    let (rf, ri, cf, ci) = (
+        Arc::clone(&plans.row_forward),
+        Arc::clone(&plans.row_inverse),
+        Arc::clone(&plans.col_forward),
+        Arc::clone(&plans.col_inverse),
+    );
+    let mean = image.as_raw().iter().map(|&v| f64::from(v)).sum::<f64>() / (iw * ih) as f64;
+    let mean = mean as f32;
+
+    let mut img = std::mem::take(&mut scratch.image_spectrum);
+    img.clear();
+    img.resize(pw * ph, Complex::default());
+    for y in 0..ih {
+        for x in 0..iw {
+            img[y * pw + x] = Complex::new(image.as_raw()[y * iw + x] - mean, 0.0);
+        }
+    }
+    let mut tpl = std::mem::take(&mut scratch.template_spectrum);
+    tpl.clear();
+    tpl.resize(pw * ph, Complex::default());
+    for y in 0..th {
+        for x in 0..tw {
+            tpl[y * pw + x] = Complex::new(template.zero_mean[y * tw + x], 0.0);
+        }
+    }
+    let mut img_t = Vec::new();
+    let mut tpl_t = std::mem::take(&mut scratch.transposed);
+    let mut fs = std::mem::take(&mut scratch.fft_scratch);
+    fft2_transposed(&mut img, &mut img_t, &mut fs, pw, ph, &rf, &cf);
+    fft2_transposed(&mut tpl, &mut tpl_t, &mut fs, pw, ph, &rf, &cf);
+    for (a, b) in img_t.iter_mut().zip(&tpl_t) {
+        *a *= b.conj();
+    }
+    // Inverse: columns (rows of the transposed buffer), transpose back, rows.
+    let need = ci
+        .get_inplace_scratch_len()
+        .max(ri.get_inplace_scratch_len());
+    if fs.len() < need {
+        fs.resize(need, Complex::default());
+    }
+    ci.process_with_scratch(&mut img_t, &mut fs[..ci.get_inplace_scratch_len()]);
+    transpose(&img_t, &mut img, ph, pw);
+    ri.process_with_scratch(&mut img, &mut fs[..ri.get_inplace_scratch_len()]);
+    let scale = 1.0 / (pw * ph) as f32;
+    // The template is zero-mean, so removing the image mean changed nothing in the numerator.
+    let out = dst.as_mut();
+    for v in 0..oh {
+        for u in 0..ow {
+            out[v * ow + u] = img[v * pw + u].re * scale;
+        }
+    }
+    scratch.image_spectrum = img;
+    scratch.template_spectrum = tpl;
+    scratch.transposed = tpl_t;
+    scratch.fft_scratch = fs;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tracking::test_util::{random_image, Lcg};
+
+    /// The formula, term by term, in `f64`: the slow obvious reference.
+    fn ncc_reference(image: &FloatImage, template: &FloatImage) -> Vec<f64> {
+        let (iw, ih) = (image.width(), image.height());
+        let (tw, th) = (template.width(), template.height());
+        let n = f64::from(tw * th);
+        let t_mean = template.pixels().map(|p| f64::from(p.0[0])).sum::<f64>() / n;
+        let mut out = Vec::new();
+        for v in 0..=ih - th {
+            for u in 0..=iw - tw {
+                let mut f_mean = 0.0;
+                for j in 0..th {
+                    for i in 0..tw {
+                        f_mean += f64::from(image.get_pixel(u + i, v + j).0[0]);
+                    }
+                }
+                f_mean /= n;
+                let (mut num, mut df, mut dt) = (0.0, 0.0, 0.0);
+                for j in 0..th {
+                    for i in 0..tw {
+                        let f = f64::from(image.get_pixel(u + i, v + j).0[0]) - f_mean;
+                        let t = f64::from(template.get_pixel(i, j).0[0]) - t_mean;
+                        num += f * t;
+                        df += f * f;
+                        dt += t * t;
+                    }
+                }
+                out.push(if df * dt > 0.0 {
+                    num / (df * dt).sqrt()
+                } else {
+                    0.0
+                });
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn fast_ncc_equals_reference_on_random_images() {
+        let mut rng = Lcg::new(7);
+        for case in 0..12 {
+            let iw = 8 + rng.below(20) as u32;
+            let ih = 8 + rng.below(20) as u32;
+            let tw = 2 + rng.below(iw as u64 - 2) as u32;
+            let th = 2 + rng.below(ih as u64 - 2) as u32;
+            let image = random_image(&mut rng, iw, ih);
+            let timg = random_image(&mut rng, tw, th);
+            let template = Template::new(&timg).expect("random template has contrast");
+            let want = ncc_reference(&image, &timg);
+            let integral = IntegralImages::new(&image);
+            let mut scratch = NccScratch::default();
+            for method in [NumeratorMethod::Direct, NumeratorMethod::Fft] {
+                let mut dst = FloatImage::new(1, 1);
+                ncc_map(&image, &integral, &template, method, &mut scratch, &mut dst)
+                    .expect("template fits");
+                assert_eq!(dst.width(), iw - tw + 1);
+                assert_eq!(dst.height(), ih - th + 1);
+                for (k, (&got, &want)) in dst.as_raw().iter().zip(&want).enumerate() {
+                    assert!(
+                        (f64::from(got) - want).abs() < 1e-4,
+                        "case {case} {method:?} at {k}: {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn exact_copy_scores_one_and_peaks_at_its_place() {
+        let mut rng = Lcg::new(3);
+        let image = random_image(&mut rng, 30, 25);
+        let timg = image::imageops::crop_imm(&image, 9, 6, 10, 8).to_image();
+        let template = Template::new(&timg).expect("contrast");
+        let mut dst = FloatImage::new(1, 1);
+        ncc_map(
+            &image,
+            &IntegralImages::new(&image),
+            &template,
+            NumeratorMethod::Auto,
+            &mut NccScratch::default(),
+            &mut dst,
+        )
+        .expect("fits");
+        let (best, score) = dst
+            .enumerate_pixels()
+            .map(|(x, y, p)| ((x, y), p.0[0]))
+            .fold(((0, 0), f32::MIN), |a, b| if b.1 > a.1 { b } else { a });
+        assert_eq!(best, (9, 6));
+        assert!((score - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn flat_template_and_flat_window() {
+        let flat = FloatImage::from_pixel(6, 6, image::Luma([80.0]));
+        assert!(matches!(
+            Template::new(&flat),
+            Err(TrackError::FlatTemplate)
+        ));
+        let mut rng = Lcg::new(5);
+        let template = Template::new(&random_image(&mut rng, 4, 4)).expect("contrast");
+        let big_flat = FloatImage::from_pixel(12, 12, image::Luma([80.0]));
+        let mut dst = FloatImage::new(1, 1);
+        ncc_map(
+            &big_flat,
+            &IntegralImages::new(&big_flat),
+            &template,
+            NumeratorMethod::Direct,
+            &mut NccScratch::default(),
+            &mut dst,
+        )
+        .expect("fits");
+        assert!(dst.as_raw().iter().all(|&s| s == 0.0));
+        let too_big = Template::new(&random_image(&mut rng, 13, 4)).expect("contrast");
+        assert!(ncc_map(
+            &big_flat,
+            &IntegralImages::new(&big_flat),
+            &too_big,
+            NumeratorMethod::Direct,
+            &mut NccScratch::default(),
+            &mut dst,
+        )
+        .is_err());
+    }
+
+    #[test]
+    fn fast_fft_lengths() {
+        assert_eq!(fast_fft_len(1), 1);
+        assert_eq!(fast_fft_len(7), 8);
+        assert_eq!(fast_fft_len(121), 125);
+        assert_eq!(fast_fft_len(720), 720);
+        assert_eq!(fast_fft_len(1281), 1296);
+    }
+}

@@ -1,0 +1,618 @@
+//! Finding one patch in one frame: translation search, rotation search, refinement.
+//!
+//! A patch pose is a centre and an angle. The patch's pixels at a pose are the frame sampled
+//! bilinearly on the patch's grid rotated by the angle about the centre ([`sample_patch`]),
+//! so a template is always compared with an upright, same-size image and no masked
+//! correlation is needed for the corners of a rotated rectangle.
+//!
+//! [`search_patch`] works coarse to fine:
+//! 1. translation search: the frame is sampled on a window `radius_px` larger than the patch
+//!    on every side, at the predicted angle, and [`ncc_map`] scores every whole-pixel shift;
+//! 2. rotation search: every `rotation_step_deg` over `±rotation_range_deg` around the
+//!    predicted angle, a small translation search (`±rotation_radius_px`) at the best position;
+//! 3. refinement below a pixel and a degree: quadratic fits of the score around the current
+//!    pose (a parabola in angle, a 2-D quadratic over a 3x3 grid in position), with steps
+//!    halved every iteration and a move kept only when it raises the score.
+
+use crate::geometry::ImagePoint;
+
+use super::ncc::{ncc_map, IntegralImages, NccScratch, NumeratorMethod, Template};
+use super::{FloatImage, TrackError};
+
+/// A patch's pose in image pixels.
+///
+/// `angle_deg` turns the patch's `x` axis towards image `+y` (clockwise on screen, since `y`
+/// points down): a patch pixel at offset `(dx, dy)` from the centre lies at
+/// `center + R(angle) (dx, dy)` with `R = [[cos, -sin], [sin, cos]]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Pose {
+    /// Centre of the patch, image pixels.
+    pub center: ImagePoint,
+    /// Orientation of the patch, degrees (see the type's doc for the sense).
+    pub angle_deg: f64,
+}
+
+impl Pose {
+    /// The image point at offset `(dx, dy)` pixels in the patch's own axes.
+    pub fn point_at(&self, dx: f64, dy: f64) -> ImagePoint {
+        let (s, c) = self.angle_deg.to_radians().sin_cos();
+        ImagePoint::new(
+            self.center.x + c * dx - s * dy,
+            self.center.y + s * dx + c * dy,
+        )
+    }
+}
+
+/// Settings of [`search_patch`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SearchParams {
+    /// Translation search: whole-pixel shifts up to this far from the prediction, pixels.
+    pub radius_px: u32,
+    /// Rotation search: angles up to this far either side of the predicted angle, degrees.
+    pub rotation_range_deg: f64,
+    /// Rotation search: step between the angles tried, degrees.
+    pub rotation_step_deg: f64,
+    /// Rotation search: translation slack at each angle, pixels.
+    pub rotation_radius_px: u32,
+    /// Refinement iterations (quadratic fits with halving steps); 0 gives whole-pixel,
+    /// whole-step results.
+    pub refine_iterations: u32,
+    /// How the correlation numerator is computed.
+    pub method: NumeratorMethod,
+}
+
+impl Default for SearchParams {
+    /// 16 px translation search; rotation ±10° (the thesis's range) in 1° steps with ±2 px
+    /// slack; 4 refinement iterations (steps from 1/2 px and 1/2° down to 1/16 px and 1/16°);
+    /// numerator by
+    /// [`NumeratorMethod::Auto`].
+    fn default() -> Self {
+        Self {
+            radius_px: 16,
+            rotation_range_deg: 10.0,
+            rotation_step_deg: 1.0,
+            rotation_radius_px: 2,
+            refine_iterations: 4,
+            method: NumeratorMethod::Auto,
+        }
+    }
+}
+
+/// The best pose found and its correlation coefficient.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Match {
+    /// Where the patch is.
+    pub pose: Pose,
+    /// Correlation coefficient at that pose, in [-1, 1]; 0 on a flat image.
+    pub score: f64,
+}
+
+/// Reusable buffers of [`search_patch`] (one per thread).
+#[derive(Debug, Default)]
+pub struct SearchScratch {
+    window: FloatImage,
+    integral: IntegralImages,
+    map: FloatImage,
+    ncc: NccScratch,
+    patch: FloatImage,
+}
+
+/// Bilinear sample of `image` at `(x, y)`, clamping to the border.
+pub fn bilinear(image: &FloatImage, x: f64, y: f64) -> f32 {
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let xc = x.clamp(0.0, (w - 1) as f64);
+    let yc = y.clamp(0.0, (h - 1) as f64);
+    let (x0, y0) = (xc.floor() as usize, yc.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = ((xc - x0 as f64) as f32, (yc - y0 as f64) as f32);
+    let p = image.as_raw();
+    let top = p[y0 * w + x0] * (1.0 - fx) + p[y0 * w + x1] * fx;
+    let bottom = p[y1 * w + x0] * (1.0 - fx) + p[y1 * w + x1] * fx;
+    top * (1.0 - fy) + bottom * fy
+}
+
+/// Samples `image` on a `width x height` grid centred on `pose.center`, rotated by
+/// `pose.angle_deg` ([`Pose`]), bilinearly, into `dst` (reallocated only if its size differs).
+/// Grid pixel `(a, b)` is at offset `(a - (width - 1) / 2, b - (height - 1) / 2)`.
+///
+/// # Panics
+/// When `image` is empty.
+pub fn sample_patch(image: &FloatImage, pose: Pose, width: u32, height: u32, dst: &mut FloatImage) {
+    assert!(image.width() > 0 && image.height() > 0, "empty image");
+    if dst.dimensions() != (width, height) {
+        *dst = FloatImage::new(width, height);
+    }
+    let (s, c) = pose.angle_deg.to_radians().sin_cos();
+    let (hx, hy) = (
+        (f64::from(width) - 1.0) / 2.0,
+        (f64::from(height) - 1.0) / 2.0,
+    );
+    let w = width as usize;
+    for (b, row) in dst.as_mut().chunks_exact_mut(w.max(1)).enumerate() {
+        let dy = b as f64 - hy;
+        let (row_x, row_y) = (pose.center.x - s * dy, pose.center.y + c * dy);
+        for (a, out) in row.iter_mut().enumerate() {
+            let dx = a as f64 - hx;
+            *out = bilinear(image, row_x + c * dx, row_y + s * dx);
+        }
+    }
+}
+
+/// The correlation coefficient of `template` with the frame at exactly `pose`.
+pub fn score_at(
+    frame: &FloatImage,
+    template: &Template,
+    pose: Pose,
+    scratch: &mut SearchScratch,
+) -> f64 {
+    sample_patch(
+        frame,
+        pose,
+        template.width() as u32,
+        template.height() as u32,
+        &mut scratch.patch,
+    );
+    template.score(scratch.patch.as_raw())
+}
+
+/// Vertex of the parabola through `(-1, fm), (0, f0), (1, fp)`, clamped to [-1, 1];
+/// towards the larger side when the three points are not concave.
+fn parabola_vertex(fm: f64, f0: f64, fp: f64) -> f64 {
+    let curvature = fm - 2.0 * f0 + fp;
+    if curvature < 0.0 {
+        ((fm - fp) / (2.0 * curvature)).clamp(-1.0, 1.0)
+    } else if fp > fm {
+        1.0
+    } else if fm > fp {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// Peak of the least-squares quadratic through a 3x3 grid of samples `f[j][i]` at offsets
+/// `(i - 1, j - 1)`, clamped to [-1, 1] on each axis; separable parabolas when the fit is not a
+/// maximum.
+fn quadratic_peak_3x3(f: &[[f64; 3]; 3]) -> (f64, f64) {
+    let mut b = 0.0;
+    let mut c = 0.0;
+    let mut e = 0.0;
+    let mut sum_i2 = 0.0;
+    let mut sum_j2 = 0.0;
+    let mut sum = 0.0;
+    for (j, row) in f.iter().enumerate() {
+        for (i, &v) in row.iter().enumerate() {
+            let (x, y) = (i as f64 - 1.0, j as f64 - 1.0);
+            b += x * v;
+            c += y * v;
+            e += x * y * v;
+            sum_i2 += x * x * v;
+            sum_j2 += y * y * v;
+            sum += v;
+        }
+    }
+    // f = a + b x + c y + d x^2 + e x y + g y^2 (orthogonal design on the 3x3 grid).
+    let (b, c, e) = (b / 6.0, c / 6.0, e / 4.0);
+    let d = sum_i2 / 2.0 - sum / 3.0;
+    let g = sum_j2 / 2.0 - sum / 3.0;
+    let det = 4.0 * d * g - e * e;
+    if d < 0.0 && det > 0.0 {
+        let x = (-2.0 * g * b + e * c) / det;
+        let y = (-2.0 * d * c + e * b) / det;
+        if x.abs() <= 1.0 && y.abs() <= 1.0 {
+            return (x, y);
+        }
+    }
+    (
+        parabola_vertex(f[1][0], f[1][1], f[1][2]),
+        parabola_vertex(f[0][1], f[1][1], f[2][1]),
+    )
+}
+
+/// Whole-pixel translation search around `around` at its angle, with a quadratic sub-pixel
+/// estimate of the peak. Shifts are along the patch's rotated axes.
+fn translation_search(
+    frame: &FloatImage,
+    template: &Template,
+    around: Pose,
+    radius_px: u32,
+    method: NumeratorMethod,
+    scratch: &mut SearchScratch,
+) -> Result<Match, TrackError> {
+    let (tw, th) = (template.width() as u32, template.height() as u32);
+    let r = radius_px;
+    sample_patch(frame, around, tw + 2 * r, th + 2 * r, &mut scratch.window);
+    scratch.integral.compute(&scratch.window);
+    ncc_map(
+        &scratch.window,
+        &scratch.integral,
+        template,
+        method,
+        &mut scratch.ncc,
+        &mut scratch.map,
+    )?;
+    let side = (2 * r + 1) as usize;
+    let map = scratch.map.as_raw();
+    let mut best = (0usize, f32::MIN);
+    for (k, &s) in map.iter().enumerate() {
+        if s > best.1 {
+            best = (k, s);
+        }
+    }
+    let (bu, bv) = (best.0 % side, best.0 / side);
+    let (mut du, mut dv) = (0.0, 0.0);
+    if bu > 0 && bv > 0 && bu + 1 < side && bv + 1 < side {
+        let mut f = [[0.0; 3]; 3];
+        for (j, row) in f.iter_mut().enumerate() {
+            for (i, v) in row.iter_mut().enumerate() {
+                *v = f64::from(map[(bv + j - 1) * side + bu + i - 1]);
+            }
+        }
+        (du, dv) = quadratic_peak_3x3(&f);
+        du *= 0.5;
+        dv *= 0.5;
+    }
+    let shift_x = bu as f64 - f64::from(r) + du;
+    let shift_y = bv as f64 - f64::from(r) + dv;
+    Ok(Match {
+        pose: Pose {
+            center: around.point_at(shift_x, shift_y),
+            angle_deg: around.angle_deg,
+        },
+        score: f64::from(best.1),
+    })
+}
+
+/// Peak of the least-squares quadratic in `(x, y, t)` through a 3x3x3 grid of samples
+/// `f[t][y][x]` at offsets `-1, 0, 1` on each axis, clamped to [-1, 1]; `None` when the fit is
+/// not a maximum.
+fn quadratic_peak_3x3x3(f: &[[[f64; 3]; 3]; 3]) -> Option<[f64; 3]> {
+    let mut g = [0.0; 3];
+    let mut cross = [0.0; 3]; // xy, xt, yt
+    let mut pure = [0.0; 3];
+    for (k, plane) in f.iter().enumerate() {
+        for (j, row) in plane.iter().enumerate() {
+            for (i, &v) in row.iter().enumerate() {
+                let c = [i as f64 - 1.0, j as f64 - 1.0, k as f64 - 1.0];
+                for a in 0..3 {
+                    g[a] += c[a] * v;
+                    pure[a] += (c[a] * c[a] - 2.0 / 3.0) * v;
+                }
+                cross[0] += c[0] * c[1] * v;
+                cross[1] += c[0] * c[2] * v;
+                cross[2] += c[1] * c[2] * v;
+            }
+        }
+    }
+    // Orthogonal design: linear / 18, cross / 12, pure quadratic / 6.
+    let g = g.map(|v| v / 18.0);
+    let d = pure.map(|v| v / 6.0);
+    let e = cross.map(|v| v / 12.0);
+    let h = [
+        [2.0 * d[0], e[0], e[1]],
+        [e[0], 2.0 * d[1], e[2]],
+        [e[1], e[2], 2.0 * d[2]],
+    ];
+    // Negative definite: leading minors alternate in sign.
+    let m1 = h[0][0];
+    let m2 = h[0][0] * h[1][1] - h[0][1] * h[1][0];
+    let det = h[0][0] * (h[1][1] * h[2][2] - h[1][2] * h[2][1])
+        - h[0][1] * (h[1][0] * h[2][2] - h[1][2] * h[2][0])
+        + h[0][2] * (h[1][0] * h[2][1] - h[1][1] * h[2][0]);
+    if !(m1 < 0.0 && m2 > 0.0 && det < 0.0) {
+        return None;
+    }
+    // Solve H p = -g by Cramer's rule.
+    let rhs = g.map(|v| -v);
+    let mut p = [0.0; 3];
+    for (col, out) in p.iter_mut().enumerate() {
+        let mut m = h;
+        for row in 0..3 {
+            m[row][col] = rhs[row];
+        }
+        let dm = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+        *out = (dm / det).clamp(-1.0, 1.0);
+    }
+    Some(p)
+}
+
+/// Refines `start` below a pixel and a step of angle: a joint quadratic fit of the score over
+/// a 3x3x3 grid in position and angle around the current pose, steps halved every iteration,
+/// a move kept only when it raises the score (coordinate-wise parabolas when the fit is not a
+/// maximum).
+pub fn refine_pose(
+    frame: &FloatImage,
+    template: &Template,
+    start: Pose,
+    first_step_deg: f64,
+    iterations: u32,
+    scratch: &mut SearchScratch,
+) -> Match {
+    let mut best = Match {
+        pose: start,
+        score: score_at(frame, template, start, scratch),
+    };
+    let mut step_px = 0.5;
+    let mut step_deg = first_step_deg;
+    for _ in 0..iterations {
+        let p = best.pose;
+        let offset = |dx: f64, dy: f64, dt: f64| Pose {
+            center: ImagePoint::new(p.center.x + dx * step_px, p.center.y + dy * step_px),
+            angle_deg: p.angle_deg + dt * step_deg,
+        };
+        let mut f = [[[0.0; 3]; 3]; 3];
+        for (k, plane) in f.iter_mut().enumerate() {
+            for (j, row) in plane.iter_mut().enumerate() {
+                for (i, v) in row.iter_mut().enumerate() {
+                    *v = if (i, j, k) == (1, 1, 1) {
+                        best.score
+                    } else {
+                        let pose = offset(i as f64 - 1.0, j as f64 - 1.0, k as f64 - 1.0);
+                        score_at(frame, template, pose, scratch)
+                    };
+                }
+            }
+        }
+        let [dx, dy, dt] = quadratic_peak_3x3x3(&f).unwrap_or_else(|| {
+            [
+                parabola_vertex(f[1][1][0], f[1][1][1], f[1][1][2]),
+                parabola_vertex(f[1][0][1], f[1][1][1], f[1][2][1]),
+                parabola_vertex(f[0][1][1], f[1][1][1], f[2][1][1]),
+            ]
+        });
+        let candidate = offset(dx, dy, dt);
+        let s = score_at(frame, template, candidate, scratch);
+        if s > best.score {
+            best = Match {
+                pose: candidate,
+                score: s,
+            };
+        }
+        step_px *= 0.5;
+        step_deg *= 0.5;
+    }
+    best
+}
+
+/// Finds `template` in `frame` near `predicted`: translation search, rotation search around
+/// the predicted angle, then refinement (see the module doc).
+///
+/// # Errors
+/// [`TrackError::TemplateLargerThanImage`] cannot happen for a non-empty frame (the search
+/// window is sampled, with the border replicated, whatever the frame size); it is passed on
+/// from [`ncc_map`] for completeness.
+pub fn search_patch(
+    frame: &FloatImage,
+    template: &Template,
+    predicted: Pose,
+    params: &SearchParams,
+    scratch: &mut SearchScratch,
+) -> Result<Match, TrackError> {
+    let coarse = translation_search(
+        frame,
+        template,
+        predicted,
+        params.radius_px,
+        params.method,
+        scratch,
+    )?;
+    let step = params.rotation_step_deg.max(1e-3);
+    let n = (params.rotation_range_deg.max(0.0) / step).ceil() as i64;
+    let mut per_angle = Vec::with_capacity((2 * n + 1) as usize);
+    for k in -n..=n {
+        let angle_deg = predicted.angle_deg + k as f64 * step;
+        let m = translation_search(
+            frame,
+            template,
+            Pose {
+                center: coarse.pose.center,
+                angle_deg,
+            },
+            params.rotation_radius_px,
+            params.method,
+            scratch,
+        )?;
+        per_angle.push(m);
+    }
+    let (k_best, mut best) =
+        per_angle
+            .iter()
+            .copied()
+            .enumerate()
+            .fold((0, coarse), |acc, (k, m)| {
+                if m.score > acc.1.score {
+                    (k, m)
+                } else {
+                    acc
+                }
+            });
+    if best.score > coarse.score || n == 0 {
+        if k_best > 0 && k_best + 1 < per_angle.len() {
+            let t = parabola_vertex(
+                per_angle[k_best - 1].score,
+                best.score,
+                per_angle[k_best + 1].score,
+            );
+            best.pose.angle_deg += t * step;
+        }
+    } else {
+        best = coarse;
+    }
+    Ok(refine_pose(
+        frame,
+        template,
+        best.pose,
+        step / 2.0,
+        params.refine_iterations,
+        scratch,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tracking::test_util::{Lcg, Texture};
+
+    /// A frame showing `texture` moved by `(tx, ty)` and turned by `angle_deg` about `pivot`.
+    fn render(texture: &Texture, w: u32, h: u32, tx: f64, ty: f64, angle_deg: f64) -> FloatImage {
+        let pivot = (f64::from(w) / 2.0, f64::from(h) / 2.0);
+        let (s, c) = angle_deg.to_radians().sin_cos();
+        FloatImage::from_fn(w, h, |x, y| {
+            // Inverse map: image point -> texture point.
+            let (dx, dy) = (f64::from(x) - pivot.0 - tx, f64::from(y) - pivot.1 - ty);
+            let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
+            image::Luma([texture.at(u + pivot.0, v + pivot.1) as f32])
+        })
+    }
+
+    fn setup(seed: u64) -> (Texture, FloatImage, Template, Pose) {
+        let mut rng = Lcg::new(seed);
+        let texture = Texture::new(&mut rng, 64.0, 60, 120.0);
+        let reference = render(&texture, 64, 64, 0.0, 0.0, 0.0);
+        let pose = Pose {
+            center: ImagePoint::new(31.5, 31.5),
+            angle_deg: 0.0,
+        };
+        let mut t = FloatImage::new(1, 1);
+        sample_patch(&reference, pose, 20, 24, &mut t);
+        (
+            texture,
+            reference,
+            Template::new(&t).expect("textured"),
+            pose,
+        )
+    }
+
+    fn params() -> SearchParams {
+        SearchParams {
+            radius_px: 7,
+            ..SearchParams::default()
+        }
+    }
+
+    #[test]
+    fn recovers_whole_pixel_shift() {
+        let (texture, _, template, pose) = setup(11);
+        let frame = render(&texture, 64, 64, 5.0, -3.0, 0.0);
+        let m = search_patch(
+            &frame,
+            &template,
+            pose,
+            &params(),
+            &mut SearchScratch::default(),
+        )
+        .expect("search");
+        let (ex, ey) = (m.pose.center.x - 36.5, m.pose.center.y - 28.5);
+        assert!(ex.abs() < 0.05 && ey.abs() < 0.05, "error ({ex}, {ey})");
+        assert!(m.pose.angle_deg.abs() < 0.1, "angle {}", m.pose.angle_deg);
+        assert!(m.score > 0.999, "score {}", m.score);
+    }
+
+    #[test]
+    fn recovers_sub_pixel_shift() {
+        let (texture, _, template, pose) = setup(12);
+        let frame = render(&texture, 64, 64, 0.4, -0.7, 0.0);
+        let m = search_patch(
+            &frame,
+            &template,
+            pose,
+            &params(),
+            &mut SearchScratch::default(),
+        )
+        .expect("search");
+        let (ex, ey) = (m.pose.center.x - 31.9, m.pose.center.y - 30.8);
+        assert!(ex.abs() < 0.1 && ey.abs() < 0.1, "error ({ex}, {ey})");
+    }
+
+    #[test]
+    fn recovers_rotation() {
+        let (texture, _, template, pose) = setup(13);
+        let frame = render(&texture, 64, 64, 0.0, 0.0, 7.3);
+        let m = search_patch(
+            &frame,
+            &template,
+            pose,
+            &params(),
+            &mut SearchScratch::default(),
+        )
+        .expect("search");
+        assert!(
+            (m.pose.angle_deg - 7.3).abs() < 0.1,
+            "angle {}",
+            m.pose.angle_deg
+        );
+        let (ex, ey) = (m.pose.center.x - 31.5, m.pose.center.y - 31.5);
+        assert!(ex.abs() < 0.1 && ey.abs() < 0.1, "error ({ex}, {ey})");
+    }
+
+    #[test]
+    fn zero_motion_gives_zero() {
+        let (_, reference, template, pose) = setup(14);
+        let m = search_patch(
+            &reference,
+            &template,
+            pose,
+            &params(),
+            &mut SearchScratch::default(),
+        )
+        .expect("search");
+        assert!((m.pose.center.x - 31.5).abs() < 0.01 && (m.pose.center.y - 31.5).abs() < 0.01);
+        assert!(m.pose.angle_deg.abs() < 0.02);
+    }
+
+    #[test]
+    fn flat_image_scores_low() {
+        let (_, _, template, pose) = setup(15);
+        let flat = FloatImage::from_pixel(64, 64, image::Luma([90.0]));
+        let m = search_patch(
+            &flat,
+            &template,
+            pose,
+            &params(),
+            &mut SearchScratch::default(),
+        )
+        .expect("search");
+        assert!(m.score.abs() < 1e-6, "score {}", m.score);
+    }
+
+    #[test]
+    fn quadratic_peak_of_known_surface() {
+        // f = -(x - 0.3)^2 - 2 (y + 0.2)^2 + 0.5 (x - 0.3)(y + 0.2)
+        let mut f = [[0.0; 3]; 3];
+        for (j, row) in f.iter_mut().enumerate() {
+            for (i, v) in row.iter_mut().enumerate() {
+                let (x, y) = (i as f64 - 1.0 - 0.3, j as f64 - 1.0 + 0.2);
+                *v = -x * x - 2.0 * y * y + 0.5 * x * y;
+            }
+        }
+        let (x, y) = quadratic_peak_3x3(&f);
+        assert!(
+            (x - 0.3).abs() < 1e-12 && (y + 0.2).abs() < 1e-12,
+            "({x}, {y})"
+        );
+        assert!((parabola_vertex(-1.21, -0.01, -0.81) - 0.1).abs() < 1e-12);
+        // A coupled 3-D quadratic with its peak at (0.2, -0.4, 0.3).
+        let peak = [0.2, -0.4, 0.3];
+        let mut g = [[[0.0; 3]; 3]; 3];
+        for (k, plane) in g.iter_mut().enumerate() {
+            for (j, row) in plane.iter_mut().enumerate() {
+                for (i, v) in row.iter_mut().enumerate() {
+                    let d = [
+                        i as f64 - 1.0 - peak[0],
+                        j as f64 - 1.0 - peak[1],
+                        k as f64 - 1.0 - peak[2],
+                    ];
+                    *v = -d[0] * d[0] - 1.5 * d[1] * d[1] - 0.7 * d[2] * d[2]
+                        + 0.4 * d[0] * d[2]
+                        + 0.3 * d[1] * d[2];
+                }
+            }
+        }
+        let got = quadratic_peak_3x3x3(&g).expect("a maximum");
+        for a in 0..3 {
+            assert!((got[a] - peak[a]).abs() < 1e-12, "{got:?}");
+        }
+    }
+}

@@ -1,0 +1,1177 @@
+//! The trial tracker: every patch through every frame, segment poses, joint angles.
+//!
+//! From the reference frame the tracker goes forward to the last frame of the range, then
+//! backward from the reference frame to the first, each pass starting afresh from the
+//! reference poses. In each frame, for each patch:
+//! 1. the pose is predicted by carrying the patch's reference pose with its segment's last
+//!    pose, extrapolated at constant velocity from the two frames before;
+//! 2. [`search_patch`] finds the patch around the prediction, in a window that doubles (up to
+//!    [`TrackerParams::max_search_radius_px`]) for every frame in a row whose score was below
+//!    [`TrackerParams::widen_below_score`];
+//! 3. the [`TemplatePolicy`] decides what it is matched against and when the template changes;
+//! 4. a patch scoring below [`TrackerParams::min_score`] is inactive (occluded, lost).
+//!
+//! A segment's pose is the rigid transform (rotation + translation) from the reference frame
+//! that best fits, by score-weighted least squares, the centres and corners of its active
+//! patches; a segment with no active patch has no pose, its angles are `None` and the frame's
+//! quality is 0. Segment axes are the protocol's landmark pairs in the reference frame carried
+//! by the segment's pose; angles follow the spec ([`crate::kinematics`]).
+
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{theta_deg, walk_from_image, ImagePoint, WalkingDirection};
+use crate::job::{Progress, ProgressFn};
+use crate::kinematics::{Angle, Protocol, Segment, SegmentThetas};
+use crate::video::FrameSource;
+
+use super::ncc::Template;
+use super::search::{sample_patch, search_patch, Match, Pose, SearchParams, SearchScratch};
+use super::{float_from_gray, FloatImage, TrackError};
+
+/// What a patch is for on its segment (the thesis's front/rear switch, Chapter 6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PatchRole {
+    /// On the front edge of the segment's silhouette.
+    Front,
+    /// On the rear edge, used when the front one is occluded.
+    Rear,
+    /// The segment's only or main patch.
+    Main,
+}
+
+impl PatchRole {
+    /// The spec's spelling (`front`, `rear`, `main`).
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Self::Front => "front",
+            Self::Rear => "rear",
+            Self::Main => "main",
+        }
+    }
+}
+
+/// A patch placed on the reference frame, as in a session file's `patches`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PatchSpec {
+    /// The segment it moves with.
+    pub segment: Segment,
+    /// Front, rear or main.
+    pub role: PatchRole,
+    /// Centre in the reference frame, image pixels.
+    pub center: ImagePoint,
+    /// Width and height, pixels.
+    #[serde(rename = "size")]
+    pub size_px: [u32; 2],
+    /// Orientation in the reference frame, degrees (sense as in [`Pose`]).
+    pub angle_deg: f64,
+}
+
+impl PatchSpec {
+    fn pose(&self) -> Pose {
+        Pose {
+            center: self.center,
+            angle_deg: self.angle_deg,
+        }
+    }
+}
+
+/// What each frame is matched against.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TemplatePolicy {
+    /// Always the reference-frame patch, compared with the frame sampled at the candidate pose
+    /// (the reference template warped by the current pose). Cannot drift; suffers when the
+    /// appearance changes a lot.
+    Reference,
+    /// Matthews, Ishikawa & Baker (2004): match with the current template, then re-match
+    /// from that pose with the reference template; when the two agree within the tolerances,
+    /// keep the reference's pose and let the frame at that pose become the current template,
+    /// otherwise keep the old current template. Follows slow appearance changes without
+    /// drifting away from the reference.
+    DriftCorrected {
+        /// Largest position difference between the two matches for an update, pixels.
+        max_correction_px: f64,
+        /// Largest angle difference for an update, degrees.
+        max_correction_deg: f64,
+    },
+    /// The thesis: the last match becomes the next template. Drifts; kept for comparison.
+    LastMatch,
+}
+
+/// Settings of [`track_trial`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackerParams {
+    /// Translation and rotation search; `search.radius_px` is the usual window radius.
+    pub search: SearchParams,
+    /// The search radius never grows past this, pixels.
+    pub max_search_radius_px: u32,
+    /// A patch scoring below this is inactive (occluded or lost): it moves the segment no more.
+    pub min_score: f64,
+    /// A patch scoring below this gets a wider window in the next frame.
+    pub widen_below_score: f64,
+    /// What frames are matched against.
+    pub template_policy: TemplatePolicy,
+    /// Constant-velocity prediction gain: 0 predicts no motion, 1 the last frame's motion again.
+    pub velocity_gain: f64,
+    /// A patch whose corners lie farther than this from where the segment's best patch puts
+    /// them is inactive (it matched an occluder or the other leg), pixels.
+    pub max_residual_px: f64,
+}
+
+impl Default for TrackerParams {
+    /// Search ±16 px and ±10° ([`SearchParams::default`]), widened up to ±128 px when the
+    /// score falls below 0.8; patches inactive below 0.6; drift-corrected templates with
+    /// 1.5 px / 1.5° tolerances; full constant-velocity prediction; patches inconsistent with
+    /// their segment's best patch by more than 3 px inactive.
+    fn default() -> Self {
+        Self {
+            search: SearchParams::default(),
+            max_search_radius_px: 128,
+            min_score: 0.6,
+            widen_below_score: 0.8,
+            template_policy: TemplatePolicy::DriftCorrected {
+                max_correction_px: 1.5,
+                max_correction_deg: 1.5,
+            },
+            velocity_gain: 1.0,
+            max_residual_px: 3.0,
+        }
+    }
+}
+
+/// What to track in one trial: the session's trial, as the engine needs it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrialSetup {
+    /// Which segments and angles.
+    pub protocol: Protocol,
+    /// Direction of progression (for the walking frame of the angles).
+    pub direction: WalkingDirection,
+    /// The frame the landmarks and patches were placed on.
+    pub reference_frame: usize,
+    /// First and last frame to process, both included; the last is clamped to the source.
+    pub frame_range: (usize, usize),
+    /// Landmark positions in the reference frame, by name (`GT`, `LE`, …).
+    pub landmarks: BTreeMap<String, ImagePoint>,
+    /// Patches placed on the reference frame.
+    pub patches: Vec<PatchSpec>,
+}
+
+/// A rigid motion of the image plane: `p -> R(angle) p + translation`, with `R` as in [`Pose`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RigidTransform {
+    /// Rotation, degrees (turning image `x` towards image `y`).
+    pub angle_deg: f64,
+    /// Translation along image `x`, pixels.
+    pub tx_px: f64,
+    /// Translation along image `y`, pixels.
+    pub ty_px: f64,
+}
+
+impl RigidTransform {
+    /// Applies the transform to a point.
+    pub fn apply(&self, p: ImagePoint) -> ImagePoint {
+        let (s, c) = self.angle_deg.to_radians().sin_cos();
+        ImagePoint::new(
+            c * p.x - s * p.y + self.tx_px,
+            s * p.x + c * p.y + self.ty_px,
+        )
+    }
+
+    /// Applies the transform to a patch pose.
+    pub fn apply_pose(&self, pose: Pose) -> Pose {
+        Pose {
+            center: self.apply(pose.center),
+            angle_deg: pose.angle_deg + self.angle_deg,
+        }
+    }
+}
+
+/// Score-weighted least-squares rigid fit taking `from[i]` onto `to[i]` (2-D Procrustes).
+/// `None` when the weights are all zero.
+pub fn fit_rigid(pairs: &[(ImagePoint, ImagePoint, f64)]) -> Option<RigidTransform> {
+    let total: f64 = pairs.iter().map(|p| p.2).sum();
+    if total <= 0.0 {
+        return None;
+    }
+    let (mut fx, mut fy, mut tx, mut ty) = (0.0, 0.0, 0.0, 0.0);
+    for &(a, b, w) in pairs {
+        fx += w * a.x;
+        fy += w * a.y;
+        tx += w * b.x;
+        ty += w * b.y;
+    }
+    let (fx, fy, tx, ty) = (fx / total, fy / total, tx / total, ty / total);
+    let (mut cross, mut dot) = (0.0, 0.0);
+    for &(a, b, w) in pairs {
+        let (ax, ay, bx, by) = (a.x - fx, a.y - fy, b.x - tx, b.y - ty);
+        cross += w * (ax * by - ay * bx);
+        dot += w * (ax * bx + ay * by);
+    }
+    let angle = cross.atan2(dot);
+    let (s, c) = angle.sin_cos();
+    Some(RigidTransform {
+        angle_deg: angle.to_degrees(),
+        tx_px: tx - (c * fx - s * fy),
+        ty_px: ty - (s * fx + c * fy),
+    })
+}
+
+/// One patch in one frame, a row of `tracking.csv`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PatchPose {
+    /// Index of the patch in [`TrialSetup::patches`].
+    pub patch: usize,
+    /// Its segment.
+    pub segment: Segment,
+    /// Its role.
+    pub role: PatchRole,
+    /// Where it was found (or, when inactive, the best guess the search gave).
+    pub pose: Pose,
+    /// Correlation coefficient at that pose.
+    pub score: f64,
+    /// Whether it was used for the segment's pose.
+    pub active: bool,
+}
+
+/// One segment in one frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SegmentPose {
+    /// The segment.
+    pub segment: Segment,
+    /// Its motion from the reference frame (`image_from_reference`), or `None` when no patch
+    /// of the segment was trustworthy.
+    pub image_from_reference: Option<RigidTransform>,
+}
+
+/// One output angle in one frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AngleValue {
+    /// Which angle (its `angles.csv` column).
+    pub angle: Angle,
+    /// Degrees, or `None` when a segment it needs was not measured (an empty cell).
+    pub value_deg: Option<f64>,
+}
+
+/// Everything measured in one frame: a row of `angles.csv` and rows of `tracking.csv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameTracking {
+    /// Frame number.
+    pub frame: usize,
+    /// Presentation time relative to frame 0, seconds.
+    pub time_s: f64,
+    /// The protocol's angles, in `angles.csv` column order.
+    pub angles: Vec<AngleValue>,
+    /// In [0, 1]: the lowest, over the protocol's segments, of the best active patch score
+    /// of the segment; 0 when a segment has no pose.
+    pub quality: f64,
+    /// Every patch, in [`TrialSetup::patches`] order.
+    pub patches: Vec<PatchPose>,
+    /// Every segment of the protocol, in the protocol's order.
+    pub segments: Vec<SegmentPose>,
+}
+
+/// Frames that could not be fully measured, and anything else the user should know.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrackingReport {
+    /// Frames where at least one angle is `None`.
+    pub lost_frames: Vec<usize>,
+    /// Human-readable warnings (one line each).
+    pub warnings: Vec<String>,
+}
+
+/// The result of [`track_trial`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackingRun {
+    /// The protocol tracked.
+    pub protocol: Protocol,
+    /// One entry per processed frame, in increasing frame order.
+    pub frames: Vec<FrameTracking>,
+    /// What went wrong, frame by frame.
+    pub report: TrackingReport,
+}
+
+struct PatchState {
+    reference_pose: Pose,
+    reference_template: Template,
+    current_template: Option<Template>,
+    misses: u32,
+}
+
+#[derive(Clone, Copy)]
+struct SegmentHistory {
+    last: RigidTransform,
+    previous: Option<RigidTransform>,
+}
+
+/// Tracks every patch of `setup` through `source`, forward then backward from the reference
+/// frame, and measures the protocol's angles in every frame of the range.
+///
+/// `on_progress` is called after each frame with the frames done and the total; returning
+/// `ControlFlow::Break(())` stops the run.
+///
+/// # Errors
+/// [`TrackError::Cancelled`] when `on_progress` breaks; [`TrackError::BadSetup`],
+/// [`TrackError::MissingLandmark`], [`TrackError::NoPatchForSegment`],
+/// [`TrackError::UnsupportedProtocol`] or [`TrackError::FlatTemplate`] when the setup cannot
+/// be tracked; [`TrackError::Video`] when a frame cannot be read.
+pub fn track_trial(
+    source: &mut dyn FrameSource,
+    setup: &TrialSetup,
+    params: &TrackerParams,
+    on_progress: &mut ProgressFn,
+) -> Result<TrackingRun, TrackError> {
+    let frame_count = source.info().frame_count;
+    let (first, last) = check_setup(setup, frame_count)?;
+    let total = (last - first + 1) as u64;
+    let mut done = 0u64;
+    let mut report = |done: u64| -> Result<(), TrackError> {
+        match on_progress(Progress {
+            done,
+            total: Some(total),
+        }) {
+            ControlFlow::Continue(()) => Ok(()),
+            ControlFlow::Break(()) => Err(TrackError::Cancelled),
+        }
+    };
+
+    let mut gray = FloatImage::new(1, 1);
+    let reference = source.frame(setup.reference_frame)?;
+    float_from_gray(&reference.gray(), &mut gray);
+    let mut sample = FloatImage::new(1, 1);
+    let mut states = Vec::with_capacity(setup.patches.len());
+    for spec in &setup.patches {
+        sample_patch(
+            &gray,
+            spec.pose(),
+            spec.size_px[0],
+            spec.size_px[1],
+            &mut sample,
+        );
+        states.push(PatchState {
+            reference_pose: spec.pose(),
+            reference_template: Template::new(&sample)?,
+            current_template: None,
+            misses: 0,
+        });
+    }
+    let segments = setup.protocol.segments();
+    let mut results: Vec<Option<FrameTracking>> = vec![None; last - first + 1];
+
+    let reference_patches: Vec<(Match, bool)> = setup
+        .patches
+        .iter()
+        .map(|p| {
+            (
+                Match {
+                    pose: p.pose(),
+                    score: 1.0,
+                },
+                true,
+            )
+        })
+        .collect();
+    results[setup.reference_frame - first] = Some(measure_frame(
+        setup,
+        &segments,
+        setup.reference_frame,
+        reference.time_s,
+        &reference_patches,
+    ));
+    done += 1;
+    report(done)?;
+
+    let forward: Vec<usize> = (setup.reference_frame + 1..=last).collect();
+    let backward: Vec<usize> = (first..setup.reference_frame).rev().collect();
+    let mut scratch = SearchScratch::default();
+    for pass in [forward, backward] {
+        for state in &mut states {
+            state.current_template = None;
+            state.misses = 0;
+        }
+        let mut history: BTreeMap<Segment, SegmentHistory> = BTreeMap::new();
+        for frame_index in pass {
+            let frame = source.frame(frame_index)?;
+            float_from_gray(&frame.gray(), &mut gray);
+            let mut matches = Vec::with_capacity(states.len());
+            let mut next_templates = Vec::with_capacity(states.len());
+            for (spec, state) in setup.patches.iter().zip(&states) {
+                let predicted = predict(state.reference_pose, history.get(&spec.segment), params);
+                let (m, next) = match_patch(&gray, state, predicted, params, &mut scratch)?;
+                matches.push((m, m.score >= params.min_score));
+                next_templates.push(next);
+            }
+            reject_inconsistent(setup, &mut matches, params.max_residual_px);
+            for ((state, (m, active)), next) in states.iter_mut().zip(&matches).zip(next_templates)
+            {
+                if *active {
+                    if let Some(t) = next {
+                        state.current_template = Some(t);
+                    }
+                }
+                state.misses = if m.score < params.widen_below_score || !*active {
+                    state.misses + 1
+                } else {
+                    0
+                };
+            }
+            let measured = measure_frame(setup, &segments, frame_index, frame.time_s, &matches);
+            for seg in &measured.segments {
+                if let Some(t) = seg.image_from_reference {
+                    let previous = history.get(&seg.segment).map(|h| h.last);
+                    history.insert(seg.segment, SegmentHistory { last: t, previous });
+                } else if let Some(h) = history.get_mut(&seg.segment) {
+                    // Lost: hold the last pose, forget the velocity.
+                    h.previous = None;
+                }
+            }
+            // Segments outside the protocol still move their patches.
+            for segment in setup.patches.iter().map(|p| p.segment) {
+                if segments.contains(&segment) {
+                    continue;
+                }
+                if let Some(t) = segment_transform(setup, &matches, segment) {
+                    let previous = history.get(&segment).map(|h| h.last);
+                    history.insert(segment, SegmentHistory { last: t, previous });
+                }
+            }
+            results[frame_index - first] = Some(measured);
+            done += 1;
+            report(done)?;
+        }
+    }
+
+    let frames: Vec<FrameTracking> = results.into_iter().flatten().collect();
+    let lost_frames: Vec<usize> = frames
+        .iter()
+        .filter(|f| f.angles.iter().any(|a| a.value_deg.is_none()))
+        .map(|f| f.frame)
+        .collect();
+    let mut warnings = Vec::new();
+    if !lost_frames.is_empty() {
+        warnings.push(format!(
+            "{} of {} frames have an angle that could not be measured (no trustworthy patch)",
+            lost_frames.len(),
+            frames.len()
+        ));
+    }
+    Ok(TrackingRun {
+        protocol: setup.protocol,
+        frames,
+        report: TrackingReport {
+            lost_frames,
+            warnings,
+        },
+    })
+}
+
+/// Checks the setup against the protocol and the source; returns the frame range to process.
+fn check_setup(setup: &TrialSetup, frame_count: usize) -> Result<(usize, usize), TrackError> {
+    if setup.protocol.axes().is_empty() {
+        return Err(TrackError::UnsupportedProtocol {
+            protocol: setup.protocol.as_str(),
+        });
+    }
+    if frame_count == 0 {
+        return Err(TrackError::BadSetup {
+            reason: "the video has no frames".into(),
+        });
+    }
+    let (first, last) = (
+        setup.frame_range.0,
+        setup.frame_range.1.min(frame_count - 1),
+    );
+    if first > last {
+        return Err(TrackError::BadSetup {
+            reason: format!(
+                "frame range [{}, {}] is empty for a video of {frame_count} frames",
+                setup.frame_range.0, setup.frame_range.1
+            ),
+        });
+    }
+    if !(first..=last).contains(&setup.reference_frame) {
+        return Err(TrackError::BadSetup {
+            reason: format!(
+                "reference frame {} is outside the frame range [{first}, {last}]",
+                setup.reference_frame
+            ),
+        });
+    }
+    for axis in setup.protocol.axes() {
+        for name in [axis.from, axis.to] {
+            if !setup.landmarks.contains_key(name) {
+                return Err(TrackError::MissingLandmark { name: name.into() });
+            }
+        }
+        if !setup.patches.iter().any(|p| p.segment == axis.segment) {
+            return Err(TrackError::NoPatchForSegment {
+                segment: axis.segment,
+            });
+        }
+    }
+    for (i, p) in setup.patches.iter().enumerate() {
+        if p.size_px[0] < 3 || p.size_px[1] < 3 {
+            return Err(TrackError::BadSetup {
+                reason: format!(
+                    "patch {i} is {}x{} px; patches need at least 3x3",
+                    p.size_px[0], p.size_px[1]
+                ),
+            });
+        }
+    }
+    Ok((first, last))
+}
+
+/// The patch's predicted pose: its reference pose carried by its segment's last pose,
+/// extrapolated at constant velocity; the reference pose before any motion is known.
+fn predict(reference: Pose, history: Option<&SegmentHistory>, params: &TrackerParams) -> Pose {
+    let Some(h) = history else {
+        return reference;
+    };
+    let last = h.last.apply_pose(reference);
+    let Some(previous) = h.previous else {
+        return last;
+    };
+    let previous = previous.apply_pose(reference);
+    let g = params.velocity_gain;
+    Pose {
+        center: ImagePoint::new(
+            last.center.x + g * (last.center.x - previous.center.x),
+            last.center.y + g * (last.center.y - previous.center.y),
+        ),
+        angle_deg: last.angle_deg + g * (last.angle_deg - previous.angle_deg),
+    }
+}
+
+/// Matches one patch in the frame with the template policy. Returns the match and, when
+/// the policy wants one, the next template (applied only if the patch stays active).
+fn match_patch(
+    frame: &FloatImage,
+    state: &PatchState,
+    predicted: Pose,
+    params: &TrackerParams,
+    scratch: &mut SearchScratch,
+) -> Result<(Match, Option<Template>), TrackError> {
+    let radius = params
+        .search
+        .radius_px
+        .saturating_mul(1u32 << state.misses.min(16))
+        .min(params.max_search_radius_px.max(params.search.radius_px));
+    let search = SearchParams {
+        radius_px: radius,
+        ..params.search.clone()
+    };
+    let template = state
+        .current_template
+        .as_ref()
+        .unwrap_or(&state.reference_template);
+    let m = search_patch(frame, template, predicted, &search, scratch)?;
+    let (w, h) = (
+        state.reference_template.width() as u32,
+        state.reference_template.height() as u32,
+    );
+    let good = |m: &Match| m.score >= params.min_score;
+    Ok(match params.template_policy {
+        TemplatePolicy::Reference => (m, None),
+        TemplatePolicy::LastMatch => {
+            let next = if good(&m) {
+                template_at(frame, m.pose, w, h)
+            } else {
+                None
+            };
+            (m, next)
+        }
+        TemplatePolicy::DriftCorrected {
+            max_correction_px,
+            max_correction_deg,
+        } => {
+            if state.current_template.is_none() {
+                // Matched with the reference already: it may become the current template.
+                let next = if good(&m) {
+                    template_at(frame, m.pose, w, h)
+                } else {
+                    None
+                };
+                (m, next)
+            } else {
+                let correct = SearchParams {
+                    radius_px: max_correction_px.ceil() as u32 + 1,
+                    rotation_range_deg: max_correction_deg,
+                    ..params.search.clone()
+                };
+                let corrected =
+                    search_patch(frame, &state.reference_template, m.pose, &correct, scratch)?;
+                let shift = m.pose.center.to(corrected.pose.center).length_px();
+                let turn = (m.pose.angle_deg - corrected.pose.angle_deg).abs();
+                let agrees =
+                    good(&corrected) && shift <= max_correction_px && turn <= max_correction_deg;
+                let next = if agrees {
+                    template_at(frame, corrected.pose, w, h)
+                } else {
+                    None
+                };
+                (if good(&corrected) { corrected } else { m }, next)
+            }
+        }
+    })
+}
+
+/// Marks inactive the active patches of each segment that disagree with the segment's
+/// best-scoring patch by more than `max_residual_px` at any corner: a patch that slid onto an
+/// occluder or onto the other leg, even with a fair score.
+fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_residual_px: f64) {
+    let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
+    segments.sort();
+    segments.dedup();
+    for segment in segments {
+        let best = setup
+            .patches
+            .iter()
+            .zip(matches.iter())
+            .enumerate()
+            .filter(|(_, (spec, (_, active)))| spec.segment == segment && *active)
+            .max_by(|a, b| a.1 .1 .0.score.total_cmp(&b.1 .1 .0.score))
+            .map(|(i, _)| i);
+        let Some(best) = best else { continue };
+        let reference = setup.patches[best].pose();
+        let found = matches[best].0.pose;
+        let hypothesis = RigidTransform {
+            angle_deg: found.angle_deg - reference.angle_deg,
+            tx_px: 0.0,
+            ty_px: 0.0,
+        };
+        let moved = hypothesis.apply(reference.center);
+        let hypothesis = RigidTransform {
+            tx_px: found.center.x - moved.x,
+            ty_px: found.center.y - moved.y,
+            ..hypothesis
+        };
+        for (spec, (m, active)) in setup.patches.iter().zip(matches.iter_mut()) {
+            if spec.segment != segment || !*active {
+                continue;
+            }
+            let (hw, hh) = (
+                f64::from(spec.size_px[0]) / 2.0,
+                f64::from(spec.size_px[1]) / 2.0,
+            );
+            let implied = hypothesis.apply_pose(spec.pose());
+            let residual = [(-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)]
+                .iter()
+                .map(|&(dx, dy)| {
+                    implied
+                        .point_at(dx, dy)
+                        .to(m.pose.point_at(dx, dy))
+                        .length_px()
+                })
+                .fold(0.0, f64::max);
+            if residual > max_residual_px {
+                *active = false;
+            }
+        }
+    }
+}
+
+fn template_at(frame: &FloatImage, pose: Pose, w: u32, h: u32) -> Option<Template> {
+    let mut sample = FloatImage::new(w, h);
+    sample_patch(frame, pose, w, h, &mut sample);
+    Template::new(&sample).ok()
+}
+
+/// The segment's pose from its active patches (centres and corners, weighted by score²).
+fn segment_transform(
+    setup: &TrialSetup,
+    matches: &[(Match, bool)],
+    segment: Segment,
+) -> Option<RigidTransform> {
+    let mut pairs = Vec::new();
+    for (spec, (m, active)) in setup.patches.iter().zip(matches) {
+        if spec.segment != segment || !*active {
+            continue;
+        }
+        let weight = m.score.max(0.0).powi(2);
+        let (hw, hh) = (
+            f64::from(spec.size_px[0]) / 2.0,
+            f64::from(spec.size_px[1]) / 2.0,
+        );
+        for (dx, dy) in [(0.0, 0.0), (-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)] {
+            pairs.push((
+                spec.pose().point_at(dx, dy),
+                m.pose.point_at(dx, dy),
+                weight,
+            ));
+        }
+    }
+    fit_rigid(&pairs)
+}
+
+/// Segment poses, angles and quality of one frame from its patch matches.
+fn measure_frame(
+    setup: &TrialSetup,
+    segments: &[Segment],
+    frame: usize,
+    time_s: f64,
+    matches: &[(Match, bool)],
+) -> FrameTracking {
+    let patches = setup
+        .patches
+        .iter()
+        .zip(matches)
+        .enumerate()
+        .map(|(i, (spec, (m, active)))| PatchPose {
+            patch: i,
+            segment: spec.segment,
+            role: spec.role,
+            pose: m.pose,
+            score: m.score,
+            active: *active,
+        })
+        .collect::<Vec<_>>();
+    let segment_poses: Vec<SegmentPose> = segments
+        .iter()
+        .map(|&segment| SegmentPose {
+            segment,
+            image_from_reference: segment_transform(setup, matches, segment),
+        })
+        .collect();
+    let mut thetas = SegmentThetas::default();
+    for axis in setup.protocol.axes() {
+        let pose = segment_poses
+            .iter()
+            .find(|s| s.segment == axis.segment)
+            .and_then(|s| s.image_from_reference);
+        let (Some(t), Some(&from), Some(&to)) = (
+            pose,
+            setup.landmarks.get(axis.from),
+            setup.landmarks.get(axis.to),
+        ) else {
+            continue;
+        };
+        let v = t.apply(from).to(t.apply(to));
+        if v.length_px() > 0.0 {
+            thetas.set(axis.segment, theta_deg(walk_from_image(v, setup.direction)));
+        }
+    }
+    let angles = setup
+        .protocol
+        .angles()
+        .iter()
+        .map(|&angle| AngleValue {
+            angle,
+            value_deg: thetas.angle_deg(angle),
+        })
+        .collect();
+    let quality = segments
+        .iter()
+        .map(|&segment| {
+            patches
+                .iter()
+                .filter(|p| p.segment == segment && p.active)
+                .map(|p| p.score.clamp(0.0, 1.0))
+                .fold(0.0, f64::max)
+        })
+        .fold(1.0, f64::min);
+    FrameTracking {
+        frame,
+        time_s,
+        angles,
+        quality,
+        patches,
+        segments: segment_poses,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use image::RgbImage;
+
+    use super::*;
+    use crate::job::ignore_progress;
+    use crate::kinematics::thetas_from_landmarks;
+    use crate::tracking::search::bilinear;
+    use crate::tracking::test_util::{Lcg, Texture};
+    use crate::video::{Frame, VideoError, VideoInfo};
+
+    /// Frames held in memory.
+    struct VecSource {
+        info: VideoInfo,
+        times_s: Vec<f64>,
+        frames: Vec<Arc<RgbImage>>,
+    }
+
+    impl VecSource {
+        fn new(frames: Vec<FloatImage>) -> Self {
+            let (w, h) = frames[0].dimensions();
+            let rgb = frames
+                .iter()
+                .map(|f| {
+                    Arc::new(RgbImage::from_fn(w, h, |x, y| {
+                        let v = f.get_pixel(x, y).0[0].round().clamp(0.0, 255.0) as u8;
+                        image::Rgb([v, v, v])
+                    }))
+                })
+                .collect::<Vec<_>>();
+            Self {
+                info: VideoInfo {
+                    frame_count: rgb.len(),
+                    fps: 50.0,
+                    width: w,
+                    height: h,
+                    codec: "memory".into(),
+                    variable_frame_rate: false,
+                },
+                times_s: (0..rgb.len()).map(|i| i as f64 / 50.0).collect(),
+                frames: rgb,
+            }
+        }
+    }
+
+    impl FrameSource for VecSource {
+        fn info(&self) -> &VideoInfo {
+            &self.info
+        }
+
+        fn times_s(&self) -> &[f64] {
+            &self.times_s
+        }
+
+        fn frame(&mut self, index: usize) -> Result<Frame, VideoError> {
+            let rgb = self.frames.get(index).ok_or(VideoError::FrameOutOfRange {
+                index,
+                frame_count: self.frames.len(),
+            })?;
+            Ok(Frame {
+                index,
+                time_s: self.times_s[index],
+                rgb: Arc::clone(rgb),
+            })
+        }
+    }
+
+    /// A leg seen from the side: a textured thigh hanging from the hip and a textured shank
+    /// from the knee, in front of it, over a textured static background.
+    struct Leg {
+        background: FloatImage,
+        thigh: FloatImage,
+        shank: FloatImage,
+    }
+
+    const THIGH_LEN: f64 = 70.0;
+    const SHANK_LEN: f64 = 66.0;
+    const THIGH_HALF_W: f64 = 15.0;
+    const SHANK_HALF_W: f64 = 13.0;
+    const FRAMES: usize = 13;
+    const REF: usize = 6;
+
+    /// Hip position and segment angles (image rotation of the downward axis) at frame `k`.
+    fn motion(k: usize) -> (ImagePoint, f64, f64) {
+        let k = k as f64;
+        let hip = ImagePoint::new(50.0 + 1.6 * k, 22.0 + 0.8 * (0.5 * k).sin());
+        (hip, -12.0 + 2.1 * k, -14.0 + 3.6 * k)
+    }
+
+    fn knee_ankle(hip: ImagePoint, thigh_deg: f64, shank_deg: f64) -> (ImagePoint, ImagePoint) {
+        let thigh = Pose {
+            center: hip,
+            angle_deg: thigh_deg,
+        };
+        let knee = thigh.point_at(0.0, THIGH_LEN);
+        let shank = Pose {
+            center: knee,
+            angle_deg: shank_deg,
+        };
+        (knee, shank.point_at(0.0, SHANK_LEN))
+    }
+
+    fn texture_image(seed: u64, w: u32, h: u32, count: usize, base: f64) -> FloatImage {
+        let mut rng = Lcg::new(seed);
+        let t = Texture::new(&mut rng, f64::from(w.max(h)), count, base);
+        FloatImage::from_fn(w, h, |x, y| {
+            image::Luma([t.at(f64::from(x), f64::from(y)) as f32])
+        })
+    }
+
+    impl Leg {
+        fn new() -> Self {
+            Self {
+                background: texture_image(1, 130, 180, 260, 90.0),
+                thigh: texture_image(2, 40, 80, 90, 150.0),
+                shank: texture_image(3, 40, 80, 90, 130.0),
+            }
+        }
+
+        /// Body-frame coordinates `(u, v)` of image point `p` for a segment at `origin`, turned
+        /// by `angle_deg`.
+        fn local(p: ImagePoint, origin: ImagePoint, angle_deg: f64) -> (f64, f64) {
+            let (s, c) = angle_deg.to_radians().sin_cos();
+            let (dx, dy) = (p.x - origin.x, p.y - origin.y);
+            (c * dx + s * dy, -s * dx + c * dy)
+        }
+
+        fn render(&self, k: usize, occluder: Option<(ImagePoint, f64)>) -> FloatImage {
+            let (hip, thigh_deg, shank_deg) = motion(k);
+            let (knee, _) = knee_ankle(hip, thigh_deg, shank_deg);
+            FloatImage::from_fn(130, 180, |x, y| {
+                let p = ImagePoint::new(f64::from(x), f64::from(y));
+                if let Some((c, r)) = occluder {
+                    if p.to(c).length_px() <= r {
+                        return image::Luma([40.0 + 0.3 * f32::from(x as u8 % 7)]);
+                    }
+                }
+                let (u, v) = Self::local(p, knee, shank_deg);
+                if u.abs() <= SHANK_HALF_W && (0.0..=SHANK_LEN).contains(&v) {
+                    return image::Luma([bilinear(&self.shank, u + 20.0, v + 6.0)]);
+                }
+                let (u, v) = Self::local(p, hip, thigh_deg);
+                if u.abs() <= THIGH_HALF_W && (0.0..=THIGH_LEN).contains(&v) {
+                    return image::Luma([bilinear(&self.thigh, u + 20.0, v + 6.0)]);
+                }
+                image::Luma([self.background.get_pixel(x, y).0[0]])
+            })
+        }
+    }
+
+    fn true_landmarks(k: usize) -> BTreeMap<String, ImagePoint> {
+        let (hip, thigh_deg, shank_deg) = motion(k);
+        let (knee, ankle) = knee_ankle(hip, thigh_deg, shank_deg);
+        let head_of_fibula = Pose {
+            center: knee,
+            angle_deg: shank_deg,
+        }
+        .point_at(0.0, 4.0);
+        [
+            ("GT", hip),
+            ("LE", knee),
+            ("HF", head_of_fibula),
+            ("LM", ankle),
+        ]
+        .into_iter()
+        .map(|(n, p)| (n.to_string(), p))
+        .collect()
+    }
+
+    fn true_knee_deg(k: usize) -> f64 {
+        let lm = true_landmarks(k);
+        thetas_from_landmarks(Protocol::Knee, WalkingDirection::LeftToRight, |n| {
+            lm.get(n).copied()
+        })
+        .angle_deg(Angle::KneeFlexion)
+        .expect("all landmarks")
+    }
+
+    /// Patches in body coordinates `(u, v)` of their segment, placed in the reference frame.
+    fn knee_setup() -> TrialSetup {
+        let (hip, thigh_deg, shank_deg) = motion(REF);
+        let (knee, _) = knee_ankle(hip, thigh_deg, shank_deg);
+        let at = |origin: ImagePoint, angle_deg: f64, u: f64, v: f64| {
+            Pose {
+                center: origin,
+                angle_deg,
+            }
+            .point_at(u, v)
+        };
+        let patch = |segment, role, center| PatchSpec {
+            segment,
+            role,
+            center,
+            size_px: [12, 18],
+            angle_deg: 0.0,
+        };
+        TrialSetup {
+            protocol: Protocol::Knee,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: REF,
+            frame_range: (0, FRAMES - 1),
+            landmarks: true_landmarks(REF),
+            patches: vec![
+                patch(
+                    Segment::Thigh,
+                    PatchRole::Front,
+                    at(hip, thigh_deg, 6.0, 24.0),
+                ),
+                patch(
+                    Segment::Thigh,
+                    PatchRole::Rear,
+                    at(hip, thigh_deg, -6.0, 42.0),
+                ),
+                patch(
+                    Segment::Shank,
+                    PatchRole::Front,
+                    at(knee, shank_deg, 5.0, 22.0),
+                ),
+                patch(
+                    Segment::Shank,
+                    PatchRole::Rear,
+                    at(knee, shank_deg, -5.0, 42.0),
+                ),
+            ],
+        }
+    }
+
+    fn knee_run(
+        source: &mut VecSource,
+        setup: &TrialSetup,
+        params: &TrackerParams,
+    ) -> Result<TrackingRun, TrackError> {
+        track_trial(source, setup, params, &mut ignore_progress)
+    }
+
+    fn assert_knee_within(run: &TrackingRun, tolerance_deg: f64) -> f64 {
+        assert_eq!(run.frames.len(), FRAMES);
+        let mut worst: f64 = 0.0;
+        for (k, f) in run.frames.iter().enumerate() {
+            assert_eq!(f.frame, k);
+            let got = f.angles[0].value_deg.expect("knee measured");
+            let err = (got - true_knee_deg(k)).abs();
+            worst = worst.max(err);
+            if std::env::var_os("SAGITTA_DEBUG").is_some() {
+                let (hip, td, sd) = motion(k);
+                let (knee, _) = knee_ankle(hip, td, sd);
+                let (_, rtd, rsd) = motion(REF);
+                eprintln!(
+                    "frame {k}: err {err:.3} true dthigh {:.3} dshank {:.3} knee {:.2},{:.2}",
+                    td - rtd,
+                    sd - rsd,
+                    knee.x,
+                    knee.y
+                );
+                for p in &f.patches {
+                    eprintln!(
+                        "   patch {} ({:.3},{:.3}) {:.3} score {:.4} {}",
+                        p.patch,
+                        p.pose.center.x,
+                        p.pose.center.y,
+                        p.pose.angle_deg,
+                        p.score,
+                        p.active
+                    );
+                }
+                for s in &f.segments {
+                    eprintln!("   {:?}", s);
+                }
+            }
+            assert!(
+                err <= tolerance_deg,
+                "frame {k}: knee {got:.3} vs {:.3}",
+                true_knee_deg(k)
+            );
+        }
+        worst
+    }
+
+    #[test]
+    fn two_segments_give_the_drawn_knee_angle_every_frame() {
+        let leg = Leg::new();
+        let frames = (0..FRAMES).map(|k| leg.render(k, None)).collect();
+        let mut source = VecSource::new(frames);
+        let setup = knee_setup();
+        let params = TrackerParams::default();
+        let run = knee_run(&mut source, &setup, &params).expect("tracks");
+        let worst = assert_knee_within(&run, 0.5);
+        eprintln!("worst knee error {worst:.3} deg");
+        assert!(run.report.lost_frames.is_empty());
+        assert!(run.frames.iter().all(|f| f.quality > 0.9));
+        // Same input twice, same output.
+        let again = knee_run(&mut source, &setup, &params).expect("tracks");
+        assert_eq!(run, again);
+    }
+
+    #[test]
+    fn occluded_patch_goes_inactive_and_the_other_carries_the_segment() {
+        let leg = Leg::new();
+        let setup = knee_setup();
+        // Cover the thigh's front patch from frame 9 on.
+        let occluded_from = 9;
+        let frames = (0..FRAMES)
+            .map(|k| {
+                let occluder = (k >= occluded_from).then(|| {
+                    let (hip, thigh_deg, _) = motion(k);
+                    let c = Pose {
+                        center: hip,
+                        angle_deg: thigh_deg,
+                    }
+                    .point_at(6.0, 24.0);
+                    (c, 10.0)
+                });
+                leg.render(k, occluder)
+            })
+            .collect();
+        let mut source = VecSource::new(frames);
+        let run = knee_run(&mut source, &setup, &TrackerParams::default()).expect("tracks");
+        for f in &run.frames[occluded_from..] {
+            assert!(
+                !f.patches[0].active,
+                "frame {}: front patch active",
+                f.frame
+            );
+            assert!(f.patches[1].active);
+        }
+        assert_knee_within(&run, 0.5);
+    }
+
+    #[test]
+    fn a_segment_with_no_trustworthy_patch_gives_no_angle() {
+        let leg = Leg::new();
+        let setup = knee_setup();
+        let mut frames: Vec<FloatImage> = (0..FRAMES).map(|k| leg.render(k, None)).collect();
+        frames[FRAMES - 1] = FloatImage::from_pixel(130, 180, image::Luma([100.0]));
+        let mut source = VecSource::new(frames);
+        let run = knee_run(&mut source, &setup, &TrackerParams::default()).expect("tracks");
+        let last = run.frames.last().expect("frames");
+        assert_eq!(last.angles[0].value_deg, None);
+        assert_eq!(last.quality, 0.0);
+        assert!(last.patches.iter().all(|p| !p.active && p.score < 0.1));
+        assert_eq!(run.report.lost_frames, vec![FRAMES - 1]);
+    }
+
+    #[test]
+    fn cancel_returns_an_error_and_flat_patches_are_refused() {
+        let leg = Leg::new();
+        let frames = (0..3).map(|k| leg.render(k + 5, None)).collect();
+        let mut source = VecSource::new(frames);
+        let mut setup = knee_setup();
+        setup.reference_frame = 1;
+        setup.frame_range = (0, 2);
+        let mut calls = 0;
+        let mut cancel = |_: Progress| {
+            calls += 1;
+            if calls >= 2 {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
+        };
+        let r = track_trial(&mut source, &setup, &TrackerParams::default(), &mut cancel);
+        assert!(matches!(r, Err(TrackError::Cancelled)));
+
+        let flat = FloatImage::from_pixel(130, 180, image::Luma([100.0]));
+        let mut source = VecSource::new(vec![flat.clone(), flat]);
+        setup.frame_range = (0, 1);
+        setup.reference_frame = 0;
+        let r = knee_run(&mut source, &setup, &TrackerParams::default());
+        assert!(matches!(r, Err(TrackError::FlatTemplate)));
+
+        setup.landmarks.remove("LM");
+        let r = knee_run(&mut source, &setup, &TrackerParams::default());
+        assert!(matches!(r, Err(TrackError::MissingLandmark { .. })));
+    }
+
+    #[test]
+    fn rigid_fit_recovers_a_known_motion() {
+        let t = RigidTransform {
+            angle_deg: 23.0,
+            tx_px: 4.0,
+            ty_px: -7.5,
+        };
+        let pts = [(0.0, 0.0), (10.0, 3.0), (-4.0, 8.0)]
+            .map(|(x, y)| ImagePoint::new(x, y))
+            .map(|p| (p, t.apply(p), 1.0));
+        let fit = fit_rigid(&pts).expect("weights");
+        assert!((fit.angle_deg - 23.0).abs() < 1e-9);
+        assert!((fit.tx_px - 4.0).abs() < 1e-9 && (fit.ty_px + 7.5).abs() < 1e-9);
+        assert_eq!(fit_rigid(&[]), None);
+    }
+}
