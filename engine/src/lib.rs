@@ -14,5 +14,6 @@ pub mod geometry;
 pub mod io;
 pub mod job;
 pub mod kinematics;
+pub mod segmentation;
 pub mod tracking;
 pub mod video;

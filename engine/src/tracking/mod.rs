@@ -98,7 +98,75 @@ pub enum TrackError {
 pub(crate) mod test_util {
     //! Seeded random numbers and smooth synthetic textures for known-answer tests.
 
+    use std::sync::Arc;
+
+    use image::RgbImage;
+
     use super::FloatImage;
+    use crate::video::{Frame, FrameSource, VideoError, VideoInfo};
+
+    /// Frames held in memory, as a [`FrameSource`].
+    pub struct VecSource {
+        info: VideoInfo,
+        times_s: Vec<f64>,
+        frames: Vec<Arc<RgbImage>>,
+    }
+
+    impl VecSource {
+        /// Colour frames at 50 fps.
+        pub fn from_rgb(frames: Vec<RgbImage>) -> Self {
+            let (w, h) = frames.first().map_or((0, 0), |f| f.dimensions());
+            Self {
+                info: VideoInfo {
+                    frame_count: frames.len(),
+                    fps: 50.0,
+                    width: w,
+                    height: h,
+                    codec: "memory".into(),
+                    variable_frame_rate: false,
+                },
+                times_s: (0..frames.len()).map(|i| i as f64 / 50.0).collect(),
+                frames: frames.into_iter().map(Arc::new).collect(),
+            }
+        }
+
+        /// Grey `f32` frames, rounded to 8 bits, as grey RGB.
+        pub fn from_float(frames: Vec<FloatImage>) -> Self {
+            Self::from_rgb(
+                frames
+                    .iter()
+                    .map(|f| {
+                        RgbImage::from_fn(f.width(), f.height(), |x, y| {
+                            let v = f.get_pixel(x, y).0[0].round().clamp(0.0, 255.0) as u8;
+                            image::Rgb([v, v, v])
+                        })
+                    })
+                    .collect(),
+            )
+        }
+    }
+
+    impl FrameSource for VecSource {
+        fn info(&self) -> &VideoInfo {
+            &self.info
+        }
+
+        fn times_s(&self) -> &[f64] {
+            &self.times_s
+        }
+
+        fn frame(&mut self, index: usize) -> Result<Frame, VideoError> {
+            let rgb = self.frames.get(index).ok_or(VideoError::FrameOutOfRange {
+                index,
+                frame_count: self.frames.len(),
+            })?;
+            Ok(Frame {
+                index,
+                time_s: self.times_s[index],
+                rgb: Arc::clone(rgb),
+            })
+        }
+    }
 
     /// A small linear congruential generator: deterministic test data, no dependency.
     pub struct Lcg(u64);

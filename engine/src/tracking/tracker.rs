@@ -784,72 +784,11 @@ fn measure_frame(
 
 #[cfg(test)]
 mod tests {
-    use std::sync::Arc;
-
-    use image::RgbImage;
-
     use super::*;
     use crate::job::ignore_progress;
     use crate::kinematics::thetas_from_landmarks;
     use crate::tracking::search::bilinear;
-    use crate::tracking::test_util::{Lcg, Texture};
-    use crate::video::{Frame, VideoError, VideoInfo};
-
-    /// Frames held in memory.
-    struct VecSource {
-        info: VideoInfo,
-        times_s: Vec<f64>,
-        frames: Vec<Arc<RgbImage>>,
-    }
-
-    impl VecSource {
-        fn new(frames: Vec<FloatImage>) -> Self {
-            let (w, h) = frames[0].dimensions();
-            let rgb = frames
-                .iter()
-                .map(|f| {
-                    Arc::new(RgbImage::from_fn(w, h, |x, y| {
-                        let v = f.get_pixel(x, y).0[0].round().clamp(0.0, 255.0) as u8;
-                        image::Rgb([v, v, v])
-                    }))
-                })
-                .collect::<Vec<_>>();
-            Self {
-                info: VideoInfo {
-                    frame_count: rgb.len(),
-                    fps: 50.0,
-                    width: w,
-                    height: h,
-                    codec: "memory".into(),
-                    variable_frame_rate: false,
-                },
-                times_s: (0..rgb.len()).map(|i| i as f64 / 50.0).collect(),
-                frames: rgb,
-            }
-        }
-    }
-
-    impl FrameSource for VecSource {
-        fn info(&self) -> &VideoInfo {
-            &self.info
-        }
-
-        fn times_s(&self) -> &[f64] {
-            &self.times_s
-        }
-
-        fn frame(&mut self, index: usize) -> Result<Frame, VideoError> {
-            let rgb = self.frames.get(index).ok_or(VideoError::FrameOutOfRange {
-                index,
-                frame_count: self.frames.len(),
-            })?;
-            Ok(Frame {
-                index,
-                time_s: self.times_s[index],
-                rgb: Arc::clone(rgb),
-            })
-        }
-    }
+    use crate::tracking::test_util::{Lcg, Texture, VecSource};
 
     /// A leg seen from the side: a textured thigh hanging from the hip and a textured shank
     /// from the knee, in front of it, over a textured static background.
@@ -1066,7 +1005,7 @@ mod tests {
     fn two_segments_give_the_drawn_knee_angle_every_frame() {
         let leg = Leg::new();
         let frames = (0..FRAMES).map(|k| leg.render(k, None)).collect();
-        let mut source = VecSource::new(frames);
+        let mut source = VecSource::from_float(frames);
         let setup = knee_setup();
         let params = TrackerParams::default();
         let run = knee_run(&mut source, &setup, &params).expect("tracks");
@@ -1099,7 +1038,7 @@ mod tests {
                 leg.render(k, occluder)
             })
             .collect();
-        let mut source = VecSource::new(frames);
+        let mut source = VecSource::from_float(frames);
         let run = knee_run(&mut source, &setup, &TrackerParams::default()).expect("tracks");
         for f in &run.frames[occluded_from..] {
             assert!(
@@ -1118,7 +1057,7 @@ mod tests {
         let setup = knee_setup();
         let mut frames: Vec<FloatImage> = (0..FRAMES).map(|k| leg.render(k, None)).collect();
         frames[FRAMES - 1] = FloatImage::from_pixel(130, 180, image::Luma([100.0]));
-        let mut source = VecSource::new(frames);
+        let mut source = VecSource::from_float(frames);
         let run = knee_run(&mut source, &setup, &TrackerParams::default()).expect("tracks");
         let last = run.frames.last().expect("frames");
         assert_eq!(last.angles[0].value_deg, None);
@@ -1131,7 +1070,7 @@ mod tests {
     fn cancel_returns_an_error_and_flat_patches_are_refused() {
         let leg = Leg::new();
         let frames = (0..3).map(|k| leg.render(k + 5, None)).collect();
-        let mut source = VecSource::new(frames);
+        let mut source = VecSource::from_float(frames);
         let mut setup = knee_setup();
         setup.reference_frame = 1;
         setup.frame_range = (0, 2);
@@ -1148,7 +1087,7 @@ mod tests {
         assert!(matches!(r, Err(TrackError::Cancelled)));
 
         let flat = FloatImage::from_pixel(130, 180, image::Luma([100.0]));
-        let mut source = VecSource::new(vec![flat.clone(), flat]);
+        let mut source = VecSource::from_float(vec![flat.clone(), flat]);
         setup.frame_range = (0, 1);
         setup.reference_frame = 0;
         let r = knee_run(&mut source, &setup, &TrackerParams::default());
