@@ -49,15 +49,51 @@ impl IntegralImages {
         self.sum_sq.resize(stride * (h + 1), 0.0);
         let pixels = image.as_raw();
         for y in 0..h {
-            let mut row_sum = 0.0;
-            let mut row_sq = 0.0;
-            for x in 0..w {
-                let v = f64::from(pixels[y * w + x]);
+            let row = &pixels[y * w..(y + 1) * w];
+            let (above, below) = self.sum.split_at_mut((y + 1) * stride);
+            let (above_sq, below_sq) = self.sum_sq.split_at_mut((y + 1) * stride);
+            let prev = &above[y * stride + 1..(y + 1) * stride];
+            let prev_sq = &above_sq[y * stride + 1..(y + 1) * stride];
+            let cur = &mut below[1..stride];
+            let cur_sq = &mut below_sq[1..stride];
+            let (mut row_sum, mut row_sq) = (0.0f64, 0.0f64);
+            for ((((&v, c), cs), &p), &ps) in row
+                .iter()
+                .zip(cur.iter_mut())
+                .zip(cur_sq.iter_mut())
+                .zip(prev)
+                .zip(prev_sq)
+            {
+                let v = f64::from(v);
                 row_sum += v;
                 row_sq += v * v;
-                let i = (y + 1) * stride + x + 1;
-                self.sum[i] = self.sum[i - stride] + row_sum;
-                self.sum_sq[i] = self.sum_sq[i - stride] + row_sq;
+                *c = p + row_sum;
+                *cs = ps + row_sq;
+            }
+        }
+    }
+
+    /// Sums and sums of squares of the `w` x `h` windows with top-left pixels `(u, y)` for
+    /// `u` in `0..count`, written into `sums` and `sums_sq`.
+    fn window_row_sums(
+        &self,
+        y: usize,
+        w: usize,
+        h: usize,
+        count: usize,
+        sums: &mut [f64],
+        sums_sq: &mut [f64],
+    ) {
+        let stride = self.width + 1;
+        let (top, bottom) = (y * stride, (y + h) * stride);
+        for (table, out) in [(&self.sum, sums), (&self.sum_sq, sums_sq)] {
+            let (t0, t1) = (&table[top..top + count], &table[top + w..top + w + count]);
+            let (b0, b1) = (
+                &table[bottom..bottom + count],
+                &table[bottom + w..bottom + w + count],
+            );
+            for ((((o, &a), &b), &c), &d) in out.iter_mut().zip(t0).zip(t1).zip(b0).zip(b1) {
+                *o = d - c - b + a;
             }
         }
     }
@@ -84,6 +120,7 @@ impl IntegralImages {
 /// A template prepared for correlation: its pixels less their mean, and their energy.
 #[derive(Clone, Debug)]
 pub struct Template {
+    id: u64,
     width: usize,
     height: usize,
     zero_mean: Vec<f32>,
@@ -112,7 +149,9 @@ impl Template {
         if energy <= FLAT_VARIANCE_PER_PX * n as f64 {
             return Err(TrackError::FlatTemplate);
         }
+        static NEXT_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
         Ok(Self {
+            id: NEXT_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
             width,
             height,
             zero_mean,
@@ -175,14 +214,17 @@ pub enum NumeratorMethod {
     /// Through the 2-D FFT of the image and of the template; cost about `3 N log N`
     /// for an image of `N` pixels, whatever the template size.
     Fft,
-    /// Direct when `positions * template pixels` is below [`FFT_CROSSOVER_MACS`], FFT above
-    /// (the crossover measured in `engine/benches/README.md`).
+    /// Direct when its multiply-adds (`positions * template pixels`) are fewer than
+    /// [`FFT_MACS_PER_POINT_LOG`]` * N log2 N` for the FFT of `N` points, FFT otherwise.
     #[default]
     Auto,
 }
 
-/// Multiply-adds of the direct numerator above which [`NumeratorMethod::Auto`] uses the FFT.
-pub const FFT_CROSSOVER_MACS: usize = 4_000_000;
+/// Cost ratio used by [`NumeratorMethod::Auto`]: direct multiply-adds that take as long as one
+/// `N log2 N` unit of the FFT path, measured on this project's 2-core machine
+/// (`engine/benches/README.md`: 1.68 ms for 11.4 M multiply-adds direct, 0.2 ms by FFT for a
+/// 120x120 window).
+pub const FFT_MACS_PER_POINT_LOG: f64 = 7.0;
 
 /// The correlation coefficient of `template` at every position of `image`.
 ///
@@ -192,6 +234,9 @@ pub const FFT_CROSSOVER_MACS: usize = 4_000_000;
 ///
 /// # Errors
 /// [`TrackError::TemplateLargerThanImage`] when the template does not fit in the image.
+///
+/// # Panics
+/// When `integral` was not computed from `image` (its size differs).
 pub fn ncc_map(
     image: &FloatImage,
     integral: &IntegralImages,
@@ -215,21 +260,43 @@ pub fn ncc_map(
         *dst = FloatImage::new(ow as u32, oh as u32);
     }
     let method = match method {
-        NumeratorMethod::Auto if ow * oh * tw * th >= FFT_CROSSOVER_MACS => NumeratorMethod::Fft,
-        NumeratorMethod::Auto => NumeratorMethod::Direct,
+        NumeratorMethod::Auto => {
+            let macs = (ow * oh * tw * th) as f64;
+            let fft_len = (fast_fft_len(iw) * fast_fft_len(ih)) as f64;
+            if macs > FFT_MACS_PER_POINT_LOG * fft_len * fft_len.log2() {
+                NumeratorMethod::Fft
+            } else {
+                NumeratorMethod::Direct
+            }
+        }
         m => m,
     };
     match method {
         NumeratorMethod::Fft => numerator_fft(image, template, scratch, dst),
         _ => numerator_direct(image, template, dst),
     }
+    assert!(
+        integral.width == iw && integral.height == ih,
+        "integral images of another image"
+    );
     let n = (tw * th) as f64;
-    let out = dst.as_mut();
-    for v in 0..oh {
-        for u in 0..ow {
-            let (s1, s2) = integral.window_sums(u, v, tw, th);
-            let num = f64::from(out[v * ow + u]);
-            out[v * ow + u] = coefficient(num, s1, s2, n, template.energy) as f32;
+    scratch.row_sums.resize(ow, 0.0);
+    scratch.row_sums_sq.resize(ow, 0.0);
+    for (v, out) in dst.as_mut().chunks_exact_mut(ow).enumerate() {
+        integral.window_row_sums(
+            v,
+            tw,
+            th,
+            ow,
+            &mut scratch.row_sums,
+            &mut scratch.row_sums_sq,
+        );
+        for ((o, &s1), &s2) in out
+            .iter_mut()
+            .zip(&scratch.row_sums)
+            .zip(&scratch.row_sums_sq)
+        {
+            *o = coefficient(f64::from(*o), s1, s2, n, template.energy) as f32;
         }
     }
     Ok(())
@@ -265,6 +332,10 @@ pub struct NccScratch {
     template_spectrum: Vec<Complex<f32>>,
     transposed: Vec<Complex<f32>>,
     fft_scratch: Vec<Complex<f32>>,
+    /// Which template and FFT size `template_spectrum` holds.
+    cached_template: Option<(u64, usize, usize)>,
+    row_sums: Vec<f64>,
+    row_sums_sq: Vec<f64>,
 }
 
 impl std::fmt::Debug for NccScratch {
@@ -320,8 +391,8 @@ impl NccScratch {
     }
 }
 
-/// In-place 2-D FFT of a `w x h` row-major buffer: rows, transpose, rows (the columns).
-/// Leaves the result transposed (`h x w` ... i.e. column-major), which is all the product needs.
+/// 2-D FFT of a `w x h` row-major buffer: rows in place, then the columns as the rows of
+/// `transposed`, which holds the result in column-major order (all the product needs).
 fn fft2_transposed(
     data: &mut [Complex<f32>],
     transposed: &mut Vec<Complex<f32>>,
@@ -383,21 +454,28 @@ fn numerator_fft(
             img[y * pw + x] = Complex::new(image.as_raw()[y * iw + x] - mean, 0.0);
         }
     }
-    let mut tpl = std::mem::take(&mut scratch.template_spectrum);
-    tpl.clear();
-    tpl.resize(pw * ph, Complex::default());
-    for y in 0..th {
-        for x in 0..tw {
-            tpl[y * pw + x] = Complex::new(template.zero_mean[y * tw + x], 0.0);
-        }
-    }
-    let mut img_t = Vec::new();
-    let mut tpl_t = std::mem::take(&mut scratch.transposed);
+    let mut img_t = std::mem::take(&mut scratch.transposed);
     let mut fs = std::mem::take(&mut scratch.fft_scratch);
+    // The template's spectrum (transposed, conjugated) is kept for the next call.
+    let key = (template.id, pw, ph);
+    if scratch.cached_template != Some(key) {
+        let mut tpl = vec![Complex::default(); pw * ph];
+        for y in 0..th {
+            for x in 0..tw {
+                tpl[y * pw + x] = Complex::new(template.zero_mean[y * tw + x], 0.0);
+            }
+        }
+        let mut tpl_t = std::mem::take(&mut scratch.template_spectrum);
+        fft2_transposed(&mut tpl, &mut tpl_t, &mut fs, pw, ph, &rf, &cf);
+        for v in &mut tpl_t {
+            *v = v.conj();
+        }
+        scratch.template_spectrum = tpl_t;
+        scratch.cached_template = Some(key);
+    }
     fft2_transposed(&mut img, &mut img_t, &mut fs, pw, ph, &rf, &cf);
-    fft2_transposed(&mut tpl, &mut tpl_t, &mut fs, pw, ph, &rf, &cf);
-    for (a, b) in img_t.iter_mut().zip(&tpl_t) {
-        *a *= b.conj();
+    for (a, b) in img_t.iter_mut().zip(&scratch.template_spectrum) {
+        *a *= b;
     }
     // Inverse: columns (rows of the transposed buffer), transpose back, rows.
     let need = ci
@@ -418,8 +496,7 @@ fn numerator_fft(
         }
     }
     scratch.image_spectrum = img;
-    scratch.template_spectrum = tpl;
-    scratch.transposed = tpl_t;
+    scratch.transposed = img_t;
     scratch.fft_scratch = fs;
 }
 

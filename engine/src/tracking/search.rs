@@ -128,12 +128,34 @@ pub fn sample_patch(image: &FloatImage, pose: Pose, width: u32, height: u32, dst
         (f64::from(height) - 1.0) / 2.0,
     );
     let w = width as usize;
+    // When every sample point lies strictly inside, the clamps can go.
+    let (iw, ih) = (image.width() as usize, image.height() as usize);
+    let corners = [(-hx, -hy), (hx, -hy), (-hx, hy), (hx, hy)];
+    let inside = corners.iter().all(|&(dx, dy)| {
+        let x = pose.center.x + c * dx - s * dy;
+        let y = pose.center.y + s * dx + c * dy;
+        x >= 0.0 && y >= 0.0 && x < (iw - 1) as f64 && y < (ih - 1) as f64
+    });
+    let pixels = image.as_raw();
     for (b, row) in dst.as_mut().chunks_exact_mut(w.max(1)).enumerate() {
         let dy = b as f64 - hy;
         let (row_x, row_y) = (pose.center.x - s * dy, pose.center.y + c * dy);
-        for (a, out) in row.iter_mut().enumerate() {
-            let dx = a as f64 - hx;
-            *out = bilinear(image, row_x + c * dx, row_y + s * dx);
+        if inside {
+            for (a, out) in row.iter_mut().enumerate() {
+                let dx = a as f64 - hx;
+                let (x, y) = (row_x + c * dx, row_y + s * dx);
+                let (x0, y0) = (x as usize, y as usize);
+                let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+                let i = y0 * iw + x0;
+                let top = pixels[i] + (pixels[i + 1] - pixels[i]) * fx;
+                let bottom = pixels[i + iw] + (pixels[i + iw + 1] - pixels[i + iw]) * fx;
+                *out = top + (bottom - top) * fy;
+            }
+        } else {
+            for (a, out) in row.iter_mut().enumerate() {
+                let dx = a as f64 - hx;
+                *out = bilinear(image, row_x + c * dx, row_y + s * dx);
+            }
         }
     }
 }
@@ -505,6 +527,7 @@ mod tests {
         )
         .expect("search");
         let (ex, ey) = (m.pose.center.x - 36.5, m.pose.center.y - 28.5);
+        eprintln!("shift (5, -3): error ({ex:.4}, {ey:.4}) px");
         assert!(ex.abs() < 0.05 && ey.abs() < 0.05, "error ({ex}, {ey})");
         assert!(m.pose.angle_deg.abs() < 0.1, "angle {}", m.pose.angle_deg);
         assert!(m.score > 0.999, "score {}", m.score);
@@ -523,6 +546,7 @@ mod tests {
         )
         .expect("search");
         let (ex, ey) = (m.pose.center.x - 31.9, m.pose.center.y - 30.8);
+        eprintln!("shift (0.4, -0.7): error ({ex:.4}, {ey:.4}) px");
         assert!(ex.abs() < 0.1 && ey.abs() < 0.1, "error ({ex}, {ey})");
     }
 
