@@ -4,23 +4,32 @@
 //!   and over a whole 1280x720 frame, numerator direct and by FFT;
 //! - `search_40x48`: one patch's full search (translation ±16 px, rotation ±10° in 1° steps,
 //!   refinement) in a 1280x720 frame;
-//! - `mog_640x480`: one Mixture of Gaussians update with clean-up, grey and colour.
+//! - `mog_640x480`: one Mixture of Gaussians update with clean-up, grey and colour;
+//! - `track_trial_640x480`: the whole tracker (4 patches of 40x48, knee angles) over 20
+//!   frames, both template policies that cannot drift.
 //!
 //! Numbers and the machine are in `benches/README.md`.
 
 use std::hint::black_box;
+use std::sync::Arc;
 
 use criterion::{BenchmarkId, Criterion};
 use image::{GrayImage, RgbImage};
-use sagitta_engine::geometry::ImagePoint;
+use sagitta_engine::geometry::{ImagePoint, WalkingDirection};
+use sagitta_engine::job::ignore_progress;
+use sagitta_engine::kinematics::{Protocol, Segment};
 use sagitta_engine::segmentation::{MogModel, MogParams};
 use sagitta_engine::tracking::ncc::{
     ncc_map, IntegralImages, NccScratch, NumeratorMethod, Template,
 };
+use sagitta_engine::tracking::search::bilinear;
 use sagitta_engine::tracking::search::{
     sample_patch, search_patch, Pose, SearchParams, SearchScratch,
 };
-use sagitta_engine::tracking::FloatImage;
+use sagitta_engine::tracking::{
+    track_trial, FloatImage, PatchRole, PatchSpec, TemplatePolicy, TrackerParams, TrialSetup,
+};
+use sagitta_engine::video::{Frame, FrameSource, VideoError, VideoInfo};
 
 /// Seeded noise, box-blurred twice: a smooth texture like skin and cloth under a lens.
 fn texture(w: u32, h: u32, seed: u64) -> FloatImage {
@@ -107,7 +116,7 @@ fn search(c: &mut Criterion) {
     let frame = FloatImage::from_fn(1280, 720, |x, y| {
         let (dx, dy) = (f64::from(x) - 643.3, f64::from(y) - 357.4);
         let (u, v) = (co * dx + s * dy + 640.0, -s * dx + co * dy + 360.0);
-        image::Luma([sagitta_engine::tracking::search::bilinear(&reference, u, v)])
+        image::Luma([bilinear(&reference, u, v)])
     });
     let mut group = c.benchmark_group("search_40x48");
     group.sample_size(20);
@@ -198,10 +207,172 @@ fn mog(c: &mut Criterion) {
     group.finish();
 }
 
+/// Frames held in memory.
+struct MemorySource {
+    info: VideoInfo,
+    times_s: Vec<f64>,
+    frames: Vec<Arc<RgbImage>>,
+}
+
+impl FrameSource for MemorySource {
+    fn info(&self) -> &VideoInfo {
+        &self.info
+    }
+
+    fn times_s(&self) -> &[f64] {
+        &self.times_s
+    }
+
+    fn frame(&mut self, index: usize) -> Result<Frame, VideoError> {
+        Ok(Frame {
+            index,
+            time_s: self.times_s[index],
+            rgb: Arc::clone(&self.frames[index]),
+        })
+    }
+}
+
+/// A textured thigh and shank swinging over a textured background, 640x480, 20 frames; the
+/// knee protocol with two 40x48 patches per segment.
+fn leg_trial() -> (MemorySource, TrialSetup) {
+    let (w, h, n) = (640u32, 480u32, 20usize);
+    let background = texture(w, h, 4);
+    let thigh = texture(120, 240, 5);
+    let shank = texture(120, 240, 6);
+    let motion = |k: usize| {
+        let k = k as f64;
+        (
+            ImagePoint::new(250.0 + 3.0 * k, 40.0),
+            -12.0 + 1.5 * k,
+            -14.0 + 2.5 * k,
+        )
+    };
+    let pose = |c: ImagePoint, a: f64| Pose {
+        center: c,
+        angle_deg: a,
+    };
+    let local = |p: ImagePoint, o: ImagePoint, a: f64| {
+        let (s, c) = f64::to_radians(a).sin_cos();
+        let (dx, dy) = (p.x - o.x, p.y - o.y);
+        (c * dx + s * dy, -s * dx + c * dy)
+    };
+    let frames = (0..n)
+        .map(|k| {
+            let (hip, ta, sa) = motion(k);
+            let knee = pose(hip, ta).point_at(0.0, 200.0);
+            Arc::new(RgbImage::from_fn(w, h, |x, y| {
+                let p = ImagePoint::new(f64::from(x), f64::from(y));
+                let (u, v) = local(p, knee, sa);
+                let value = if u.abs() <= 35.0 && (0.0..=190.0).contains(&v) {
+                    bilinear(&shank, u + 60.0, v + 20.0)
+                } else {
+                    let (u, v) = local(p, hip, ta);
+                    if u.abs() <= 40.0 && (0.0..=200.0).contains(&v) {
+                        bilinear(&thigh, u + 60.0, v + 20.0)
+                    } else {
+                        background.get_pixel(x, y).0[0]
+                    }
+                };
+                let v = value.round().clamp(0.0, 255.0) as u8;
+                image::Rgb([v, v, v])
+            }))
+        })
+        .collect::<Vec<_>>();
+    let reference = n / 2;
+    let (hip, ta, sa) = motion(reference);
+    let knee = pose(hip, ta).point_at(0.0, 200.0);
+    let landmarks = [
+        ("GT", hip),
+        ("LE", knee),
+        ("HF", pose(knee, sa).point_at(0.0, 10.0)),
+        ("LM", pose(knee, sa).point_at(0.0, 190.0)),
+    ]
+    .into_iter()
+    .map(|(name, p)| (name.to_string(), p))
+    .collect();
+    let patch = |segment, role, center| PatchSpec {
+        segment,
+        role,
+        center,
+        size_px: [40, 48],
+        angle_deg: 0.0,
+    };
+    let setup = TrialSetup {
+        protocol: Protocol::Knee,
+        direction: WalkingDirection::LeftToRight,
+        reference_frame: reference,
+        frame_range: (0, n - 1),
+        landmarks,
+        patches: vec![
+            patch(
+                Segment::Thigh,
+                PatchRole::Front,
+                pose(hip, ta).point_at(15.0, 60.0),
+            ),
+            patch(
+                Segment::Thigh,
+                PatchRole::Rear,
+                pose(hip, ta).point_at(-15.0, 130.0),
+            ),
+            patch(
+                Segment::Shank,
+                PatchRole::Front,
+                pose(knee, sa).point_at(12.0, 60.0),
+            ),
+            patch(
+                Segment::Shank,
+                PatchRole::Rear,
+                pose(knee, sa).point_at(-12.0, 130.0),
+            ),
+        ],
+    };
+    let source = MemorySource {
+        info: VideoInfo {
+            frame_count: n,
+            fps: 60.0,
+            width: w,
+            height: h,
+            codec: "memory".into(),
+            variable_frame_rate: false,
+        },
+        times_s: (0..n).map(|i| i as f64 / 60.0).collect(),
+        frames,
+    };
+    (source, setup)
+}
+
+fn pipeline(c: &mut Criterion) {
+    let (mut source, setup) = leg_trial();
+    let mut group = c.benchmark_group("track_trial_640x480");
+    group.sample_size(10);
+    for (name, policy) in [
+        (
+            "drift_corrected_20_frames_4_patches",
+            TrackerParams::default().template_policy,
+        ),
+        ("reference_20_frames_4_patches", TemplatePolicy::Reference),
+    ] {
+        let params = TrackerParams {
+            template_policy: policy,
+            ..TrackerParams::default()
+        };
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                black_box(
+                    track_trial(&mut source, &setup, &params, &mut ignore_progress)
+                        .expect("tracks"),
+                )
+            });
+        });
+    }
+    group.finish();
+}
+
 fn main() {
     let mut c = Criterion::default().configure_from_args();
     ncc(&mut c);
     search(&mut c);
     mog(&mut c);
+    pipeline(&mut c);
     c.final_summary();
 }

@@ -23,6 +23,7 @@
 use std::ops::RangeInclusive;
 
 use image::{GrayImage, RgbImage};
+use rayon::prelude::*;
 
 use super::{clean_mask, SegmentationError, BACKGROUND, FOREGROUND};
 use crate::video::FrameSource;
@@ -272,24 +273,35 @@ impl MogModel {
     fn update_all<const C: usize>(&mut self, pixels: &[u8], mask: &mut GrayImage) {
         let k = self.params.components;
         let p = PixelParams::new(&self.params, C);
+        // Bands of rows in parallel: pixels are independent, so the result does not depend
+        // on the thread count.
+        let band = (self.width as usize * 16).max(1);
         let out: &mut [u8] = mask.as_mut();
-        for (((value, out), (w, var)), mu) in pixels
-            .chunks_exact(C)
-            .zip(out.iter_mut())
-            .zip(
-                self.weights
-                    .chunks_exact_mut(k)
-                    .zip(self.variances.chunks_exact_mut(k)),
-            )
-            .zip(self.means.chunks_exact_mut(k * C))
-        {
-            let mut x = [0.0f32; C];
-            for (xi, &v) in x.iter_mut().zip(value) {
-                *xi = f32::from(v);
-            }
-            let foreground = update_pixel::<C>(&p, &x, w, var, mu);
-            *out = if foreground { FOREGROUND } else { BACKGROUND };
-        }
+        pixels
+            .par_chunks(band * C)
+            .zip(out.par_chunks_mut(band))
+            .zip(self.weights.par_chunks_mut(band * k))
+            .zip(self.variances.par_chunks_mut(band * k))
+            .zip(self.means.par_chunks_mut(band * k * C))
+            .for_each(|((((pixels, out), weights), variances), means)| {
+                for (((value, out), (w, var)), mu) in pixels
+                    .chunks_exact(C)
+                    .zip(out.iter_mut())
+                    .zip(
+                        weights
+                            .chunks_exact_mut(k)
+                            .zip(variances.chunks_exact_mut(k)),
+                    )
+                    .zip(means.chunks_exact_mut(k * C))
+                {
+                    let mut x = [0.0f32; C];
+                    for (xi, &v) in x.iter_mut().zip(value) {
+                        *xi = f32::from(v);
+                    }
+                    let foreground = update_pixel::<C>(&p, &x, w, var, mu);
+                    *out = if foreground { FOREGROUND } else { BACKGROUND };
+                }
+            });
     }
 }
 

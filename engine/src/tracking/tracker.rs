@@ -20,6 +20,7 @@
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{theta_deg, walk_from_image, ImagePoint, WalkingDirection};
@@ -385,7 +386,11 @@ pub fn track_trial(
 
     let forward: Vec<usize> = (setup.reference_frame + 1..=last).collect();
     let backward: Vec<usize> = (first..setup.reference_frame).rev().collect();
-    let mut scratch = SearchScratch::default();
+    let mut scratches: Vec<SearchScratch> = setup
+        .patches
+        .iter()
+        .map(|_| SearchScratch::default())
+        .collect();
     for pass in [forward, backward] {
         for state in &mut states {
             state.current_template = None;
@@ -395,11 +400,28 @@ pub fn track_trial(
         for frame_index in pass {
             let frame = source.frame(frame_index)?;
             float_from_gray(&frame.gray(), &mut gray);
+            let predictions: Vec<Pose> = setup
+                .patches
+                .iter()
+                .zip(&states)
+                .map(|(spec, state)| {
+                    predict(state.reference_pose, history.get(&spec.segment), params)
+                })
+                .collect();
+            // Patches are independent within a frame: one per core, each with its own buffers,
+            // results in patch order (the output does not depend on the thread count).
+            let outcomes: Vec<Result<(Match, Option<Template>), TrackError>> = states
+                .par_iter()
+                .zip(scratches.par_iter_mut())
+                .zip(predictions.par_iter())
+                .map(|((state, scratch), &predicted)| {
+                    match_patch(&gray, state, predicted, params, scratch)
+                })
+                .collect();
             let mut matches = Vec::with_capacity(states.len());
             let mut next_templates = Vec::with_capacity(states.len());
-            for (spec, state) in setup.patches.iter().zip(&states) {
-                let predicted = predict(state.reference_pose, history.get(&spec.segment), params);
-                let (m, next) = match_patch(&gray, state, predicted, params, &mut scratch)?;
+            for outcome in outcomes {
+                let (m, next) = outcome?;
                 matches.push((m, m.score >= params.min_score));
                 next_templates.push(next);
             }
@@ -1016,6 +1038,27 @@ mod tests {
         // Same input twice, same output.
         let again = knee_run(&mut source, &setup, &params).expect("tracks");
         assert_eq!(run, again);
+    }
+
+    #[test]
+    fn every_template_policy_tracks_the_rigid_leg() {
+        let leg = Leg::new();
+        let frames = (0..FRAMES).map(|k| leg.render(k, None)).collect();
+        let mut source = VecSource::from_float(frames);
+        let setup = knee_setup();
+        for (policy, tolerance_deg) in [
+            (TemplatePolicy::Reference, 0.5),
+            // The thesis's policy drifts; on this short rigid sequence it stays near.
+            (TemplatePolicy::LastMatch, 1.5),
+        ] {
+            let params = TrackerParams {
+                template_policy: policy,
+                ..TrackerParams::default()
+            };
+            let run = knee_run(&mut source, &setup, &params).expect("tracks");
+            let worst = assert_knee_within(&run, tolerance_deg);
+            eprintln!("{policy:?}: worst knee error {worst:.3} deg");
+        }
     }
 
     #[test]
