@@ -17,7 +17,7 @@ use criterion::{BenchmarkId, Criterion};
 use image::{GrayImage, RgbImage};
 use sagitta_engine::geometry::{ImagePoint, WalkingDirection};
 use sagitta_engine::job::ignore_progress;
-use sagitta_engine::kinematics::{Protocol, Segment};
+use sagitta_engine::kinematics::{thetas_from_landmarks, Angle, Protocol, Segment};
 use sagitta_engine::segmentation::{MogModel, MogParams};
 use sagitta_engine::tracking::ncc::{
     ncc_map, IntegralImages, NccScratch, NumeratorMethod, Template,
@@ -138,6 +138,21 @@ fn search(c: &mut Criterion) {
         refine_iterations: 0,
         ..SearchParams::default()
     };
+    let no_refine = SearchParams {
+        refine_iterations: 0,
+        ..SearchParams::default()
+    };
+    group.bench_function("translation_16px_rotation_10deg_no_refine", |b| {
+        b.iter(|| {
+            black_box(search_patch(
+                &frame,
+                &template,
+                start,
+                &no_refine,
+                &mut scratch,
+            ))
+        });
+    });
     group.bench_function("translation_16px_only", |b| {
         b.iter(|| {
             black_box(search_patch(
@@ -234,7 +249,7 @@ impl FrameSource for MemorySource {
 
 /// A textured thigh and shank swinging over a textured background, 640x480, 20 frames; the
 /// knee protocol with two 40x48 patches per segment.
-fn leg_trial() -> (MemorySource, TrialSetup) {
+fn leg_trial() -> (MemorySource, TrialSetup, Vec<f64>) {
     let (w, h, n) = (640u32, 480u32, 20usize);
     let background = texture(w, h, 4);
     let thigh = texture(120, 240, 5);
@@ -278,6 +293,24 @@ fn leg_trial() -> (MemorySource, TrialSetup) {
             }))
         })
         .collect::<Vec<_>>();
+    let truth =
+        (0..n)
+            .map(|k| {
+                let (hip, ta, sa) = motion(k);
+                let knee = pose(hip, ta).point_at(0.0, 200.0);
+                let ankle = pose(knee, sa).point_at(0.0, 190.0);
+                thetas_from_landmarks(Protocol::Knee, WalkingDirection::LeftToRight, |name| {
+                    match name {
+                        "GT" => Some(hip),
+                        "LE" | "HF" => Some(knee),
+                        "LM" => Some(ankle),
+                        _ => None,
+                    }
+                })
+                .angle_deg(Angle::KneeFlexion)
+                .expect("landmarks")
+            })
+            .collect();
     let reference = n / 2;
     let (hip, ta, sa) = motion(reference);
     let knee = pose(hip, ta).point_at(0.0, 200.0);
@@ -338,11 +371,11 @@ fn leg_trial() -> (MemorySource, TrialSetup) {
         times_s: (0..n).map(|i| i as f64 / 60.0).collect(),
         frames,
     };
-    (source, setup)
+    (source, setup, truth)
 }
 
 fn pipeline(c: &mut Criterion) {
-    let (mut source, setup) = leg_trial();
+    let (mut source, setup, truth) = leg_trial();
     let mut group = c.benchmark_group("track_trial_640x480");
     group.sample_size(10);
     for (name, policy) in [
@@ -356,6 +389,21 @@ fn pipeline(c: &mut Criterion) {
             template_policy: policy,
             ..TrackerParams::default()
         };
+        let run = track_trial(&mut source, &setup, &params, &mut ignore_progress).expect("tracks");
+        let worst = run
+            .frames
+            .iter()
+            .zip(&truth)
+            .map(|(f, t)| {
+                f.angles[0]
+                    .value_deg
+                    .map_or(f64::INFINITY, |v| (v - t).abs())
+            })
+            .fold(0.0, f64::max);
+        eprintln!(
+            "{name}: largest knee angle error {worst:.3} deg over {} frames",
+            truth.len()
+        );
         group.bench_function(name, |b| {
             b.iter(|| {
                 black_box(

@@ -186,14 +186,26 @@ impl Template {
     pub fn score(&self, pixels: &[f32]) -> f64 {
         assert_eq!(pixels.len(), self.zero_mean.len(), "size mismatch");
         let n = pixels.len() as f64;
-        let (mut s1, mut s2, mut num) = (0.0f64, 0.0f64, 0.0f64);
-        for (&f, &t) in pixels.iter().zip(&self.zero_mean) {
-            let f = f64::from(f);
-            s1 += f;
-            s2 += f * f;
-            num += f * f64::from(t);
+        // Four independent lanes per sum: no serial dependency chain, and vectorisable.
+        let (mut s1, mut s2, mut num) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+        let mut f_chunks = pixels.chunks_exact(4);
+        let mut t_chunks = self.zero_mean.chunks_exact(4);
+        for (f4, t4) in (&mut f_chunks).zip(&mut t_chunks) {
+            for l in 0..4 {
+                let f = f64::from(f4[l]);
+                s1[l] += f;
+                s2[l] += f * f;
+                num[l] += f * f64::from(t4[l]);
+            }
         }
-        coefficient(num, s1, s2, n, self.energy)
+        for (&f, &t) in f_chunks.remainder().iter().zip(t_chunks.remainder()) {
+            let f = f64::from(f);
+            s1[0] += f;
+            s2[0] += f * f;
+            num[0] += f * f64::from(t);
+        }
+        let total = |a: [f64; 4]| (a[0] + a[1]) + (a[2] + a[3]);
+        coefficient(total(num), total(s1), total(s2), n, self.energy)
     }
 }
 
@@ -308,6 +320,20 @@ fn numerator_direct(image: &FloatImage, template: &Template, dst: &mut FloatImag
     let (tw, th) = (template.width, template.height);
     let ow = dst.width() as usize;
     let pixels = image.as_raw();
+    if ow < DOT_ORDER_BELOW_POSITIONS {
+        // Few positions per row: a dot product per position over each template row.
+        for (v, out) in dst.as_mut().chunks_exact_mut(ow).enumerate() {
+            for (u, o) in out.iter_mut().enumerate() {
+                let mut sum = 0.0;
+                for j in 0..th {
+                    let row = &pixels[(v + j) * iw + u..(v + j) * iw + u + tw];
+                    sum += dot(row, &template.zero_mean[j * tw..(j + 1) * tw]);
+                }
+                *o = sum;
+            }
+        }
+        return;
+    }
     for (v, acc) in dst.as_mut().chunks_exact_mut(ow).enumerate() {
         acc.fill(0.0);
         for j in 0..th {
@@ -321,6 +347,28 @@ fn numerator_direct(image: &FloatImage, template: &Template, dst: &mut FloatImag
             }
         }
     }
+}
+
+/// Below this many positions per row, the direct numerator loops over positions outside and
+/// template pixels inside (dot products); above, the other way (axpys over a row of positions).
+const DOT_ORDER_BELOW_POSITIONS: usize = 16;
+
+/// `sum a[i] b[i]` in eight independent lanes (vectorisable).
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let (ac, bc) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ar, br) = (ac.remainder(), bc.remainder());
+    for (a8, b8) in ac.zip(bc) {
+        for l in 0..8 {
+            lanes[l] += a8[l] * b8[l];
+        }
+    }
+    let mut sum = ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3]))
+        + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]));
+    for (x, y) in ar.iter().zip(br) {
+        sum += x * y;
+    }
+    sum
 }
 
 /// Reusable buffers and FFT plans for [`ncc_map`] with [`NumeratorMethod::Fft`].
@@ -544,8 +592,8 @@ mod tests {
     #[test]
     fn fast_ncc_equals_reference_on_random_images() {
         let mut rng = Lcg::new(7);
-        for case in 0..12 {
-            let iw = 8 + rng.below(20) as u32;
+        for case in 0..20 {
+            let iw = 8 + rng.below(32) as u32;
             let ih = 8 + rng.below(20) as u32;
             let tw = 2 + rng.below(iw as u64 - 2) as u32;
             let th = 2 + rng.below(ih as u64 - 2) as u32;

@@ -141,15 +141,20 @@ pub fn sample_patch(image: &FloatImage, pose: Pose, width: u32, height: u32, dst
         let dy = b as f64 - hy;
         let (row_x, row_y) = (pose.center.x - s * dy, pose.center.y + c * dy);
         if inside {
-            for (a, out) in row.iter_mut().enumerate() {
-                let dx = a as f64 - hx;
-                let (x, y) = (row_x + c * dx, row_y + s * dx);
+            // Incremental coordinates along the row (f64: no drift over a row).
+            let (mut x, mut y) = (row_x - c * hx, row_y - s * hx);
+            for out in row.iter_mut() {
+                // Inside, so both are non-negative: truncation is the floor.
                 let (x0, y0) = (x as usize, y as usize);
                 let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
                 let i = y0 * iw + x0;
-                let top = pixels[i] + (pixels[i + 1] - pixels[i]) * fx;
-                let bottom = pixels[i + iw] + (pixels[i + iw + 1] - pixels[i + iw]) * fx;
+                let (p00, p01) = (pixels[i], pixels[i + 1]);
+                let (p10, p11) = (pixels[i + iw], pixels[i + iw + 1]);
+                let top = p00 + (p01 - p00) * fx;
+                let bottom = p10 + (p11 - p10) * fx;
                 *out = top + (bottom - top) * fy;
+                x += c;
+                y += s;
             }
         } else {
             for (a, out) in row.iter_mut().enumerate() {
