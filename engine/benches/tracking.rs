@@ -2,7 +2,7 @@
 //!
 //! - `ncc_40x48`: the correlation coefficient of a 40x48 patch over a 120x120 search window
 //!   and over a whole 1280x720 frame, numerator direct and by FFT;
-//! - `search_40x48`: one patch's full search (translation ±16 px, rotation ±10° in 1° steps,
+//! - `search_40x48`: one patch's full search (translation ±16 px, rotation ±10° in 2° steps,
 //!   refinement) in a 1280x720 frame;
 //! - `mog_640x480`: one Mixture of Gaussians update with clean-up, grey and colour;
 //! - `track_trial_640x480`: the whole tracker (4 patches of 40x48, knee angles) over 20

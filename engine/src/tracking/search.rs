@@ -62,15 +62,17 @@ pub struct SearchParams {
 }
 
 impl Default for SearchParams {
-    /// 16 px translation search; rotation ±10° (the thesis's range) in 1° steps with ±2 px
-    /// slack; 4 refinement iterations (steps from 1/2 px and 1/2° down to 1/16 px and 1/16°);
+    /// 16 px translation search; rotation ±10° (the thesis's range) in 2° steps with ±2 px
+    /// slack (the refinement resolves the rest: 2° steps measured as accurate as 1° on the
+    /// tests, at half the cost); 4 refinement iterations (steps from 1/2 px and 1° down to
+    /// 1/16 px and 1/8°);
     /// numerator by
     /// [`NumeratorMethod::Auto`].
     fn default() -> Self {
         Self {
             radius_px: 16,
             rotation_range_deg: 10.0,
-            rotation_step_deg: 1.0,
+            rotation_step_deg: 2.0,
             rotation_radius_px: 2,
             refine_iterations: 4,
             method: NumeratorMethod::Auto,
@@ -567,13 +569,17 @@ mod tests {
             &mut SearchScratch::default(),
         )
         .expect("search");
-        assert!(
-            (m.pose.angle_deg - 7.3).abs() < 0.1,
-            "angle {}",
-            m.pose.angle_deg
-        );
-        let (ex, ey) = (m.pose.center.x - 31.5, m.pose.center.y - 31.5);
-        assert!(ex.abs() < 0.1 && ey.abs() < 0.1, "error ({ex}, {ey})");
+        let angle_error = m.pose.angle_deg - 7.3;
+        // The frame turned about its centre (32, 32): the patch centre moved with it.
+        let want = Pose {
+            center: ImagePoint::new(32.0, 32.0),
+            angle_deg: 7.3,
+        }
+        .point_at(-0.5, -0.5);
+        let (ex, ey) = (m.pose.center.x - want.x, m.pose.center.y - want.y);
+        eprintln!("rotation 7.3 deg: error {angle_error:.4} deg, ({ex:.4}, {ey:.4}) px");
+        assert!(angle_error.abs() < 0.1, "angle {}", m.pose.angle_deg);
+        assert!(ex.abs() < 0.05 && ey.abs() < 0.05, "error ({ex}, {ey})");
     }
 
     #[test]
