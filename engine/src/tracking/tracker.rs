@@ -988,32 +988,6 @@ mod tests {
             let got = f.angles[0].value_deg.expect("knee measured");
             let err = (got - true_knee_deg(k)).abs();
             worst = worst.max(err);
-            if std::env::var_os("SAGITTA_DEBUG").is_some() {
-                let (hip, td, sd) = motion(k);
-                let (knee, _) = knee_ankle(hip, td, sd);
-                let (_, rtd, rsd) = motion(REF);
-                eprintln!(
-                    "frame {k}: err {err:.3} true dthigh {:.3} dshank {:.3} knee {:.2},{:.2}",
-                    td - rtd,
-                    sd - rsd,
-                    knee.x,
-                    knee.y
-                );
-                for p in &f.patches {
-                    eprintln!(
-                        "   patch {} ({:.3},{:.3}) {:.3} score {:.4} {}",
-                        p.patch,
-                        p.pose.center.x,
-                        p.pose.center.y,
-                        p.pose.angle_deg,
-                        p.score,
-                        p.active
-                    );
-                }
-                for s in &f.segments {
-                    eprintln!("   {:?}", s);
-                }
-            }
             assert!(
                 err <= tolerance_deg,
                 "frame {k}: knee {got:.3} vs {:.3}",
