@@ -3,15 +3,16 @@
 //! Both work on 8-connected components (4-connected for the holes' background, so that a
 //! diagonal gap in a silhouette's outline does not leak a hole into the background).
 
-use std::collections::VecDeque;
-
 use image::GrayImage;
 
 use super::{MogParams, BACKGROUND, FOREGROUND};
 
 /// Labels the connected components of the pixels where `inside` holds; calls `decide` with
-/// each component's pixel indices and whether it touches the border, and sets its pixels to
-/// `value` when `decide` returns true.
+/// each component's area and whether it touches the border, and sets its pixels to `value`
+/// when `decide` returns true.
+///
+/// Two-pass labelling with union-find (one scan to label and merge, one to count, one to
+/// rewrite); checked against a breadth-first reference in the tests.
 fn rewrite_components(
     mask: &mut GrayImage,
     inside: impl Fn(u8) -> bool,
@@ -19,55 +20,83 @@ fn rewrite_components(
     decide: impl Fn(usize, bool) -> bool,
     value: u8,
 ) {
+    const NONE: u32 = u32::MAX;
     let (w, h) = (mask.width() as usize, mask.height() as usize);
-    let mut seen = vec![false; w * h];
-    let mut queue = VecDeque::new();
-    let mut component = Vec::new();
-    let offsets: &[(isize, isize)] = if eight_connected {
-        &[
-            (-1, -1),
-            (0, -1),
-            (1, -1),
-            (-1, 0),
-            (1, 0),
-            (-1, 1),
-            (0, 1),
-            (1, 1),
-        ]
-    } else {
-        &[(0, -1), (-1, 0), (1, 0), (0, 1)]
-    };
-    for start in 0..w * h {
-        if seen[start] || !inside(mask.as_raw()[start]) {
-            continue;
+    let pixels = mask.as_raw();
+    let mut labels = vec![NONE; w * h];
+    let mut parent: Vec<u32> = Vec::new();
+    fn find(parent: &mut [u32], mut a: u32) -> u32 {
+        while parent[a as usize] != a {
+            let up = parent[parent[a as usize] as usize];
+            parent[a as usize] = up;
+            a = up;
         }
-        seen[start] = true;
-        queue.push_back(start);
-        component.clear();
-        let mut touches_border = false;
-        while let Some(i) = queue.pop_front() {
-            component.push(i);
-            let (x, y) = ((i % w) as isize, (i / w) as isize);
-            if x == 0 || y == 0 || x as usize == w - 1 || y as usize == h - 1 {
-                touches_border = true;
+        a
+    }
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            if !inside(pixels[i]) {
+                continue;
             }
-            for &(dx, dy) in offsets {
-                let (nx, ny) = (x + dx, y + dy);
-                if nx < 0 || ny < 0 || nx as usize >= w || ny as usize >= h {
-                    continue;
-                }
-                let j = ny as usize * w + nx as usize;
-                if !seen[j] && inside(mask.as_raw()[j]) {
-                    seen[j] = true;
-                    queue.push_back(j);
+            let mut label = NONE;
+            let mut neighbours = [NONE; 4];
+            if x > 0 {
+                neighbours[0] = labels[i - 1];
+            }
+            if y > 0 {
+                neighbours[1] = labels[i - w];
+                if eight_connected {
+                    if x > 0 {
+                        neighbours[2] = labels[i - w - 1];
+                    }
+                    if x + 1 < w {
+                        neighbours[3] = labels[i - w + 1];
+                    }
                 }
             }
-        }
-        if decide(component.len(), touches_border) {
-            let pixels: &mut [u8] = mask.as_mut();
-            for &i in &component {
-                pixels[i] = value;
+            for n in neighbours.into_iter().filter(|&n| n != NONE) {
+                let root = find(&mut parent, n);
+                if label == NONE {
+                    label = root;
+                } else if root != label {
+                    let (lo, hi) = (root.min(label), root.max(label));
+                    parent[hi as usize] = lo;
+                    label = lo;
+                }
             }
+            if label == NONE {
+                label = parent.len() as u32;
+                parent.push(label);
+            }
+            labels[i] = label;
+        }
+    }
+    let mut area = vec![0usize; parent.len()];
+    let mut border = vec![false; parent.len()];
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            if labels[i] == NONE {
+                continue;
+            }
+            let root = find(&mut parent, labels[i]);
+            labels[i] = root;
+            area[root as usize] += 1;
+            if x == 0 || y == 0 || x == w - 1 || y == h - 1 {
+                border[root as usize] = true;
+            }
+        }
+    }
+    let rewrite: Vec<bool> = area
+        .iter()
+        .zip(&border)
+        .map(|(&a, &b)| a > 0 && decide(a, b))
+        .collect();
+    let out: &mut [u8] = mask.as_mut();
+    for (o, &l) in out.iter_mut().zip(&labels) {
+        if l != NONE && rewrite[l as usize] {
+            *o = value;
         }
     }
 }
@@ -133,7 +162,101 @@ pub fn clean_mask(mask: &mut GrayImage, params: &MogParams) {
 
 #[cfg(test)]
 mod tests {
+    use std::collections::VecDeque;
+
     use super::*;
+    use crate::tracking::test_util::Lcg;
+
+    /// The slow obvious reference: breadth-first search. Labels the connected components of the pixels where `inside` holds; calls `decide` with
+    /// each component's pixel indices and whether it touches the border, and sets its pixels to
+    /// `value` when `decide` returns true.
+    fn rewrite_components_bfs(
+        mask: &mut GrayImage,
+        inside: impl Fn(u8) -> bool,
+        eight_connected: bool,
+        decide: impl Fn(usize, bool) -> bool,
+        value: u8,
+    ) {
+        let (w, h) = (mask.width() as usize, mask.height() as usize);
+        let mut seen = vec![false; w * h];
+        let mut queue = VecDeque::new();
+        let mut component = Vec::new();
+        let offsets: &[(isize, isize)] = if eight_connected {
+            &[
+                (-1, -1),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ]
+        } else {
+            &[(0, -1), (-1, 0), (1, 0), (0, 1)]
+        };
+        for start in 0..w * h {
+            if seen[start] || !inside(mask.as_raw()[start]) {
+                continue;
+            }
+            seen[start] = true;
+            queue.push_back(start);
+            component.clear();
+            let mut touches_border = false;
+            while let Some(i) = queue.pop_front() {
+                component.push(i);
+                let (x, y) = ((i % w) as isize, (i / w) as isize);
+                if x == 0 || y == 0 || x as usize == w - 1 || y as usize == h - 1 {
+                    touches_border = true;
+                }
+                for &(dx, dy) in offsets {
+                    let (nx, ny) = (x + dx, y + dy);
+                    if nx < 0 || ny < 0 || nx as usize >= w || ny as usize >= h {
+                        continue;
+                    }
+                    let j = ny as usize * w + nx as usize;
+                    if !seen[j] && inside(mask.as_raw()[j]) {
+                        seen[j] = true;
+                        queue.push_back(j);
+                    }
+                }
+            }
+            if decide(component.len(), touches_border) {
+                let pixels: &mut [u8] = mask.as_mut();
+                for &i in &component {
+                    pixels[i] = value;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn union_find_labelling_equals_breadth_first_reference() {
+        let mut rng = Lcg::new(31);
+        for case in 0..30 {
+            let (w, h) = (1 + rng.below(24) as u32, 1 + rng.below(24) as u32);
+            let density = rng.unit();
+            let mask = GrayImage::from_fn(w, h, |_, _| {
+                image::Luma([if rng.unit() < density {
+                    FOREGROUND
+                } else {
+                    BACKGROUND
+                }])
+            });
+            let min_area = 1 + rng.below(6) as usize;
+            for eight in [false, true] {
+                for (inside_fg, value) in [(true, BACKGROUND), (false, FOREGROUND)] {
+                    let inside = |v: u8| (v == FOREGROUND) == inside_fg;
+                    let decide = |area: usize, border: bool| !border || area < min_area;
+                    let mut fast = mask.clone();
+                    rewrite_components(&mut fast, inside, eight, decide, value);
+                    let mut slow = mask.clone();
+                    rewrite_components_bfs(&mut slow, inside, eight, decide, value);
+                    assert_eq!(fast, slow, "case {case}, eight-connected {eight}");
+                }
+            }
+        }
+    }
 
     fn count(mask: &GrayImage) -> usize {
         mask.as_raw().iter().filter(|&&v| v == FOREGROUND).count()
