@@ -1036,6 +1036,39 @@ mod tests {
     }
 
     #[test]
+    fn lighting_drift_and_the_other_walking_direction_give_the_same_angles() {
+        // The same leg mirrored (walking right to left), its grey levels squeezed into
+        // [20, 237] so that the light below never clips, under a light whose gain grows by
+        // 0.5 % and whose offset falls by 1.5 grey levels per frame. (With clipping, the
+        // correlation coefficient is no longer invariant: a patch on saturated texture biases.)
+        let leg = Leg::new();
+        let width = 130.0;
+        let mirror = |p: ImagePoint| ImagePoint::new(width - 1.0 - p.x, p.y);
+        let frames = (0..FRAMES)
+            .map(|k| {
+                let f = leg.render(k, None);
+                let (gain, offset) = (1.0 + 0.005 * k as f32, -1.5 * k as f32);
+                FloatImage::from_fn(f.width(), f.height(), |x, y| {
+                    let v = 20.0 + 0.85 * f.get_pixel(f.width() - 1 - x, y).0[0];
+                    image::Luma([(v * gain + offset).clamp(0.0, 255.0)])
+                })
+            })
+            .collect();
+        let mut source = VecSource::from_float(frames);
+        let mut setup = knee_setup();
+        setup.direction = WalkingDirection::RightToLeft;
+        for p in setup.landmarks.values_mut() {
+            *p = mirror(*p);
+        }
+        for p in &mut setup.patches {
+            p.center = mirror(p.center);
+        }
+        let run = knee_run(&mut source, &setup, &TrackerParams::default()).expect("tracks");
+        let worst = assert_knee_within(&run, 0.5);
+        eprintln!("mirrored, drifting light: worst knee error {worst:.3} deg");
+    }
+
+    #[test]
     fn occluded_patch_goes_inactive_and_the_other_carries_the_segment() {
         let leg = Leg::new();
         let setup = knee_setup();
