@@ -28,6 +28,7 @@ pub use tracker::{
 use image::{GrayImage, ImageBuffer, Luma};
 
 use crate::kinematics::Segment;
+use crate::segmentation::SegmentationError;
 use crate::video::VideoError;
 
 /// A single-channel `f32` image: grey levels (0–255) or correlation scores.
@@ -89,6 +90,9 @@ pub enum TrackError {
         /// The protocol's name.
         protocol: &'static str,
     },
+    /// Segmenting the reference frame failed.
+    #[error(transparent)]
+    Segmentation(#[from] SegmentationError),
     /// Reading a frame failed.
     #[error(transparent)]
     Video(#[from] VideoError),

@@ -125,6 +125,15 @@ pub struct Template {
     height: usize,
     zero_mean: Vec<f32>,
     energy: f64,
+    masked: Option<MaskedPixels>,
+}
+
+/// The pixels of a masked template that [`Template::score`] uses.
+#[derive(Clone, Debug)]
+struct MaskedPixels {
+    indices: Vec<u32>,
+    zero_mean: Vec<f32>,
+    energy: f64,
 }
 
 impl Template {
@@ -156,7 +165,42 @@ impl Template {
             height,
             zero_mean,
             energy,
+            masked: None,
         })
+    }
+
+    /// Prepares `image` as a template that scores only the pixels where `keep` is true (the
+    /// subject's pixels of a patch straddling its edge), in [`Template::score`] and in
+    /// [`ncc_map`] (there always by direct correlation, three times the cost).
+    ///
+    /// # Errors
+    /// [`TrackError::FlatTemplate`] when the image, or its kept pixels, have no contrast.
+    ///
+    /// # Panics
+    /// When `keep` does not have one value per pixel.
+    pub fn with_mask(image: &FloatImage, keep: &[bool]) -> Result<Self, TrackError> {
+        let mut template = Self::new(image)?;
+        assert_eq!(keep.len(), image.as_raw().len(), "one mask value per pixel");
+        let indices: Vec<u32> = (0..keep.len() as u32)
+            .filter(|&i| keep[i as usize])
+            .collect();
+        let values: Vec<f64> = indices
+            .iter()
+            .map(|&i| f64::from(image.as_raw()[i as usize]))
+            .collect();
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n.max(1.0);
+        let zero_mean: Vec<f32> = values.iter().map(|&v| (v - mean) as f32).collect();
+        let energy: f64 = zero_mean.iter().map(|&v| f64::from(v) * f64::from(v)).sum();
+        if values.is_empty() || energy <= FLAT_VARIANCE_PER_PX * n {
+            return Err(TrackError::FlatTemplate);
+        }
+        template.masked = Some(MaskedPixels {
+            indices,
+            zero_mean,
+            energy,
+        });
+        Ok(template)
     }
 
     /// Width, pixels.
@@ -185,6 +229,16 @@ impl Template {
     /// When `pixels` does not have `width * height` values.
     pub fn score(&self, pixels: &[f32]) -> f64 {
         assert_eq!(pixels.len(), self.zero_mean.len(), "size mismatch");
+        if let Some(m) = &self.masked {
+            let (mut s1, mut s2, mut num) = (0.0f64, 0.0f64, 0.0f64);
+            for (&i, &t) in m.indices.iter().zip(&m.zero_mean) {
+                let f = f64::from(pixels[i as usize]);
+                s1 += f;
+                s2 += f * f;
+                num += f * f64::from(t);
+            }
+            return coefficient(num, s1, s2, m.indices.len() as f64, m.energy);
+        }
         let n = pixels.len() as f64;
         // Four independent lanes per sum: no serial dependency chain, and vectorisable.
         let (mut s1, mut s2, mut num) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
@@ -283,6 +337,10 @@ pub fn ncc_map(
         }
         m => m,
     };
+    if let Some(masked) = &template.masked {
+        masked_direct(image, template, masked, scratch, dst);
+        return Ok(());
+    }
     match method {
         NumeratorMethod::Fft => numerator_fft(image, template, scratch, dst),
         _ => numerator_direct(image, template, dst),
@@ -314,10 +372,75 @@ pub fn ncc_map(
     Ok(())
 }
 
+/// The correlation coefficient of a masked template: numerator and the window's masked sums
+/// all by direct correlation (kernels: the masked zero-mean template, and the mask itself
+/// on the image and on its square), on the image less its mean to keep `f32` round-off small.
+fn masked_direct(
+    image: &FloatImage,
+    template: &Template,
+    masked: &MaskedPixels,
+    scratch: &mut NccScratch,
+    dst: &mut FloatImage,
+) {
+    let (tw, th) = (template.width, template.height);
+    let n = masked.indices.len() as f64;
+    let mut zm = vec![0.0f32; tw * th];
+    let mut ones = vec![0.0f32; tw * th];
+    for (&i, &t) in masked.indices.iter().zip(&masked.zero_mean) {
+        zm[i as usize] = t;
+        ones[i as usize] = 1.0;
+    }
+    let mean = (image.as_raw().iter().map(|&v| f64::from(v)).sum::<f64>()
+        / image.as_raw().len() as f64) as f32;
+    let centred = FloatImage::from_raw(
+        image.width(),
+        image.height(),
+        image.as_raw().iter().map(|&v| v - mean).collect(),
+    )
+    .expect("same size");
+    let squared = FloatImage::from_raw(
+        image.width(),
+        image.height(),
+        centred.as_raw().iter().map(|&v| v * v).collect(),
+    )
+    .expect("same size");
+    let (ow, oh) = dst.dimensions();
+    let mut s1 = std::mem::take(&mut scratch.masked_s1);
+    let mut s2 = std::mem::take(&mut scratch.masked_s2);
+    if s1.dimensions() != (ow, oh) {
+        s1 = FloatImage::new(ow, oh);
+        s2 = FloatImage::new(ow, oh);
+    }
+    correlate_direct(&centred, &zm, tw, th, dst);
+    correlate_direct(&centred, &ones, tw, th, &mut s1);
+    correlate_direct(&squared, &ones, tw, th, &mut s2);
+    for ((o, &a), &b) in dst.as_mut().iter_mut().zip(s1.as_raw()).zip(s2.as_raw()) {
+        *o = coefficient(f64::from(*o), f64::from(a), f64::from(b), n, masked.energy) as f32;
+    }
+    scratch.masked_s1 = s1;
+    scratch.masked_s2 = s2;
+}
+
 /// `dst[(u, v)] = sum_ij image[(u + i, v + j)] * t0[(i, j)]`, row by row of positions.
 fn numerator_direct(image: &FloatImage, template: &Template, dst: &mut FloatImage) {
+    correlate_direct(
+        image,
+        &template.zero_mean,
+        template.width,
+        template.height,
+        dst,
+    );
+}
+
+/// `dst[(u, v)] = sum_ij image[(u + i, v + j)] * kernel[(i, j)]` for a `tw x th` kernel.
+fn correlate_direct(
+    image: &FloatImage,
+    kernel: &[f32],
+    tw: usize,
+    th: usize,
+    dst: &mut FloatImage,
+) {
     let iw = image.width() as usize;
-    let (tw, th) = (template.width, template.height);
     let ow = dst.width() as usize;
     let pixels = image.as_raw();
     if ow < DOT_ORDER_BELOW_POSITIONS {
@@ -327,7 +450,7 @@ fn numerator_direct(image: &FloatImage, template: &Template, dst: &mut FloatImag
                 let mut sum = 0.0;
                 for j in 0..th {
                     let row = &pixels[(v + j) * iw + u..(v + j) * iw + u + tw];
-                    sum += dot(row, &template.zero_mean[j * tw..(j + 1) * tw]);
+                    sum += dot(row, &kernel[j * tw..(j + 1) * tw]);
                 }
                 *o = sum;
             }
@@ -338,7 +461,7 @@ fn numerator_direct(image: &FloatImage, template: &Template, dst: &mut FloatImag
         acc.fill(0.0);
         for j in 0..th {
             let row = &pixels[(v + j) * iw..(v + j + 1) * iw];
-            let trow = &template.zero_mean[j * tw..(j + 1) * tw];
+            let trow = &kernel[j * tw..(j + 1) * tw];
             for (i, &t) in trow.iter().enumerate() {
                 // An axpy over the positions of this row: vectorises.
                 for (a, &f) in acc.iter_mut().zip(&row[i..i + ow]) {
@@ -384,6 +507,8 @@ pub struct NccScratch {
     cached_template: Option<(u64, usize, usize)>,
     row_sums: Vec<f64>,
     row_sums_sq: Vec<f64>,
+    masked_s1: FloatImage,
+    masked_s2: FloatImage,
 }
 
 impl std::fmt::Debug for NccScratch {
@@ -614,6 +739,67 @@ mod tests {
                         (f64::from(got) - want).abs() < 1e-4,
                         "case {case} {method:?} at {k}: {got} vs {want}"
                     );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn masked_ncc_equals_reference_on_random_images() {
+        let mut rng = Lcg::new(9);
+        for case in 0..10 {
+            let (iw, ih) = (10 + rng.below(16) as u32, 10 + rng.below(16) as u32);
+            let (tw, th) = (3 + rng.below(6) as u32, 3 + rng.below(6) as u32);
+            let image = random_image(&mut rng, iw, ih);
+            let timg = random_image(&mut rng, tw, th);
+            let keep: Vec<bool> = (0..tw * th).map(|_| rng.unit() < 0.7).collect();
+            let Ok(template) = Template::with_mask(&timg, &keep) else {
+                continue;
+            };
+            let mut dst = FloatImage::new(1, 1);
+            ncc_map(
+                &image,
+                &IntegralImages::new(&image),
+                &template,
+                NumeratorMethod::Auto,
+                &mut NccScratch::default(),
+                &mut dst,
+            )
+            .expect("fits");
+            for v in 0..=ih - th {
+                for u in 0..=iw - tw {
+                    // The formula over the kept pixels only.
+                    let pairs: Vec<(f64, f64)> = (0..th)
+                        .flat_map(|j| (0..tw).map(move |i| (i, j)))
+                        .filter(|&(i, j)| keep[(j * tw + i) as usize])
+                        .map(|(i, j)| {
+                            (
+                                f64::from(image.get_pixel(u + i, v + j).0[0]),
+                                f64::from(timg.get_pixel(i, j).0[0]),
+                            )
+                        })
+                        .collect();
+                    let n = pairs.len() as f64;
+                    let (mf, mt) = (
+                        pairs.iter().map(|p| p.0).sum::<f64>() / n,
+                        pairs.iter().map(|p| p.1).sum::<f64>() / n,
+                    );
+                    let num: f64 = pairs.iter().map(|p| (p.0 - mf) * (p.1 - mt)).sum();
+                    let df: f64 = pairs.iter().map(|p| (p.0 - mf).powi(2)).sum();
+                    let dt: f64 = pairs.iter().map(|p| (p.1 - mt).powi(2)).sum();
+                    let want = num / (df * dt).sqrt();
+                    let got = f64::from(dst.get_pixel(u, v).0[0]);
+                    assert!(
+                        (got - want).abs() < 1e-3,
+                        "case {case} ({u}, {v}): {got} vs {want}"
+                    );
+                    let mut window = FloatImage::new(tw, th);
+                    for j in 0..th {
+                        for i in 0..tw {
+                            window.put_pixel(i, j, *image.get_pixel(u + i, v + j));
+                        }
+                    }
+                    assert!((template.score(window.as_raw()) - want).abs() < 1e-5);
                 }
             }
         }

@@ -20,12 +20,14 @@
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
 
+use image::GrayImage;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{theta_deg, walk_from_image, ImagePoint, WalkingDirection};
 use crate::job::{Progress, ProgressFn};
 use crate::kinematics::{Angle, Protocol, Segment, SegmentThetas};
+use crate::segmentation::{background_from_source, MogModel, MogParams};
 use crate::video::FrameSource;
 
 use super::ncc::Template;
@@ -105,6 +107,13 @@ pub enum TemplatePolicy {
 /// Settings of [`track_trial`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrackerParams {
+    /// When above 0: the reference frame is segmented ([`MogModel`] from the temporal median
+    /// of this many frames spread over the whole clip) and each patch's exact score uses only
+    /// its pixels on the subject, so that a patch straddling the silhouette's edge is not held
+    /// back by the static background behind it. 0 matches whole patches.
+    pub mask_background_samples: usize,
+    /// Segmentation settings, when `mask_background_samples` is above 0.
+    pub mog: MogParams,
     /// Translation and rotation search; `search.radius_px` is the usual window radius.
     pub search: SearchParams,
     /// The search radius never grows past this, pixels.
@@ -129,6 +138,8 @@ impl Default for TrackerParams {
     /// their segment's best patch by more than 3 px inactive.
     fn default() -> Self {
         Self {
+            mask_background_samples: 0,
+            mog: MogParams::default(),
             search: SearchParams::default(),
             max_search_radius_px: 128,
             min_score: 0.6,
@@ -298,6 +309,8 @@ struct PatchState {
     reference_pose: Pose,
     reference_template: Template,
     current_template: Option<Template>,
+    /// The patch's pixels on the subject in the reference frame, when masking is on.
+    keep: Option<Vec<bool>>,
     misses: u32,
 }
 
@@ -341,6 +354,19 @@ pub fn track_trial(
     let mut gray = FloatImage::new(1, 1);
     let reference = source.frame(setup.reference_frame)?;
     float_from_gray(&reference.gray(), &mut gray);
+    // The reference frame's foreground, from the clip's median background.
+    let foreground = if params.mask_background_samples > 0 {
+        let background =
+            background_from_source(source, 0..=frame_count - 1, params.mask_background_samples)?;
+        let mut model = MogModel::from_background_rgb(&background, params.mog.clone())?;
+        let mut mask = GrayImage::new(1, 1);
+        model.apply_rgb(&reference.rgb, &mut mask)?;
+        let mut m = FloatImage::new(1, 1);
+        float_from_gray(&mask, &mut m);
+        Some(m)
+    } else {
+        None
+    };
     let mut sample = FloatImage::new(1, 1);
     let mut states = Vec::with_capacity(setup.patches.len());
     for spec in &setup.patches {
@@ -351,10 +377,18 @@ pub fn track_trial(
             spec.size_px[1],
             &mut sample,
         );
+        let keep = foreground
+            .as_ref()
+            .and_then(|m| patch_keep(m, spec.pose(), spec.size_px[0], spec.size_px[1]));
+        let reference_template = match &keep {
+            Some(keep) => Template::with_mask(&sample, keep).or_else(|_| Template::new(&sample)),
+            None => Template::new(&sample),
+        }?;
         states.push(PatchState {
             reference_pose: spec.pose(),
-            reference_template: Template::new(&sample)?,
+            reference_template,
             current_template: None,
+            keep,
             misses: 0,
         });
     }
@@ -599,7 +633,7 @@ fn match_patch(
         TemplatePolicy::Reference => (m, None),
         TemplatePolicy::LastMatch => {
             let next = if good(&m) {
-                template_at(frame, m.pose, w, h)
+                template_at(frame, m.pose, w, h, state.keep.as_deref())
             } else {
                 None
             };
@@ -612,7 +646,7 @@ fn match_patch(
             if state.current_template.is_none() {
                 // Matched with the reference already: it may become the current template.
                 let next = if good(&m) {
-                    template_at(frame, m.pose, w, h)
+                    template_at(frame, m.pose, w, h, state.keep.as_deref())
                 } else {
                     None
                 };
@@ -630,7 +664,7 @@ fn match_patch(
                 let agrees =
                     good(&corrected) && shift <= max_correction_px && turn <= max_correction_deg;
                 let next = if agrees {
-                    template_at(frame, corrected.pose, w, h)
+                    template_at(frame, corrected.pose, w, h, state.keep.as_deref())
                 } else {
                     None
                 };
@@ -695,11 +729,36 @@ fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_re
     }
 }
 
-fn template_at(frame: &FloatImage, pose: Pose, w: u32, h: u32) -> Option<Template> {
+fn template_at(
+    frame: &FloatImage,
+    pose: Pose,
+    w: u32,
+    h: u32,
+    keep: Option<&[bool]>,
+) -> Option<Template> {
     let mut sample = FloatImage::new(w, h);
     sample_patch(frame, pose, w, h, &mut sample);
-    Template::new(&sample).ok()
+    match keep {
+        Some(keep) => Template::with_mask(&sample, keep).ok(),
+        None => Template::new(&sample).ok(),
+    }
 }
+
+/// Which pixels of a patch lie on the subject in the reference frame's foreground mask;
+/// `None` (use them all) when almost all or too few do.
+fn patch_keep(mask: &FloatImage, pose: Pose, w: u32, h: u32) -> Option<Vec<bool>> {
+    let mut sample = FloatImage::new(w, h);
+    sample_patch(mask, pose, w, h, &mut sample);
+    let keep: Vec<bool> = sample.as_raw().iter().map(|&v| v >= 127.5).collect();
+    let fraction = keep.iter().filter(|&&k| k).count() as f64 / keep.len().max(1) as f64;
+    (MIN_KEPT_FRACTION..0.98)
+        .contains(&fraction)
+        .then_some(keep)
+}
+
+/// A patch with less of its area on the foreground than this is matched whole: the mask
+/// there is more likely wrong than the patch misplaced.
+const MIN_KEPT_FRACTION: f64 = 0.3;
 
 /// The segment's pose from its active patches (centres and corners, weighted by score²).
 fn segment_transform(
@@ -1066,6 +1125,68 @@ mod tests {
         let run = knee_run(&mut source, &setup, &TrackerParams::default()).expect("tracks");
         let worst = assert_knee_within(&run, 0.5);
         eprintln!("mirrored, drifting light: worst knee error {worst:.3} deg");
+    }
+
+    /// Largest knee error over the tracked frames (infinite where a frame lost the angle).
+    fn worst_knee_error(run: &TrackingRun) -> f64 {
+        run.frames
+            .iter()
+            .map(|f| {
+                f.angles[0]
+                    .value_deg
+                    .map_or(f64::INFINITY, |v| (v - true_knee_deg(f.frame)).abs())
+            })
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn foreground_masks_reduce_the_error_of_patches_straddling_the_edge() {
+        // Patches partly on the textured static background; the clip goes on after the
+        // tracked range with the leg gone, so its median is the background.
+        let leg = Leg::new();
+        let mut frames: Vec<FloatImage> = (0..FRAMES).map(|k| leg.render(k, None)).collect();
+        frames.extend((0..FRAMES + 2).map(|_| leg.background.clone()));
+        let mut source = VecSource::from_float(frames);
+        let mut setup = knee_setup();
+        let (hip, thigh_deg, shank_deg) = motion(REF);
+        let (knee, _) = knee_ankle(hip, thigh_deg, shank_deg);
+        let on = |origin, angle_deg, u, v| {
+            Pose {
+                center: origin,
+                angle_deg,
+            }
+            .point_at(u, v)
+        };
+        // Edges at |u| = 15 (thigh) and 13 (shank); patches 16 px wide, 4 px over the edge.
+        setup.patches[0].center = on(hip, thigh_deg, 11.0, 22.0);
+        setup.patches[1].center = on(hip, thigh_deg, -11.0, 38.0);
+        setup.patches[2].center = on(knee, shank_deg, 9.0, 36.0);
+        setup.patches[3].center = on(knee, shank_deg, -9.0, 50.0);
+        for p in &mut setup.patches {
+            p.size_px = [16, 24];
+        }
+        let whole = knee_run(&mut source, &setup, &TrackerParams::default()).expect("tracks");
+        let masked_params = TrackerParams {
+            mask_background_samples: 15,
+            mog: MogParams {
+                min_blob_area_px: 20,
+                initial_sigma: 4.0,
+                min_sigma: 2.0,
+                ..MogParams::default()
+            },
+            ..TrackerParams::default()
+        };
+        let masked = knee_run(&mut source, &setup, &masked_params).expect("tracks");
+        let (whole_err, masked_err) = (worst_knee_error(&whole), worst_knee_error(&masked));
+        eprintln!(
+            "straddling patches: worst knee error whole {whole_err:.3} deg, masked {masked_err:.3} deg"
+        );
+        // Masking helps a lot but does not reach the 0.5° of patches placed inside the
+        // segments (measured: whole 4.2°, masked 2.6°): the rear thigh patch still slips.
+        assert!(
+            masked_err < 0.75 * whole_err,
+            "masked {masked_err}, whole {whole_err}"
+        );
     }
 
     #[test]
