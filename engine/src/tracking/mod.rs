@@ -13,7 +13,10 @@
 //! the frame sampled on the patch's current rotated grid, refreshed only when a drift check
 //! against the reference agrees (Matthews, Ishikawa & Baker 2004); the pose is refined below
 //! a pixel and a degree by quadratic fits of the score; a segment's pose is a score-weighted
-//! rigid fit of all its trustworthy patches rather than one active patch.
+//! rigid fit of all its trustworthy patches rather than one active patch, and a patch that
+//! disagrees with its segment's best patch is dropped as occluded. Optionally
+//! ([`TrackerParams::mask_background_samples`]) a patch straddling the silhouette's edge is
+//! matched on its subject pixels only, from the reference frame's MoG mask.
 
 pub mod ncc;
 pub mod search;
