@@ -108,11 +108,14 @@ pub enum TemplatePolicy {
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrackerParams {
     /// When above 0: the reference frame is segmented ([`MogModel`] from the temporal median
-    /// of this many frames spread over the whole clip) and each patch's exact score uses only
-    /// its pixels on the subject, so that a patch straddling the silhouette's edge is not held
-    /// back by the static background behind it. 0 matches whole patches.
+    /// of this many frames spread over the whole clip) and each patch is matched on its
+    /// pixels on the subject only (the mask eroded by one pixel), so that a patch straddling
+    /// the silhouette's edge is not held back by the static background behind it.
+    /// Only for clips whose median is the background (the subject walks through the view):
+    /// with the subject in most frames the mask is wrong and masking hurts. 0 (the default)
+    /// matches whole patches.
     pub mask_background_samples: usize,
-    /// Segmentation settings, when `mask_background_samples` is above 0.
+    /// Segmentation of the reference frame, when `mask_background_samples` is above 0.
     pub mog: MogParams,
     /// Translation and rotation search; `search.radius_px` is the usual window radius.
     pub search: SearchParams,
@@ -135,11 +138,17 @@ impl Default for TrackerParams {
     /// Search ±16 px and ±10° ([`SearchParams::default`]), widened up to ±128 px when the
     /// score falls below 0.8; patches inactive below 0.6; drift-corrected templates with
     /// 1.5 px / 1.5° tolerances; full constant-velocity prediction; patches inconsistent with
-    /// their segment's best patch by more than 3 px inactive.
+    /// their segment's best patch by more than 3 px inactive; whole patches (no masking), with
+    /// the mask's MoG at sigma 6 grey levels (floor 3) for when masking is turned on: a single
+    /// frame is classified, so sigma should be near the camera noise.
     fn default() -> Self {
         Self {
             mask_background_samples: 0,
-            mog: MogParams::default(),
+            mog: MogParams {
+                initial_sigma: 6.0,
+                min_sigma: 3.0,
+                ..MogParams::default()
+            },
             search: SearchParams::default(),
             max_search_radius_px: 128,
             min_score: 0.6,
@@ -749,7 +758,18 @@ fn template_at(
 fn patch_keep(mask: &FloatImage, pose: Pose, w: u32, h: u32) -> Option<Vec<bool>> {
     let mut sample = FloatImage::new(w, h);
     sample_patch(mask, pose, w, h, &mut sample);
-    let keep: Vec<bool> = sample.as_raw().iter().map(|&v| v >= 127.5).collect();
+    let inside: Vec<bool> = sample.as_raw().iter().map(|&v| v >= 127.5).collect();
+    // Erode by one pixel: a pixel on the silhouette's edge is part background.
+    let (w, h) = (w as usize, h as usize);
+    let at = |x: isize, y: isize| {
+        x < 0 || y < 0 || x as usize >= w || y as usize >= h || inside[y as usize * w + x as usize]
+    };
+    let keep: Vec<bool> = (0..w * h)
+        .map(|i| {
+            let (x, y) = ((i % w) as isize, (i / w) as isize);
+            inside[i] && at(x - 1, y) && at(x + 1, y) && at(x, y - 1) && at(x, y + 1)
+        })
+        .collect();
     let fraction = keep.iter().filter(|&&k| k).count() as f64 / keep.len().max(1) as f64;
     (MIN_KEPT_FRACTION..0.98)
         .contains(&fraction)
@@ -1140,7 +1160,7 @@ mod tests {
     }
 
     #[test]
-    fn foreground_masks_reduce_the_error_of_patches_straddling_the_edge() {
+    fn foreground_masks_let_patches_straddling_the_edge_track() {
         // Patches partly on the textured static background; the clip goes on after the
         // tracked range with the leg gone, so its median is the background.
         let leg = Leg::new();
@@ -1168,12 +1188,6 @@ mod tests {
         let whole = knee_run(&mut source, &setup, &TrackerParams::default()).expect("tracks");
         let masked_params = TrackerParams {
             mask_background_samples: 15,
-            mog: MogParams {
-                min_blob_area_px: 20,
-                initial_sigma: 4.0,
-                min_sigma: 2.0,
-                ..MogParams::default()
-            },
             ..TrackerParams::default()
         };
         let masked = knee_run(&mut source, &setup, &masked_params).expect("tracks");
