@@ -8,6 +8,7 @@
 //! - [`video::open`] opens a video file or a folder of numbered images as a [`video::FrameSource`].
 //! - [`io::session::Session`] reads and writes `*.sagitta.json` session files.
 //! - [`kinematics`] holds the protocols, their landmarks and the spec's angle formulas.
+//! - [`pipeline`] measures one trial of a session; [`tracking::track_trial`] is its core.
 //! - [`job::Progress`] is what long loops report to their caller, who may cancel them.
 
 pub mod calibration;
@@ -17,4 +18,6 @@ pub mod io;
 pub mod job;
 pub mod kinematics;
 pub mod pipeline;
+pub mod segmentation;
+pub mod tracking;
 pub mod video;
