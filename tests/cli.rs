@@ -17,11 +17,34 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// A static scene of blurred white noise (texture at every scale a patch can see, so
+/// tracking is well posed) with a frame-dependent corner mark (so frames differ).
 fn write_frames(dir: &Path, count: u32) {
     std::fs::create_dir_all(dir).expect("mkdir");
+    let noise = |x: u32, y: u32| {
+        let mut h = x.wrapping_mul(0x9E37_79B1) ^ y.wrapping_mul(0x85EB_CA77);
+        h ^= h >> 15;
+        h = h.wrapping_mul(0x2C1B_3C6D);
+        h ^= h >> 12;
+        f64::from(h % 256)
+    };
+    let texture = |x: u32, y: u32| {
+        let mut sum = 0.0;
+        for dy in 0..3 {
+            for dx in 0..3 {
+                sum += noise(x + dx, y + dy);
+            }
+        }
+        (sum / 9.0) as u8
+    };
     for n in 0..count {
-        RgbImage::from_fn(64, 48, |x, y| {
-            Rgb([(x * 4) as u8, (y * 5) as u8, (n * 9) as u8])
+        RgbImage::from_fn(160, 120, |x, y| {
+            if x < 6 && y < 6 {
+                Rgb([(n * 20) as u8, 0, 0])
+            } else {
+                let t = texture(x, y);
+                Rgb([t, t, t])
+            }
         })
         .save(dir.join(format!("frame_{n}.png")))
         .expect("png");
@@ -43,12 +66,9 @@ fn session_json(
         "reference_frame": reference,
         // Thigh vertical, shank turned 30 degrees backwards: knee flexion 30.
         "landmarks": {
-            "GT": [30.0, 2.0], "LE": [30.0, 22.0],
-            "HF": [30.0, 22.0], "LM": [20.0, 39.320_508_075_688_77]
+            "GT": [80.0, 10.0], "LE": [80.0, 60.0],
+            "HF": [80.0, 60.0], "LM": [55.0, 103.301_270_189_221_94]
         },
-        "patches": [
-            { "segment": "shank", "role": "front", "center": [33.0, 30.0], "size": [8, 10], "angle_deg": 0 }
-        ],
         "operator_note": "kept on save"
     });
     if let Some(fps) = fps {
@@ -98,19 +118,26 @@ fn run_on_an_image_folder_session() {
         assert_eq!(frame, i + 2);
         let time_s: f64 = row[1].parse().expect("time");
         assert!((time_s - frame as f64 / 50.0).abs() < 1e-6);
-        if frame == 5 {
-            let knee: f64 = row[2].parse().expect("knee angle on the reference frame");
-            assert!((knee - 30.0).abs() < 1e-3, "knee {knee}");
-        } else {
-            assert_eq!(row[2], "", "no made-up number on frame {frame}");
-        }
+        // The scene does not move: every frame keeps the reference frame's 30 degrees.
+        let knee: f64 = row[2].parse().expect("knee angle");
+        assert!(
+            (knee - 30.0).abs() < 0.5,
+            "frame {frame}: knee {knee}\n{}",
+            std::fs::read_to_string(out.join("walk01/tracking.csv")).unwrap_or_default()
+        );
+        let quality: f64 = row[3].parse().expect("quality");
+        assert!(quality > 0.9, "frame {frame}: quality {quality}");
     }
+    // No patches in the session: the program placed front and rear patches on both segments
+    // and said so.
+    assert!(stderr(&o).contains("no patches"), "{}", stderr(&o));
     let (header, rows) = read_csv(&out.join("walk01/tracking.csv"));
     assert_eq!(
         header,
         "frame,patch,segment,role,x,y,angle_deg,score,active"
     );
-    assert_eq!(rows[0][..4], ["5", "0", "shank", "front"]);
+    assert_eq!(rows.len(), 8 * 4, "every patch in every frame");
+    assert_eq!(rows[0][..4], ["2", "0", "thigh", "front"]);
 }
 
 #[test]
@@ -171,7 +198,7 @@ fn run_on_an_mp4_session_uses_presentation_times() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("frames: 20"), "{text}");
     assert!(text.contains("codec: h264"), "{text}");
-    assert!(text.contains("size: 64x48"), "{text}");
+    assert!(text.contains("size: 160x120"), "{text}");
     assert!(text.contains("variable_frame_rate: no"), "{text}");
 }
 

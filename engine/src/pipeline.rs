@@ -1,19 +1,18 @@
-//! One trial from session to result tables: open its video, check its frame range, measure
-//! every frame, report progress.
+//! One trial from session to result tables: open its video, check its frame range, track its
+//! patches ([`crate::tracking::track_trial`]), report progress, and turn the run into the rows
+//! of `angles.csv` and `tracking.csv`.
 //!
-//! PLACEHOLDER MEASUREMENT (issue 2): until patch tracking lands (issue 3), the angles of a
-//! frame are known only on the reference frame, where they come straight from the clicked
-//! landmarks; every other frame is decoded (so a broken video fails here, not later) and
-//! gets empty angle cells and quality 0, never a made-up number. Frame numbering, times
-//! (each frame's PTS) and the file layout are final.
+//! A trial without patches gets the ones [`suggest_patches`] places, and the run says so.
 
-use std::ops::{ControlFlow, RangeInclusive};
+use std::ops::RangeInclusive;
 use std::path::PathBuf;
 
 use crate::io::results::{FrameAngles, PatchPose};
 use crate::io::session::{Session, Trial};
-use crate::job::{Progress, ProgressFn};
-use crate::kinematics::thetas_from_landmarks;
+use crate::job::ProgressFn;
+use crate::tracking::{
+    suggest_patches, track_trial, PatchSpec, TrackError, TrackerParams, TrackingReport, TrialSetup,
+};
 use crate::video::{self, FrameSource, VideoError};
 
 /// What can stop a trial. Each names the trial and, where it is the cause, the field.
@@ -38,6 +37,14 @@ pub enum PipelineError {
         /// What is wrong.
         message: String,
     },
+    /// The trial could not be tracked (a missing landmark, a flat patch, a broken frame…).
+    #[error("trial {trial:?}: {source}")]
+    Tracking {
+        /// The trial.
+        trial: String,
+        /// What the tracker said.
+        source: TrackError,
+    },
     /// The caller asked the job to stop.
     #[error("trial {trial:?}: cancelled")]
     Cancelled {
@@ -51,8 +58,14 @@ pub enum PipelineError {
 pub struct TrialRun {
     /// One row per processed frame, in frame order.
     pub angles: Vec<FrameAngles>,
-    /// One row per patch per frame where the patch's pose is known.
+    /// One row per patch per frame.
     pub patches: Vec<PatchPose>,
+    /// The patches tracked, in `patch` index order (the trial's, or the suggested ones).
+    pub patch_specs: Vec<PatchSpec>,
+    /// True when the trial had no patches and the program placed them.
+    pub patches_suggested: bool,
+    /// Frames lost and warnings.
+    pub report: TrackingReport,
 }
 
 /// Opens a trial's video, resolving its path against the session file's folder.
@@ -111,78 +124,85 @@ pub fn frames_to_process(
     Ok(range)
 }
 
-/// Measures every frame of `frames` of an opened trial video.
-///
-/// See the module documentation: the measurement itself is a placeholder until tracking lands.
+/// The tracker's view of a trial: its protocol, direction, frames, landmarks and patches
+/// (suggested ones when it has none; the flag says which).
+pub fn tracking_setup(trial: &Trial, frames: &RangeInclusive<usize>) -> (TrialSetup, bool) {
+    let landmarks = trial
+        .landmarks
+        .iter()
+        .map(|(k, v)| (k.clone(), *v))
+        .collect();
+    let mut setup = TrialSetup {
+        protocol: trial.protocol,
+        direction: trial.direction,
+        reference_frame: trial.reference_frame,
+        frame_range: (*frames.start(), *frames.end()),
+        landmarks,
+        patches: trial
+            .patches
+            .iter()
+            .map(|p| PatchSpec {
+                segment: p.segment,
+                role: p.role,
+                center: p.center,
+                size_px: p.size,
+                angle_deg: p.angle_deg,
+            })
+            .collect(),
+    };
+    let suggested = setup.patches.is_empty();
+    if suggested {
+        setup.patches = suggest_patches(setup.protocol, setup.direction, &setup.landmarks);
+    }
+    (setup, suggested)
+}
+
+/// Tracks every frame of `frames` of an opened trial video and measures its angles.
 ///
 /// # Errors
-/// [`PipelineError::Video`] when a frame fails to decode, [`PipelineError::Cancelled`] when
-/// `on_progress` breaks.
+/// [`PipelineError::Tracking`] when the setup cannot be tracked or a frame cannot be read,
+/// [`PipelineError::Cancelled`] when `on_progress` breaks.
 pub fn measure_trial(
     source: &mut dyn FrameSource,
     trial: &Trial,
     frames: RangeInclusive<usize>,
+    params: &TrackerParams,
     on_progress: &mut ProgressFn<'_>,
 ) -> Result<TrialRun, PipelineError> {
-    let protocol = trial.protocol;
-    let total = (frames.end() - frames.start() + 1) as u64;
-    let reference_thetas = thetas_from_landmarks(protocol, trial.direction, |name| {
-        trial.landmarks.get(name).copied()
-    });
-    let mut run = TrialRun::default();
-    for (done, n) in frames.enumerate() {
-        let frame = source.frame(n).map_err(|source| PipelineError::Video {
+    let (setup, patches_suggested) = tracking_setup(trial, &frames);
+    let run = track_trial(source, &setup, params, on_progress).map_err(|e| match e {
+        TrackError::Cancelled => PipelineError::Cancelled {
+            trial: trial.name.clone(),
+        },
+        source => PipelineError::Tracking {
             trial: trial.name.clone(),
             source,
-        })?;
-        let is_reference = n == trial.reference_frame;
-        let angles_deg: Vec<Option<f64>> = protocol
-            .angles()
-            .iter()
-            .map(|&a| {
-                if is_reference {
-                    reference_thetas.angle_deg(a)
-                } else {
-                    None
-                }
-            })
-            .collect();
-        let measured = angles_deg.iter().filter(|a| a.is_some()).count();
-        let quality = if angles_deg.is_empty() {
-            0.0
-        } else {
-            measured as f64 / angles_deg.len() as f64
-        };
-        run.angles.push(FrameAngles {
-            frame: n,
-            time_s: frame.time_s,
-            angles_deg,
-            quality,
+        },
+    })?;
+    let mut out = TrialRun {
+        patch_specs: setup.patches,
+        patches_suggested,
+        report: run.report,
+        ..TrialRun::default()
+    };
+    for f in run.frames {
+        out.angles.push(FrameAngles {
+            frame: f.frame,
+            time_s: f.time_s,
+            angles_deg: f.angles.iter().map(|a| a.value_deg).collect(),
+            quality: f.quality,
         });
-        if is_reference {
-            for (i, p) in trial.patches.iter().enumerate() {
-                run.patches.push(PatchPose {
-                    frame: n,
-                    patch: i,
-                    segment: p.segment,
-                    role: p.role,
-                    x: p.center.x,
-                    y: p.center.y,
-                    angle_deg: p.angle_deg,
-                    score: 1.0,
-                    active: true,
-                });
-            }
-        }
-        let progress = Progress {
-            done: done as u64 + 1,
-            total: Some(total),
-        };
-        if on_progress(progress) == ControlFlow::Break(()) {
-            return Err(PipelineError::Cancelled {
-                trial: trial.name.clone(),
-            });
-        }
+        out.patches.extend(f.patches.iter().map(|p| PatchPose {
+            frame: f.frame,
+            patch: p.patch,
+            segment: p.segment,
+            role: p.role,
+            x: p.pose.center.x,
+            y: p.pose.center.y,
+            angle_deg: p.pose.angle_deg,
+            score: p.score,
+            active: p.active,
+        }));
     }
-    Ok(run)
+    Ok(out)
 }

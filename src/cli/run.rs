@@ -4,6 +4,7 @@ use anyhow::{bail, Context as _};
 use sagitta_engine::io::results::{write_angles_csv, write_tracking_csv};
 use sagitta_engine::io::session::{Session, Trial};
 use sagitta_engine::pipeline;
+use sagitta_engine::tracking::TrackerParams;
 
 use super::progress::FrameBar;
 use super::RunArgs;
@@ -80,8 +81,10 @@ fn run_trial(session: &Session, trial: &Trial, args: &RunArgs) -> anyhow::Result
     std::fs::create_dir_all(&dir)
         .with_context(|| format!("cannot create the output folder {}", dir.display()))?;
     let bar = FrameBar::new(&trial.name, frame_total as u64);
-    let run = match pipeline::measure_trial(source.as_mut(), trial, frames, &mut |p| bar.update(p))
-    {
+    let params = TrackerParams::default();
+    let run = match pipeline::measure_trial(source.as_mut(), trial, frames, &params, &mut |p| {
+        bar.update(p)
+    }) {
         Ok(run) => run,
         Err(e) => {
             bar.abandon();
@@ -95,10 +98,24 @@ fn run_trial(session: &Session, trial: &Trial, args: &RunArgs) -> anyhow::Result
     let tracking_path = dir.join("tracking.csv");
     write_tracking_csv(&tracking_path, &run.patches)
         .with_context(|| format!("cannot write {}", tracking_path.display()))?;
-    eprintln!(
-        "note: trial {:?}: angles are measured on the reference frame only until patch tracking is in place",
-        trial.name
-    );
+    if run.patches_suggested {
+        eprintln!(
+            "note: trial {:?} has no patches; the program placed {} (front and rear per segment, listed in tracking.csv)",
+            trial.name,
+            run.patch_specs.len()
+        );
+    }
+    for warning in &run.report.warnings {
+        eprintln!("warning: trial {:?}: {warning}", trial.name);
+    }
+    if !run.report.lost_frames.is_empty() {
+        eprintln!(
+            "warning: trial {:?}: {} of {} frames have an unmeasured angle (empty cells, low quality)",
+            trial.name,
+            run.report.lost_frames.len(),
+            run.angles.len()
+        );
+    }
     eprintln!("{}: wrote {}", trial.name, dir.display());
     Ok(())
 }

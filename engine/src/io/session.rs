@@ -189,7 +189,7 @@ pub struct Trial {
     pub extra: Extra,
 }
 
-/// Role of a patch within its segment.
+/// Role of a patch within its segment (the thesis's front/rear switch against occlusion).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PatchRole {
@@ -223,7 +223,8 @@ pub struct Patch {
     pub center: ImagePoint,
     /// Width and height, pixels.
     pub size: [u32; 2],
-    /// Orientation, degrees (image axes, counter-clockwise on screen positive).
+    /// Orientation, degrees: turning the patch's x axis towards image +y is positive
+    /// (clockwise on screen).
     #[serde(default)]
     pub angle_deg: f64,
     /// Fields this version does not know.

@@ -20,9 +20,11 @@
 
 pub mod ncc;
 pub mod search;
+pub mod suggest;
 pub mod tracker;
 
 pub use search::{search_patch, Pose, SearchParams, SearchScratch};
+pub use suggest::suggest_patches;
 pub use tracker::{
     track_trial, AngleValue, FrameTracking, PatchPose, PatchRole, PatchSpec, RigidTransform,
     SegmentPose, TemplatePolicy, TrackerParams, TrackingReport, TrackingRun, TrialSetup,

@@ -34,28 +34,7 @@ use super::ncc::Template;
 use super::search::{sample_patch, search_patch, Match, Pose, SearchParams, SearchScratch};
 use super::{float_from_gray, FloatImage, TrackError};
 
-/// What a patch is for on its segment (the thesis's front/rear switch, Chapter 6).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PatchRole {
-    /// On the front edge of the segment's silhouette.
-    Front,
-    /// On the rear edge, used when the front one is occluded.
-    Rear,
-    /// The segment's only or main patch.
-    Main,
-}
-
-impl PatchRole {
-    /// The spec's spelling (`front`, `rear`, `main`).
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            Self::Front => "front",
-            Self::Rear => "rear",
-            Self::Main => "main",
-        }
-    }
-}
+pub use crate::io::session::PatchRole;
 
 /// A patch placed on the reference frame, as in a session file's `patches`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
