@@ -13,6 +13,7 @@
 pub mod calibration;
 pub mod compare;
 pub mod geometry;
+pub mod hybrid;
 pub mod io;
 pub mod job;
 pub mod kinematics;

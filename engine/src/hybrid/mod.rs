@@ -1,0 +1,1106 @@
+//! The `hybrid` protocol (thesis, chapter 7): white high-cut underwear and white ankle socks
+//! worn as "segmental markers", combined with the silhouette's skeleton and the subject's
+//! measurements M1 (hip to femoral condyle) and M2 (condyle to the sock's edge).
+//!
+//! Per frame ([`measure_hybrid_frame`]), from the grey picture and a foreground mask:
+//! 1. garments: foreground pixels brighter than Otsu's threshold of the foreground's
+//!    histogram (or [`HybridParams::garment_threshold`]), labelled into 8-connected blobs;
+//! 2. socks: the blobs near the lowest garment pixel; the sock of the leg in focus is picked
+//!    over the trial by its visibility ([`measure_hybrid_trial`]), or by a hint;
+//! 3. underwear: the blobs around the height the sock and M1 + M2 predict, merged by their
+//!    convex hull when the arm splits them;
+//! 4. the Zhang–Suen skeleton of the silhouette; Roberts edges of the garments, of which the
+//!    "cut" edges (those against skin) are kept; their intersections with the skeleton give
+//!    the hip (underwear's lower edge) and the ankle (sock's top), a hidden hip being estimated
+//!    on the hull's edge;
+//! 5. thigh: hip to where a circle of radius M1 about the hip meets the skeleton; shank:
+//!    where a circle of radius M2 about the ankle meets the skeleton, to the ankle; pelvis:
+//!    a line fitted to the underwear's upper edge; foot: a line fitted to the rear part of the
+//!    sock's lower edge;
+//! 6. the spec's angles from [`SegmentThetas::angle_deg`].
+//!
+//! [`render`] draws synthetic side-view walkers with known angles, for tests and demos.
+
+pub mod ops;
+pub mod render;
+
+use std::sync::Arc;
+
+use image::{GrayImage, Luma, RgbImage};
+
+use crate::geometry::{
+    theta_deg, walk_from_image, ImagePoint, ImageVector, WalkVector, WalkingDirection,
+};
+use crate::io::session::Anthropometrics;
+use crate::job::{Progress, ProgressFn};
+use crate::kinematics::{Angle, Segment, SegmentThetas};
+use crate::video::{Frame, FrameSource, VideoError};
+
+use self::ops::{
+    circle_curve_intersections, convex_hull, fill_convex_polygon, fit_line_robust, inner_boundary,
+    label_components, otsu_threshold_masked, touching_points, zhang_suen_thin, Labels, ON,
+};
+
+/// What can go wrong measuring with the hybrid protocol.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum HybridError {
+    /// An anthropometric measurement the protocol needs is missing or not positive.
+    #[error("the hybrid protocol needs {name} (mm, positive); got {value:?}")]
+    MissingMeasurement {
+        /// `m1_hip_to_condyle` or `m2_condyle_to_sock`.
+        name: &'static str,
+        /// What the session held.
+        value: Option<f64>,
+    },
+    /// The image scale is missing, zero, negative or not finite.
+    #[error("the hybrid protocol needs a calibration scale in mm per pixel; got {mm_per_px}")]
+    InvalidScale {
+        /// The scale given.
+        mm_per_px: f64,
+    },
+    /// The foreground mask does not have the frame's size.
+    #[error("foreground mask is {mask_width}x{mask_height} px but the frame is {frame_width}x{frame_height} px")]
+    MaskSize {
+        /// Mask width, pixels.
+        mask_width: u32,
+        /// Mask height, pixels.
+        mask_height: u32,
+        /// Frame width, pixels.
+        frame_width: u32,
+        /// Frame height, pixels.
+        frame_height: u32,
+    },
+    /// The requested frame range is empty or past the end of the video.
+    #[error("frame range {first}..{end} is empty or past the video's {frame_count} frames")]
+    FrameRange {
+        /// First frame asked for.
+        first: usize,
+        /// One past the last frame asked for.
+        end: usize,
+        /// Frames in the video.
+        frame_count: usize,
+    },
+    /// Reading a frame failed.
+    #[error("reading frame {frame}: {source}")]
+    Video {
+        /// The frame.
+        frame: usize,
+        /// What the video reader said.
+        source: VideoError,
+    },
+    /// The progress callback asked to stop.
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// The subject and camera facts the protocol needs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HybridSetup {
+    /// Direction of progression in the image.
+    pub direction: WalkingDirection,
+    /// Image scale in the walking plane, millimetres per pixel (from calibration).
+    pub mm_per_px: f64,
+    /// M1: the underwear's high cut (hip) to the femoral condyle, millimetres.
+    pub m1_hip_to_condyle_mm: f64,
+    /// M2: the femoral condyle to the edge of the ankle sock, millimetres.
+    pub m2_condyle_to_sock_mm: f64,
+}
+
+impl HybridSetup {
+    /// A setup from the session's `anthropometrics_mm` and a calibration scale.
+    ///
+    /// # Errors
+    /// [`HybridError::MissingMeasurement`] without a positive M1 or M2,
+    /// [`HybridError::InvalidScale`] for a scale that is not a positive finite number.
+    pub fn from_anthropometrics(
+        anthropometrics: &Anthropometrics,
+        mm_per_px: f64,
+        direction: WalkingDirection,
+    ) -> Result<Self, HybridError> {
+        let need = |name, value: Option<f64>| match value {
+            Some(v) if v.is_finite() && v > 0.0 => Ok(v),
+            _ => Err(HybridError::MissingMeasurement { name, value }),
+        };
+        let setup = Self {
+            direction,
+            mm_per_px,
+            m1_hip_to_condyle_mm: need("m1_hip_to_condyle", anthropometrics.m1_hip_to_condyle)?,
+            m2_condyle_to_sock_mm: need("m2_condyle_to_sock", anthropometrics.m2_condyle_to_sock)?,
+        };
+        setup.validate()?;
+        Ok(setup)
+    }
+
+    /// M1 in pixels.
+    pub fn m1_px(&self) -> f64 {
+        self.m1_hip_to_condyle_mm / self.mm_per_px
+    }
+
+    /// M2 in pixels.
+    pub fn m2_px(&self) -> f64 {
+        self.m2_condyle_to_sock_mm / self.mm_per_px
+    }
+
+    fn validate(&self) -> Result<(), HybridError> {
+        if !(self.mm_per_px.is_finite() && self.mm_per_px > 0.0) {
+            return Err(HybridError::InvalidScale {
+                mm_per_px: self.mm_per_px,
+            });
+        }
+        for (name, v) in [
+            ("m1_hip_to_condyle", self.m1_hip_to_condyle_mm),
+            ("m2_condyle_to_sock", self.m2_condyle_to_sock_mm),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(HybridError::MissingMeasurement {
+                    name,
+                    value: Some(v),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Settings of the hybrid measurement. Fractions of the "leg length" are of M1 + M2 in pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HybridParams {
+    /// Garments are foreground pixels brighter than this grey level; `None` (default): Otsu's
+    /// threshold of the foreground pixels' histogram, frame by frame.
+    pub garment_threshold: Option<u8>,
+    /// Garment blobs smaller than this are noise, pixels (default 30).
+    pub min_garment_area_px: usize,
+    /// A blob is a sock when its centroid is within this fraction of the leg length above the
+    /// lowest garment pixel (default 0.4).
+    pub sock_band_fraction: f64,
+    /// Underwear blobs have their centroid this far above the ankle, as fractions of the leg
+    /// length, `[nearest, farthest]` (default `[0.5, 1.35]`): the expected height from the sock
+    /// and the known segment lengths.
+    pub underwear_height_fraction: [f64; 2],
+    /// … and within this fraction of the leg length of the ankle horizontally (default 0.9).
+    pub underwear_reach_fraction: f64,
+    /// A garment edge pixel is a cut edge (against skin, not background) when a skin pixel
+    /// is within this many pixels (default 2).
+    pub cut_edge_reach_px: u32,
+    /// Intersection points closer than this are merged, pixels (default 3).
+    pub link_px: f64,
+    /// The foot line is fitted to the sock's lower edge from the heel up to this fraction of
+    /// the sock's length (default 0.6).
+    pub rear_sole_fraction: f64,
+    /// … skipping this fraction at the heel, where the sock rounds up (default 0.08).
+    pub heel_skip_fraction: f64,
+    /// A knee point from the thigh (or shank) is rejected when its distance to the ankle
+    /// (or hip) differs from M2 (or M1) by more than this fraction of it (default 0.3).
+    pub knee_tolerance_fraction: f64,
+    /// Frame-to-frame motion of a sock's centroid that still counts as the same sock, as a
+    /// fraction of the leg length per frame (default 0.25).
+    pub max_sock_step_fraction: f64,
+    /// Most sock candidates measured in a frame (default 3).
+    pub max_sock_candidates: usize,
+}
+
+impl Default for HybridParams {
+    fn default() -> Self {
+        Self {
+            garment_threshold: None,
+            min_garment_area_px: 30,
+            sock_band_fraction: 0.4,
+            underwear_height_fraction: [0.5, 1.35],
+            underwear_reach_fraction: 0.9,
+            cut_edge_reach_px: 2,
+            link_px: 3.0,
+            rear_sole_fraction: 0.6,
+            heel_skip_fraction: 0.08,
+            knee_tolerance_fraction: 0.3,
+            max_sock_step_fraction: 0.25,
+            max_sock_candidates: 3,
+        }
+    }
+}
+
+/// A segment axis for display and for its angle, proximal to distal (pelvis and foot:
+/// posterior to anterior), image pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SegmentAxis {
+    /// Which segment.
+    pub segment: Segment,
+    /// Start of the axis.
+    pub from: ImagePoint,
+    /// End of the axis.
+    pub to: ImagePoint,
+}
+
+/// A circle drawn in the overlay (the M1 circle about the hip, the M2 circle about the ankle).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OverlayCircle {
+    /// Centre, image pixels.
+    pub center: ImagePoint,
+    /// Radius, pixels.
+    pub radius_px: f64,
+}
+
+/// What one frame measured: segment orientations, angles, the points they come from.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct HybridMeasurement {
+    /// theta of pelvis, thigh, shank and foot, degrees, walking frame (`None`: not measured).
+    pub thetas: SegmentThetas,
+    /// `hip_flexion_deg = theta(thigh) - theta(pelvis) + 90`.
+    pub hip_flexion_deg: Option<f64>,
+    /// `knee_flexion_deg = theta(thigh) - theta(shank)`.
+    pub knee_flexion_deg: Option<f64>,
+    /// `ankle_dorsiflexion_deg = theta(foot) - theta(shank) - 90`.
+    pub ankle_dorsiflexion_deg: Option<f64>,
+    /// Confidence in [0, 1]: the share of the three angles measured, lowered when the two
+    /// knee points disagree and when the hip had to be estimated on the hull.
+    pub quality: f64,
+    /// Hip: the underwear's lower edge on the skeleton.
+    pub hip: Option<ImagePoint>,
+    /// Knee from the thigh: the M1 circle about the hip on the skeleton.
+    pub knee_from_thigh: Option<ImagePoint>,
+    /// Knee from the shank: the M2 circle about the ankle on the skeleton.
+    pub knee_from_shank: Option<ImagePoint>,
+    /// Ankle: the sock's top edge on the skeleton.
+    pub ankle: Option<ImagePoint>,
+    /// True when the hip was hidden and estimated on the underwear hull's edge.
+    pub hip_estimated_on_hull: bool,
+    /// Number of blobs the underwear came in (2 or more: occluded, merged by convex hull).
+    pub underwear_blobs: usize,
+    /// Centroid of the sock used.
+    pub sock_centroid: Option<ImagePoint>,
+    /// The four axes, as far as measured.
+    pub axes: Vec<SegmentAxis>,
+}
+
+/// Everything a GUI draws over a frame, besides the axes in [`HybridMeasurement::axes`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct HybridOverlay {
+    /// The garment threshold used (grey level; garments are brighter).
+    pub garment_threshold: u8,
+    /// All garment pixels (0/255).
+    pub garments: GrayImage,
+    /// The underwear, merged by convex hull (0/255), when found.
+    pub underwear: Option<GrayImage>,
+    /// The sock used (0/255), when found.
+    pub sock: Option<GrayImage>,
+    /// Skeleton pixels `[x, y]`.
+    pub skeleton_px: Vec<[u32; 2]>,
+    /// Intersections of the garments' cut edges with the skeleton.
+    pub intersections: Vec<ImagePoint>,
+    /// The M1 and M2 circles.
+    pub circles: Vec<OverlayCircle>,
+}
+
+/// One frame's result from [`measure_hybrid_frame`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct HybridFrameResult {
+    /// Angles and points.
+    pub measurement: HybridMeasurement,
+    /// Overlay geometry.
+    pub overlay: HybridOverlay,
+}
+
+/// The per-frame analysis shared by every sock candidate.
+struct FrameAnalysis {
+    width: u32,
+    height: u32,
+    threshold: u8,
+    foreground: GrayImage,
+    garments: GrayImage,
+    labels: Labels,
+    /// Labels of the sock candidates, largest first.
+    socks: Vec<u32>,
+    skeleton: GrayImage,
+    skeleton_list: Vec<(u32, u32)>,
+}
+
+fn analyse_frame(
+    gray: &GrayImage,
+    foreground: &GrayImage,
+    setup: &HybridSetup,
+    params: &HybridParams,
+) -> Result<FrameAnalysis, HybridError> {
+    setup.validate()?;
+    let (w, h) = gray.dimensions();
+    if foreground.dimensions() != (w, h) {
+        return Err(HybridError::MaskSize {
+            mask_width: foreground.width(),
+            mask_height: foreground.height(),
+            frame_width: w,
+            frame_height: h,
+        });
+    }
+    let threshold = params
+        .garment_threshold
+        .or_else(|| otsu_threshold_masked(gray, foreground))
+        .unwrap_or(u8::MAX);
+    let mut garments = GrayImage::new(w, h);
+    for ((dst, &g), &f) in garments
+        .iter_mut()
+        .zip(gray.as_raw())
+        .zip(foreground.as_raw())
+    {
+        if f != 0 && g > threshold {
+            *dst = ON;
+        }
+    }
+    let labels = label_components(&garments);
+    let leg_px = setup.m1_px() + setup.m2_px();
+    let big: Vec<&ops::Blob> = labels
+        .blobs
+        .iter()
+        .filter(|b| b.area_px >= params.min_garment_area_px)
+        .collect();
+    let lowest = big.iter().map(|b| b.bbox_px[3]).max();
+    let mut socks: Vec<&ops::Blob> = match lowest {
+        Some(low) => big
+            .iter()
+            .copied()
+            .filter(|b| b.centroid.y >= f64::from(low) - params.sock_band_fraction * leg_px)
+            .collect(),
+        None => Vec::new(),
+    };
+    socks.sort_by_key(|b| std::cmp::Reverse(b.area_px));
+    socks.truncate(params.max_sock_candidates.max(1));
+    let skeleton = skeleton_in_box(foreground);
+    let skeleton_list = skeleton
+        .enumerate_pixels()
+        .filter(|p| p.2[0] != 0)
+        .map(|p| (p.0, p.1))
+        .collect();
+    Ok(FrameAnalysis {
+        width: w,
+        height: h,
+        threshold,
+        foreground: foreground.clone(),
+        garments,
+        socks: socks.iter().map(|b| b.label).collect(),
+        labels,
+        skeleton,
+        skeleton_list,
+    })
+}
+
+/// Thins only the foreground's bounding box (plus a margin), for speed.
+fn skeleton_in_box(foreground: &GrayImage) -> GrayImage {
+    let (w, h) = foreground.dimensions();
+    let mut bbox = [u32::MAX, u32::MAX, 0u32, 0u32];
+    for (x, y, p) in foreground.enumerate_pixels() {
+        if p[0] != 0 {
+            bbox = [
+                bbox[0].min(x),
+                bbox[1].min(y),
+                bbox[2].max(x),
+                bbox[3].max(y),
+            ];
+        }
+    }
+    let mut out = GrayImage::new(w, h);
+    if bbox[0] == u32::MAX {
+        return out;
+    }
+    let (x0, y0) = (bbox[0].saturating_sub(1), bbox[1].saturating_sub(1));
+    let (x1, y1) = ((bbox[2] + 1).min(w - 1), (bbox[3] + 1).min(h - 1));
+    let crop = image::imageops::crop_imm(foreground, x0, y0, x1 - x0 + 1, y1 - y0 + 1).to_image();
+    let thin = zhang_suen_thin(&crop);
+    for (x, y, p) in thin.enumerate_pixels() {
+        if p[0] != 0 {
+            out.put_pixel(x + x0, y + y0, Luma([ON]));
+        }
+    }
+    out
+}
+
+fn image_from_walk(v: WalkVector, direction: WalkingDirection) -> ImageVector {
+    let dx = match direction {
+        WalkingDirection::LeftToRight => v.forward,
+        WalkingDirection::RightToLeft => -v.forward,
+    };
+    ImageVector { dx, dy: -v.up }
+}
+
+fn theta_of(v: ImageVector, direction: WalkingDirection) -> f64 {
+    theta_deg(walk_from_image(v, direction))
+}
+
+fn unit_from_theta(theta: f64, direction: WalkingDirection) -> ImageVector {
+    let (s, c) = theta.to_radians().sin_cos();
+    image_from_walk(WalkVector { forward: c, up: s }, direction)
+}
+
+fn dot(a: ImageVector, b: ImageVector) -> f64 {
+    a.dx * b.dx + a.dy * b.dy
+}
+
+fn offset(p: ImagePoint, v: ImageVector, k: f64) -> ImagePoint {
+    ImagePoint::new(p.x + k * v.dx, p.y + k * v.dy)
+}
+
+fn dist(a: ImagePoint, b: ImagePoint) -> f64 {
+    a.to(b).length_px()
+}
+
+/// Garment boundary pixels with skin (foreground, not garment) within `reach` pixels.
+fn cut_edge(analysis: &FrameAnalysis, region: &GrayImage, reach: u32) -> Vec<(u32, u32)> {
+    let r = reach as i64;
+    let (w, h) = (analysis.width as i64, analysis.height as i64);
+    inner_boundary(region)
+        .into_iter()
+        .filter(|&(x, y)| {
+            (-r..=r).any(|dy| {
+                (-r..=r).any(|dx| {
+                    let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                    nx >= 0
+                        && ny >= 0
+                        && nx < w
+                        && ny < h
+                        && analysis.foreground.get_pixel(nx as u32, ny as u32)[0] != 0
+                        && analysis.garments.get_pixel(nx as u32, ny as u32)[0] == 0
+                        && region.get_pixel(nx as u32, ny as u32)[0] == 0
+                })
+            })
+        })
+        .collect()
+}
+
+fn to_points(pixels: &[(u32, u32)]) -> Vec<ImagePoint> {
+    pixels
+        .iter()
+        .map(|&(x, y)| ImagePoint::new(f64::from(x), f64::from(y)))
+        .collect()
+}
+
+/// The per-leg measurement for one sock candidate.
+fn measure_leg(
+    analysis: &FrameAnalysis,
+    sock_label: u32,
+    setup: &HybridSetup,
+    params: &HybridParams,
+) -> (HybridMeasurement, LegOverlay) {
+    let dir = setup.direction;
+    let (r1, r2) = (setup.m1_px(), setup.m2_px());
+    let leg_px = r1 + r2;
+    let mut m = HybridMeasurement::default();
+    let mut overlay = LegOverlay::default();
+    let sock = analysis.labels.mask_of(&[sock_label]);
+    let sock_blob = &analysis.labels.blobs[sock_label as usize - 1];
+    m.sock_centroid = Some(sock_blob.centroid);
+
+    // Ankle: the sock's cut edge (against the shank's skin) on the skeleton; the highest one.
+    let sock_cut = cut_edge(analysis, &sock, params.cut_edge_reach_px);
+    let mut ankle_hits = touching_points(&sock_cut, &analysis.skeleton, params.link_px);
+    overlay.intersections.extend(ankle_hits.iter().copied());
+    ankle_hits.sort_by(|a, b| a.y.total_cmp(&b.y));
+    let ankle = ankle_hits
+        .first()
+        .copied()
+        .or_else(|| nearest_to_skeleton(&sock_cut, &analysis.skeleton_list, 0.05 * leg_px));
+    m.ankle = ankle;
+
+    // Underwear: blobs at the height the ankle and M1 + M2 predict, merged by convex hull.
+    let anchor = ankle.unwrap_or(sock_blob.centroid);
+    let [near, far] = params.underwear_height_fraction;
+    let underwear_labels: Vec<u32> = analysis
+        .labels
+        .blobs
+        .iter()
+        .filter(|b| {
+            b.area_px >= params.min_garment_area_px
+                && !analysis.socks.contains(&b.label)
+                && b.centroid.y <= anchor.y - near * leg_px
+                && b.centroid.y >= anchor.y - far * leg_px
+                && (b.centroid.x - anchor.x).abs() <= params.underwear_reach_fraction * leg_px
+        })
+        .map(|b| b.label)
+        .collect();
+    m.underwear_blobs = underwear_labels.len();
+    let mut pelvis_theta = None;
+    let mut hip_candidates: Vec<(ImagePoint, bool)> = Vec::new();
+    if !underwear_labels.is_empty() {
+        let pts: Vec<(i64, i64)> = underwear_labels
+            .iter()
+            .flat_map(|&l| analysis.labels.pixels(l))
+            .map(|(x, y)| (i64::from(x), i64::from(y)))
+            .collect();
+        let hull = convex_hull(&pts);
+        let hull_mask = fill_convex_polygon(analysis.width, analysis.height, &hull);
+        let hull_pixels: Vec<ImagePoint> = hull_mask
+            .enumerate_pixels()
+            .filter(|p| p.2[0] != 0)
+            .map(|p| ImagePoint::new(f64::from(p.0), f64::from(p.1)))
+            .collect();
+        if let Some(axis) = ops::fit_line(&hull_pixels) {
+            // Normal pointing up in the image.
+            let mut n = ImageVector {
+                dx: -axis.direction.dy,
+                dy: axis.direction.dx,
+            };
+            if n.dy > 0.0 {
+                n = ImageVector {
+                    dx: -n.dx,
+                    dy: -n.dy,
+                };
+            }
+            let boundary = inner_boundary(&hull_mask);
+            let cut = cut_edge(analysis, &hull_mask, params.cut_edge_reach_px);
+            let side =
+                |&(x, y): &(u32, u32)| dot(axis.point.to(ImagePoint::new(x.into(), y.into())), n);
+            let upper: Vec<(u32, u32)> = cut.iter().copied().filter(|p| side(p) > 0.0).collect();
+            let lower_cut: Vec<(u32, u32)> =
+                cut.iter().copied().filter(|p| side(p) < 0.0).collect();
+            // Pelvis: line through the upper edge, posterior to anterior.
+            if upper.len() >= 6 {
+                if let Some(line) = fit_line_robust(&to_points(&upper), 1.5) {
+                    let mut d = line.direction;
+                    if walk_from_image(d, dir).forward < 0.0 {
+                        d = ImageVector {
+                            dx: -d.dx,
+                            dy: -d.dy,
+                        };
+                    }
+                    let t = theta_of(d, dir);
+                    pelvis_theta = Some(t);
+                    let half = 0.5
+                        * upper
+                            .iter()
+                            .map(|&(x, y)| {
+                                dot(line.point.to(ImagePoint::new(x.into(), y.into())), d)
+                            })
+                            .fold(0.0f64, |a, b| a.max(b.abs()));
+                    m.axes.push(SegmentAxis {
+                        segment: Segment::Pelvis,
+                        from: offset(line.point, d, -half),
+                        to: offset(line.point, d, half),
+                    });
+                }
+            }
+            // Hip: the lower cut edge on the skeleton; hidden, the hull's lower edge nearest it.
+            let hits = touching_points(&lower_cut, &analysis.skeleton, params.link_px);
+            overlay.intersections.extend(hits.iter().copied());
+            hip_candidates.extend(hits.into_iter().map(|p| (p, false)));
+            if hip_candidates.is_empty() {
+                let lower_all: Vec<(u32, u32)> =
+                    boundary.iter().copied().filter(|p| side(p) < 0.0).collect();
+                if let Some(p) =
+                    nearest_to_skeleton(&lower_all, &analysis.skeleton_list, 0.05 * leg_px)
+                {
+                    hip_candidates.push((p, true));
+                }
+            }
+        }
+        overlay.underwear = Some(hull_mask);
+    }
+    if let Some(t) = pelvis_theta {
+        m.thetas.set(Segment::Pelvis, t);
+    }
+
+    // Thigh: hip to the M1 circle on the skeleton, the pair whose knee is M2 from the ankle.
+    let tol1 = params.knee_tolerance_fraction;
+    let mut best: Option<(f64, ImagePoint, ImagePoint, bool)> = None;
+    for &(hip, on_hull) in &hip_candidates {
+        for k in circle_curve_intersections(&analysis.skeleton, hip, r1, params.link_px) {
+            if k.y < hip.y {
+                continue;
+            }
+            let score = match ankle {
+                Some(a) => (dist(k, a) - r2).abs(),
+                None => 0.0,
+            };
+            if best.is_none_or(|b| score < b.0) {
+                best = Some((score, hip, k, on_hull));
+            }
+        }
+    }
+    let thigh = best.filter(|b| ankle.is_none() || b.0 <= tol1 * r2);
+    if let Some((_, hip, knee, on_hull)) = thigh {
+        m.hip = Some(hip);
+        m.knee_from_thigh = Some(knee);
+        m.hip_estimated_on_hull = on_hull;
+        m.thetas.set(Segment::Thigh, theta_of(hip.to(knee), dir));
+        m.axes.push(SegmentAxis {
+            segment: Segment::Thigh,
+            from: hip,
+            to: knee,
+        });
+        overlay.circles.push(OverlayCircle {
+            center: hip,
+            radius_px: r1,
+        });
+    } else if let Some(&(hip, on_hull)) = hip_candidates.first() {
+        m.hip = Some(hip);
+        m.hip_estimated_on_hull = on_hull;
+    }
+
+    // Shank: the M2 circle about the ankle on the skeleton, to the ankle.
+    let mut shank_dir = None;
+    if let Some(a) = ankle {
+        overlay.circles.push(OverlayCircle {
+            center: a,
+            radius_px: r2,
+        });
+        let candidates: Vec<ImagePoint> =
+            circle_curve_intersections(&analysis.skeleton, a, r2, params.link_px)
+                .into_iter()
+                .filter(|k| k.y < a.y)
+                .collect();
+        let score = |k: &ImagePoint| match (m.knee_from_thigh, m.hip) {
+            (Some(kt), _) => dist(*k, kt),
+            (None, Some(h)) => (dist(*k, h) - r1).abs(),
+            (None, None) => k.y,
+        };
+        let chosen = candidates
+            .iter()
+            .copied()
+            .min_by(|p, q| score(p).total_cmp(&score(q)));
+        let acceptable = |k: ImagePoint| match (m.knee_from_thigh, m.hip) {
+            (Some(kt), _) => dist(k, kt) <= tol1 * r2,
+            (None, Some(h)) => (dist(k, h) - r1).abs() <= tol1 * r1,
+            (None, None) => true,
+        };
+        if let Some(k) = chosen.filter(|&k| acceptable(k)) {
+            m.knee_from_shank = Some(k);
+            let v = k.to(a);
+            m.thetas.set(Segment::Shank, theta_of(v, dir));
+            shank_dir = Some(v);
+            m.axes.push(SegmentAxis {
+                segment: Segment::Shank,
+                from: k,
+                to: a,
+            });
+        }
+    }
+
+    // Foot: line through the rear part of the sock's lower edge.
+    if let Some(foot) = foot_axis(&sock, ankle, shank_dir, dir, params) {
+        m.thetas
+            .set(Segment::Foot, theta_of(foot.from.to(foot.to), dir));
+        m.axes.push(foot);
+    }
+    overlay.sock = Some(sock);
+
+    m.hip_flexion_deg = m.thetas.angle_deg(Angle::HipFlexion);
+    m.knee_flexion_deg = m.thetas.angle_deg(Angle::KneeFlexion);
+    m.ankle_dorsiflexion_deg = m.thetas.angle_deg(Angle::AnkleDorsiflexion);
+    let measured = [
+        m.hip_flexion_deg,
+        m.knee_flexion_deg,
+        m.ankle_dorsiflexion_deg,
+    ]
+    .iter()
+    .filter(|a| a.is_some())
+    .count();
+    let mut quality = measured as f64 / 3.0;
+    if let (Some(kt), Some(ks)) = (m.knee_from_thigh, m.knee_from_shank) {
+        quality *= (1.0 - dist(kt, ks) / (tol1 * r2)).clamp(0.0, 1.0).sqrt();
+    }
+    if m.hip_estimated_on_hull {
+        quality *= 0.8;
+    }
+    m.quality = quality;
+    (m, overlay)
+}
+
+#[derive(Default)]
+struct LegOverlay {
+    underwear: Option<GrayImage>,
+    sock: Option<GrayImage>,
+    intersections: Vec<ImagePoint>,
+    circles: Vec<OverlayCircle>,
+}
+
+/// The edge pixel nearest to any skeleton pixel, if within `max_px`.
+fn nearest_to_skeleton(
+    edge: &[(u32, u32)],
+    skeleton: &[(u32, u32)],
+    max_px: f64,
+) -> Option<ImagePoint> {
+    let mut best: Option<(f64, (u32, u32))> = None;
+    for &(x, y) in edge {
+        for &(sx, sy) in skeleton {
+            let d = (f64::from(x) - f64::from(sx)).hypot(f64::from(y) - f64::from(sy));
+            if d <= max_px && best.is_none_or(|b| d < b.0) {
+                best = Some((d, (x, y)));
+            }
+        }
+    }
+    best.map(|(_, (x, y))| ImagePoint::new(f64::from(x), f64::from(y)))
+}
+
+/// The foot axis: a line fitted to the rear part of the sock's lower envelope, seen along a
+/// direction first guessed perpendicular to the shank, then refined twice.
+fn foot_axis(
+    sock: &GrayImage,
+    ankle: Option<ImagePoint>,
+    shank: Option<ImageVector>,
+    dir: WalkingDirection,
+    params: &HybridParams,
+) -> Option<SegmentAxis> {
+    let pixels: Vec<ImagePoint> = sock
+        .enumerate_pixels()
+        .filter(|p| p.2[0] != 0)
+        .map(|p| ImagePoint::new(f64::from(p.0), f64::from(p.1)))
+        .collect();
+    if pixels.len() < 10 {
+        return None;
+    }
+    let origin = ankle.unwrap_or(pixels[0]);
+    let mut theta = match shank {
+        Some(v) => theta_of(v, dir) + 90.0,
+        None => 0.0,
+    };
+    let mut result = None;
+    for _ in 0..3 {
+        let u = unit_from_theta(theta, dir);
+        let down = unit_from_theta(theta - 90.0, dir);
+        let coords: Vec<(f64, f64)> = pixels
+            .iter()
+            .map(|&p| {
+                let v = origin.to(p);
+                (dot(v, u), dot(v, down))
+            })
+            .collect();
+        let u_min = coords.iter().map(|c| c.0).fold(f64::INFINITY, f64::min);
+        let u_max = coords.iter().map(|c| c.0).fold(f64::NEG_INFINITY, f64::max);
+        let length = u_max - u_min;
+        if length < 4.0 {
+            return result;
+        }
+        let bins = length.ceil() as usize + 1;
+        let mut envelope: Vec<Option<(f64, f64)>> = vec![None; bins];
+        for &(cu, cw) in &coords {
+            let b = (cu - u_min).round() as usize;
+            if envelope[b].is_none_or(|e| cw > e.1) {
+                envelope[b] = Some((cu, cw));
+            }
+        }
+        let from = params.heel_skip_fraction * length;
+        let to = params.rear_sole_fraction * length;
+        let sole: Vec<ImagePoint> = envelope
+            .iter()
+            .flatten()
+            .filter(|e| e.0 - u_min >= from && e.0 - u_min <= to)
+            .map(|&(cu, cw)| {
+                ImagePoint::new(
+                    origin.x + cu * u.dx + cw * down.dx,
+                    origin.y + cu * u.dy + cw * down.dy,
+                )
+            })
+            .collect();
+        let line = fit_line_robust(&sole, 1.0)?;
+        let mut d = line.direction;
+        if dot(d, u) < 0.0 {
+            d = ImageVector {
+                dx: -d.dx,
+                dy: -d.dy,
+            };
+        }
+        theta = theta_of(d, dir);
+        let rear = offset(origin, u, u_min);
+        let heel = offset(line.point, d, dot(line.point.to(rear), d));
+        result = Some(SegmentAxis {
+            segment: Segment::Foot,
+            from: heel,
+            to: offset(heel, d, length),
+        });
+    }
+    result
+}
+
+/// Measures one frame: `gray` the picture, `foreground` the subject's mask (0/255, same size).
+///
+/// `sock_hint`: where the sock of the leg in focus is expected (e.g. from the previous
+/// frame); the sock candidate nearest to it is used. Without a hint the largest sock is used.
+/// Angles that cannot be measured are `None` in the result, never guessed.
+///
+/// # Errors
+/// [`HybridError::MaskSize`] when the mask's size differs from the frame's;
+/// [`HybridError::InvalidScale`] / [`HybridError::MissingMeasurement`] for a bad setup.
+pub fn measure_hybrid_frame(
+    gray: &GrayImage,
+    foreground: &GrayImage,
+    setup: &HybridSetup,
+    params: &HybridParams,
+    sock_hint: Option<ImagePoint>,
+) -> Result<HybridFrameResult, HybridError> {
+    let analysis = analyse_frame(gray, foreground, setup, params)?;
+    let sock = match sock_hint {
+        Some(hint) => analysis.socks.iter().copied().min_by(|&a, &b| {
+            let da = dist(analysis.labels.blobs[a as usize - 1].centroid, hint);
+            let db = dist(analysis.labels.blobs[b as usize - 1].centroid, hint);
+            da.total_cmp(&db)
+        }),
+        None => analysis.socks.first().copied(),
+    };
+    let (measurement, leg) = match sock {
+        Some(label) => measure_leg(&analysis, label, setup, params),
+        None => (HybridMeasurement::default(), LegOverlay::default()),
+    };
+    Ok(HybridFrameResult {
+        measurement,
+        overlay: HybridOverlay {
+            garment_threshold: analysis.threshold,
+            garments: analysis.garments,
+            underwear: leg.underwear,
+            sock: leg.sock,
+            skeleton_px: analysis
+                .skeleton_list
+                .iter()
+                .map(|&(x, y)| [x, y])
+                .collect(),
+            intersections: leg.intersections,
+            circles: leg.circles,
+        },
+    })
+}
+
+/// Gives the subject's foreground mask (0/255, the frame's size) for each frame in turn.
+///
+/// The MoG segmentation implements this; [`StaticBackground`] is the simplest model.
+pub trait ForegroundModel {
+    /// The foreground of `frame`; called once per frame, in order.
+    ///
+    /// # Errors
+    /// Whatever the model cannot do with this frame.
+    fn foreground(&mut self, frame: &Frame) -> Result<GrayImage, HybridError>;
+}
+
+/// Foreground by difference from a picture of the empty scene ("clean plate").
+#[derive(Clone, Debug)]
+pub struct StaticBackground {
+    /// The empty scene, same size as the frames.
+    pub background: Arc<RgbImage>,
+    /// A pixel is foreground when a channel differs from the background by more than this.
+    pub threshold: u8,
+}
+
+impl ForegroundModel for StaticBackground {
+    fn foreground(&mut self, frame: &Frame) -> Result<GrayImage, HybridError> {
+        if frame.rgb.dimensions() != self.background.dimensions() {
+            return Err(HybridError::MaskSize {
+                mask_width: self.background.width(),
+                mask_height: self.background.height(),
+                frame_width: frame.rgb.width(),
+                frame_height: frame.rgb.height(),
+            });
+        }
+        Ok(foreground_from_background(
+            &frame.rgb,
+            &self.background,
+            self.threshold,
+        ))
+    }
+}
+
+/// Foreground (0/255) where a channel of `frame` differs from `background` by more than
+/// `threshold`, keeping only the largest 8-connected component (the subject).
+///
+/// # Panics
+/// If the two images differ in size.
+pub fn foreground_from_background(
+    frame: &RgbImage,
+    background: &RgbImage,
+    threshold: u8,
+) -> GrayImage {
+    assert_eq!(frame.dimensions(), background.dimensions(), "image sizes");
+    let mut mask = GrayImage::new(frame.width(), frame.height());
+    for (dst, (a, b)) in mask.iter_mut().zip(
+        frame
+            .as_raw()
+            .chunks_exact(3)
+            .zip(background.as_raw().chunks_exact(3)),
+    ) {
+        if a.iter().zip(b).any(|(p, q)| p.abs_diff(*q) > threshold) {
+            *dst = ON;
+        }
+    }
+    let labels = label_components(&mask);
+    match labels.blobs.iter().max_by_key(|b| b.area_px) {
+        Some(b) => labels.mask_of(&[b.label]),
+        None => mask,
+    }
+}
+
+/// One frame of a [`HybridRun`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct HybridTrialFrame {
+    /// Frame number in the video.
+    pub frame: usize,
+    /// Presentation time, seconds.
+    pub time_s: f64,
+    /// What was measured with the sock of the leg in focus (all `None` where no sock was).
+    pub measurement: HybridMeasurement,
+}
+
+/// The result of [`measure_hybrid_trial`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct HybridRun {
+    /// One entry per processed frame, in order.
+    pub frames: Vec<HybridTrialFrame>,
+    /// Share of the frames in which the sock of the leg in focus was seen, [0, 1].
+    pub sock_visibility: f64,
+    /// Number of sock tracks found (2 when the contralateral sock was seen and eliminated).
+    pub sock_tracks: usize,
+}
+
+struct Candidate {
+    centroid: ImagePoint,
+    area_px: usize,
+    measurement: HybridMeasurement,
+}
+
+/// Measures every frame of `source` (or of `frame_range`, `[first, end)`), choosing the
+/// sock of the leg in focus as the one seen in the most frames: the contralateral sock is
+/// hidden behind the near leg for part of each stride, so its track is shorter.
+///
+/// `foreground` gives each frame's subject mask. Progress is reported once per frame;
+/// `Break` stops with [`HybridError::Cancelled`].
+///
+/// # Errors
+/// [`HybridError::FrameRange`], [`HybridError::Video`], the setup's and the foreground
+/// model's errors, [`HybridError::Cancelled`].
+pub fn measure_hybrid_trial(
+    source: &mut dyn FrameSource,
+    foreground: &mut dyn ForegroundModel,
+    setup: &HybridSetup,
+    params: &HybridParams,
+    frame_range: Option<[usize; 2]>,
+    on_progress: &mut ProgressFn,
+) -> Result<HybridRun, HybridError> {
+    setup.validate()?;
+    let frame_count = source.info().frame_count;
+    let [first, end] = frame_range.unwrap_or([0, frame_count]);
+    if first >= end || end > frame_count {
+        return Err(HybridError::FrameRange {
+            first,
+            end,
+            frame_count,
+        });
+    }
+    let total = (end - first) as u64;
+    let mut per_frame: Vec<(usize, f64, Vec<Candidate>)> = Vec::with_capacity(end - first);
+    for index in first..end {
+        let frame = source.frame(index).map_err(|source| HybridError::Video {
+            frame: index,
+            source,
+        })?;
+        let mask = foreground.foreground(&frame)?;
+        let analysis = analyse_frame(&frame.gray(), &mask, setup, params)?;
+        let candidates = analysis
+            .socks
+            .iter()
+            .map(|&label| {
+                let blob = &analysis.labels.blobs[label as usize - 1];
+                Candidate {
+                    centroid: blob.centroid,
+                    area_px: blob.area_px,
+                    measurement: measure_leg(&analysis, label, setup, params).0,
+                }
+            })
+            .collect();
+        per_frame.push((index, frame.time_s, candidates));
+        let done = (index - first + 1) as u64;
+        if on_progress(Progress {
+            done,
+            total: Some(total),
+        })
+        .is_break()
+        {
+            return Err(HybridError::Cancelled);
+        }
+    }
+    let (chosen, tracks, visible) = choose_sock_track(&per_frame, setup, params);
+    let frames = per_frame
+        .into_iter()
+        .zip(chosen)
+        .map(|((frame, time_s, mut candidates), pick)| HybridTrialFrame {
+            frame,
+            time_s,
+            measurement: match pick {
+                Some(i) => candidates.swap_remove(i),
+                None => Candidate {
+                    centroid: ImagePoint::default(),
+                    area_px: 0,
+                    measurement: HybridMeasurement::default(),
+                },
+            }
+            .measurement,
+        })
+        .collect();
+    Ok(HybridRun {
+        frames,
+        sock_visibility: visible as f64 / total as f64,
+        sock_tracks: tracks,
+    })
+}
+
+/// Links sock candidates frame to frame (nearest centroid within the allowed step) and picks
+/// the longest track. Returns the candidate index per frame, the number of tracks and the
+/// frames the chosen track covers.
+fn choose_sock_track(
+    per_frame: &[(usize, f64, Vec<Candidate>)],
+    setup: &HybridSetup,
+    params: &HybridParams,
+) -> (Vec<Option<usize>>, usize, usize) {
+    struct Track {
+        last_pos: usize,
+        last: ImagePoint,
+        members: Vec<(usize, usize)>,
+        area: usize,
+    }
+    const MAX_GAP_FRAMES: usize = 5;
+    let step_px = params.max_sock_step_fraction * (setup.m1_px() + setup.m2_px());
+    let mut tracks: Vec<Track> = Vec::new();
+    for (pos, (_, _, candidates)) in per_frame.iter().enumerate() {
+        let mut order: Vec<usize> = (0..candidates.len()).collect();
+        order.sort_by(|&a, &b| candidates[b].area_px.cmp(&candidates[a].area_px));
+        let mut taken: Vec<usize> = Vec::new();
+        for ci in order {
+            let c = &candidates[ci];
+            let best = tracks
+                .iter()
+                .enumerate()
+                .filter(|(ti, t)| {
+                    !taken.contains(ti)
+                        && t.last_pos < pos
+                        && pos - t.last_pos <= MAX_GAP_FRAMES
+                        && dist(t.last, c.centroid) <= step_px * (pos - t.last_pos) as f64
+                })
+                .min_by(|a, b| dist(a.1.last, c.centroid).total_cmp(&dist(b.1.last, c.centroid)))
+                .map(|(ti, _)| ti);
+            let ti = match best {
+                Some(ti) => ti,
+                None => {
+                    tracks.push(Track {
+                        last_pos: pos,
+                        last: c.centroid,
+                        members: Vec::new(),
+                        area: 0,
+                    });
+                    tracks.len() - 1
+                }
+            };
+            let t = &mut tracks[ti];
+            t.last_pos = pos;
+            t.last = c.centroid;
+            t.members.push((pos, ci));
+            t.area += c.area_px;
+            taken.push(ti);
+        }
+    }
+    let mut chosen = vec![None; per_frame.len()];
+    let Some(best) = tracks.iter().max_by(|a, b| {
+        a.members
+            .len()
+            .cmp(&b.members.len())
+            .then(a.area.cmp(&b.area))
+    }) else {
+        return (chosen, 0, 0);
+    };
+    for &(pos, ci) in &best.members {
+        chosen[pos] = Some(ci);
+    }
+    (chosen, tracks.len(), best.members.len())
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,784 @@
+//! Binary-image operations the hybrid protocol is built from: Otsu on a masked histogram,
+//! connected-component labelling, Zhang–Suen thinning, Roberts edges, convex hulls, total
+//! least-squares line fits and curve–circle / curve–curve intersections.
+//!
+//! Masks are [`GrayImage`]s with 0 for "off" and any non-zero value (255 by convention) for
+//! "on". Pixel coordinates follow `shared/spec/session-format.md`: the centre of the top-left
+//! pixel is (0, 0), x right, y down.
+
+use image::{GrayImage, Luma};
+
+use crate::geometry::{ImagePoint, ImageVector};
+
+/// The value of an "on" pixel in the masks this module returns.
+pub const ON: u8 = 255;
+
+/// Offsets of the 8 neighbours, clockwise from north (Zhang–Suen's P2 … P9).
+const NEIGHBOURS_8: [(i64, i64); 8] = [
+    (0, -1),
+    (1, -1),
+    (1, 0),
+    (1, 1),
+    (0, 1),
+    (-1, 1),
+    (-1, 0),
+    (-1, -1),
+];
+
+/// Otsu's threshold over the pixels of `gray` where `mask` is on.
+///
+/// Returns `t` such that the bright class is `value > t`; `None` when the mask selects no
+/// pixel or a single grey level (nothing to separate).
+///
+/// # Panics
+/// If `gray` and `mask` differ in size.
+pub fn otsu_threshold_masked(gray: &GrayImage, mask: &GrayImage) -> Option<u8> {
+    assert_eq!(gray.dimensions(), mask.dimensions(), "gray and mask sizes");
+    let mut hist = [0u64; 256];
+    for (g, m) in gray.as_raw().iter().zip(mask.as_raw()) {
+        if *m != 0 {
+            hist[usize::from(*g)] += 1;
+        }
+    }
+    otsu_from_histogram(&hist)
+}
+
+/// Otsu's threshold of a 256-bin histogram (see [`otsu_threshold_masked`]).
+pub fn otsu_from_histogram(hist: &[u64; 256]) -> Option<u8> {
+    let total: u64 = hist.iter().sum();
+    if total == 0 || hist.iter().filter(|&&c| c > 0).count() < 2 {
+        return None;
+    }
+    let sum_all: f64 = hist
+        .iter()
+        .enumerate()
+        .map(|(v, &c)| v as f64 * c as f64)
+        .sum();
+    let (mut w0, mut sum0) = (0.0f64, 0.0f64);
+    let mut best = (f64::MIN, 0u8);
+    for (t, &c) in hist.iter().enumerate().take(255) {
+        w0 += c as f64;
+        sum0 += t as f64 * c as f64;
+        let w1 = total as f64 - w0;
+        if w0 == 0.0 || w1 == 0.0 {
+            continue;
+        }
+        let (m0, m1) = (sum0 / w0, (sum_all - sum0) / w1);
+        let between = w0 * w1 * (m0 - m1) * (m0 - m1);
+        if between > best.0 {
+            best = (between, t as u8);
+        }
+    }
+    Some(best.1)
+}
+
+/// One 8-connected component of a mask.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Blob {
+    /// Its label in [`Labels::labels`] (from 1).
+    pub label: u32,
+    /// Number of pixels.
+    pub area_px: usize,
+    /// Mean of its pixel centres.
+    pub centroid: ImagePoint,
+    /// Bounding box, inclusive: `[min_x, min_y, max_x, max_y]` in pixels.
+    pub bbox_px: [u32; 4],
+}
+
+/// Connected components of a mask: a label per pixel (0 = off) and the components' summaries.
+#[derive(Clone, Debug)]
+pub struct Labels {
+    /// Width of the labelled image, pixels.
+    pub width: u32,
+    /// Height of the labelled image, pixels.
+    pub height: u32,
+    /// Row-major label of every pixel, 0 for "off".
+    pub labels: Vec<u32>,
+    /// Components in order of their first pixel in row-major order; `blobs[i].label == i + 1`.
+    pub blobs: Vec<Blob>,
+}
+
+impl Labels {
+    /// The pixels `(x, y)` of the component `label`, row-major.
+    pub fn pixels(&self, label: u32) -> Vec<(u32, u32)> {
+        let w = self.width as usize;
+        self.labels
+            .iter()
+            .enumerate()
+            .filter(|(_, &l)| l == label)
+            .map(|(i, _)| ((i % w) as u32, (i / w) as u32))
+            .collect()
+    }
+
+    /// A mask (0/255) of the components whose label is in `labels`.
+    pub fn mask_of(&self, labels: &[u32]) -> GrayImage {
+        let mut out = GrayImage::new(self.width, self.height);
+        for (dst, &l) in out.iter_mut().zip(&self.labels) {
+            if l != 0 && labels.contains(&l) {
+                *dst = ON;
+            }
+        }
+        out
+    }
+}
+
+/// Labels the 8-connected components of `mask` (flood fill).
+pub fn label_components(mask: &GrayImage) -> Labels {
+    let (w, h) = mask.dimensions();
+    let (wu, hu) = (w as usize, h as usize);
+    let raw = mask.as_raw();
+    let mut labels = vec![0u32; wu * hu];
+    let mut blobs = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..wu * hu {
+        if raw[start] == 0 || labels[start] != 0 {
+            continue;
+        }
+        let label = blobs.len() as u32 + 1;
+        labels[start] = label;
+        stack.push(start);
+        let (mut n, mut sx, mut sy) = (0usize, 0f64, 0f64);
+        let mut bbox = [u32::MAX, u32::MAX, 0, 0];
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % wu, i / wu);
+            n += 1;
+            sx += x as f64;
+            sy += y as f64;
+            bbox = [
+                bbox[0].min(x as u32),
+                bbox[1].min(y as u32),
+                bbox[2].max(x as u32),
+                bbox[3].max(y as u32),
+            ];
+            for (dx, dy) in NEIGHBOURS_8 {
+                let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                    continue;
+                }
+                let j = ny as usize * wu + nx as usize;
+                if raw[j] != 0 && labels[j] == 0 {
+                    labels[j] = label;
+                    stack.push(j);
+                }
+            }
+        }
+        blobs.push(Blob {
+            label,
+            area_px: n,
+            centroid: ImagePoint::new(sx / n as f64, sy / n as f64),
+            bbox_px: bbox,
+        });
+    }
+    Labels {
+        width: w,
+        height: h,
+        labels,
+        blobs,
+    }
+}
+
+/// Zhang–Suen thinning of a mask to a one-pixel-wide, 8-connected skeleton (0/255).
+///
+/// Pixels on the image border are treated as having "off" neighbours outside the image.
+pub fn zhang_suen_thin(mask: &GrayImage) -> GrayImage {
+    let (w, h) = mask.dimensions();
+    // A padded copy so that every pixel has 8 neighbours.
+    let (pw, ph) = (w as usize + 2, h as usize + 2);
+    let mut grid = vec![0u8; pw * ph];
+    let mut alive = Vec::new();
+    for (i, &v) in mask.as_raw().iter().enumerate() {
+        if v != 0 {
+            let (x, y) = (i % w as usize + 1, i / w as usize + 1);
+            grid[y * pw + x] = 1;
+            alive.push(y * pw + x);
+        }
+    }
+    let offsets: Vec<isize> = NEIGHBOURS_8
+        .iter()
+        .map(|&(dx, dy)| dy as isize * pw as isize + dx as isize)
+        .collect();
+    let mut to_delete = Vec::new();
+    loop {
+        let mut changed = false;
+        for step in 0..2 {
+            to_delete.clear();
+            for &i in &alive {
+                let p: [u8; 8] = std::array::from_fn(|k| grid[(i as isize + offsets[k]) as usize]);
+                let b: u8 = p.iter().sum();
+                if !(2..=6).contains(&b) {
+                    continue;
+                }
+                let a = (0..8).filter(|&k| p[k] == 0 && p[(k + 1) % 8] == 1).count();
+                if a != 1 {
+                    continue;
+                }
+                // p[0] = P2 (north), p[2] = P4 (east), p[4] = P6 (south), p[6] = P8 (west).
+                let keep = if step == 0 {
+                    p[0] * p[2] * p[4] != 0 || p[2] * p[4] * p[6] != 0
+                } else {
+                    p[0] * p[2] * p[6] != 0 || p[0] * p[4] * p[6] != 0
+                };
+                if !keep {
+                    to_delete.push(i);
+                }
+            }
+            for &i in &to_delete {
+                grid[i] = 0;
+            }
+            if !to_delete.is_empty() {
+                changed = true;
+                alive.retain(|&i| grid[i] != 0);
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    let mut out = GrayImage::new(w, h);
+    for &i in &alive {
+        let (x, y) = ((i % pw) - 1, (i / pw) - 1);
+        out.put_pixel(x as u32, y as u32, Luma([ON]));
+    }
+    out
+}
+
+/// Roberts cross edge magnitude, `|I(x,y) − I(x+1,y+1)| + |I(x+1,y) − I(x,y+1)|` (saturated).
+///
+/// The last column and row reuse their neighbours inside the image (edge replication).
+/// On a 0/255 mask every pixel whose 2 × 2 block is mixed is non-zero: a one-pixel boundary.
+pub fn roberts_edges(gray: &GrayImage) -> GrayImage {
+    let (w, h) = gray.dimensions();
+    let mut out = GrayImage::new(w, h);
+    for y in 0..h {
+        let y1 = (y + 1).min(h - 1);
+        for x in 0..w {
+            let x1 = (x + 1).min(w - 1);
+            let a = i32::from(gray.get_pixel(x, y)[0]);
+            let d = i32::from(gray.get_pixel(x1, y1)[0]);
+            let b = i32::from(gray.get_pixel(x1, y)[0]);
+            let c = i32::from(gray.get_pixel(x, y1)[0]);
+            let m = (a - d).abs() + (b - c).abs();
+            out.put_pixel(x, y, Luma([m.min(255) as u8]));
+        }
+    }
+    out
+}
+
+/// The pixels of a mask's boundary by [`roberts_edges`] that lie inside the mask, `(x, y)`.
+///
+/// A mask pixel is on the boundary when one of the four 2 × 2 blocks that hold it is mixed.
+pub fn inner_boundary(mask: &GrayImage) -> Vec<(u32, u32)> {
+    let (w, h) = mask.dimensions();
+    let edges = roberts_edges(mask);
+    let mut out = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            if mask.get_pixel(x, y)[0] == 0 {
+                continue;
+            }
+            let on_edge = [(0, 0), (-1, 0), (0, -1), (-1, -1)]
+                .iter()
+                .any(|&(dx, dy)| {
+                    let (bx, by) = (x as i64 + dx, y as i64 + dy);
+                    bx >= 0 && by >= 0 && edges.get_pixel(bx as u32, by as u32)[0] != 0
+                });
+            let at_border = x == 0 || y == 0 || x == w - 1 || y == h - 1;
+            if on_edge || at_border {
+                out.push((x, y));
+            }
+        }
+    }
+    out
+}
+
+/// Convex hull of integer points (Andrew's monotone chain), counter-clockwise on screen
+/// as seen with y up (clockwise with y down), without collinear points; the input order is
+/// irrelevant. Fewer than three distinct points come back as they are (deduplicated).
+pub fn convex_hull(points: &[(i64, i64)]) -> Vec<(i64, i64)> {
+    let mut pts = points.to_vec();
+    pts.sort_unstable();
+    pts.dedup();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let cross = |o: (i64, i64), a: (i64, i64), b: (i64, i64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
+    let mut hull: Vec<(i64, i64)> = Vec::with_capacity(2 * pts.len());
+    for &p in pts.iter() {
+        while hull.len() >= 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0 {
+            hull.pop();
+        }
+        hull.push(p);
+    }
+    let lower_len = hull.len() + 1;
+    for &p in pts.iter().rev().skip(1) {
+        while hull.len() >= lower_len && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0 {
+            hull.pop();
+        }
+        hull.push(p);
+    }
+    hull.pop();
+    hull
+}
+
+/// A mask (0/255) of every pixel centre inside or on a convex polygon from [`convex_hull`].
+///
+/// One or two vertices fill those points or the segment between them.
+pub fn fill_convex_polygon(width: u32, height: u32, hull: &[(i64, i64)]) -> GrayImage {
+    let mut out = GrayImage::new(width, height);
+    if hull.is_empty() {
+        return out;
+    }
+    let min_x = hull.iter().map(|p| p.0).min().unwrap_or(0).max(0);
+    let max_x = hull
+        .iter()
+        .map(|p| p.0)
+        .max()
+        .unwrap_or(0)
+        .min(width as i64 - 1);
+    let min_y = hull.iter().map(|p| p.1).min().unwrap_or(0).max(0);
+    let max_y = hull
+        .iter()
+        .map(|p| p.1)
+        .max()
+        .unwrap_or(0)
+        .min(height as i64 - 1);
+    let n = hull.len();
+    for y in min_y..=max_y {
+        for x in min_x..=max_x {
+            let inside = if n < 3 {
+                let (a, b) = (hull[0], hull[n - 1]);
+                let cross = (b.0 - a.0) * (y - a.1) - (b.1 - a.1) * (x - a.0);
+                let dot = (x - a.0) * (b.0 - a.0) + (y - a.1) * (b.1 - a.1);
+                let len2 = (b.0 - a.0).pow(2) + (b.1 - a.1).pow(2);
+                cross == 0 && dot >= 0 && dot <= len2
+            } else {
+                (0..n).all(|i| {
+                    let (a, b) = (hull[i], hull[(i + 1) % n]);
+                    (b.0 - a.0) * (y - a.1) - (b.1 - a.1) * (x - a.0) >= 0
+                })
+            };
+            if inside {
+                out.put_pixel(x as u32, y as u32, Luma([ON]));
+            }
+        }
+    }
+    out
+}
+
+/// A straight line fitted to points: through `point` along the unit vector `direction`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FittedLine {
+    /// A point on the line (the centroid of the points used).
+    pub point: ImagePoint,
+    /// Unit direction, pixels; its sign is arbitrary (orient it yourself).
+    pub direction: ImageVector,
+    /// Root mean square perpendicular distance of the points used, pixels.
+    pub rms_px: f64,
+    /// Number of points used.
+    pub points_used: usize,
+}
+
+impl FittedLine {
+    /// Signed perpendicular distance of `p` from the line, pixels.
+    pub fn distance_px(&self, p: ImagePoint) -> f64 {
+        let v = self.point.to(p);
+        v.dx * -self.direction.dy + v.dy * self.direction.dx
+    }
+}
+
+/// Total least-squares (orthogonal) line fit; `None` for fewer than two distinct points.
+pub fn fit_line(points: &[ImagePoint]) -> Option<FittedLine> {
+    if points.len() < 2 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let mx = points.iter().map(|p| p.x).sum::<f64>() / n;
+    let my = points.iter().map(|p| p.y).sum::<f64>() / n;
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for p in points {
+        let (dx, dy) = (p.x - mx, p.y - my);
+        sxx += dx * dx;
+        syy += dy * dy;
+        sxy += dx * dy;
+    }
+    if sxx + syy == 0.0 {
+        return None;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let (s, c) = angle.sin_cos();
+    let mut line = FittedLine {
+        point: ImagePoint::new(mx, my),
+        direction: ImageVector { dx: c, dy: s },
+        rms_px: 0.0,
+        points_used: points.len(),
+    };
+    let ss: f64 = points.iter().map(|&p| line.distance_px(p).powi(2)).sum();
+    line.rms_px = (ss / n).sqrt();
+    Some(line)
+}
+
+/// [`fit_line`], then again without the points farther than `max(3 × rms, min_residual_px)`
+/// from the first line (one round of outlier rejection).
+pub fn fit_line_robust(points: &[ImagePoint], min_residual_px: f64) -> Option<FittedLine> {
+    let first = fit_line(points)?;
+    let limit = (3.0 * first.rms_px).max(min_residual_px);
+    let kept: Vec<ImagePoint> = points
+        .iter()
+        .copied()
+        .filter(|&p| first.distance_px(p).abs() <= limit)
+        .collect();
+    fit_line(&kept).or(Some(first))
+}
+
+/// Groups points closer than `link_px` to each other (single linkage) and returns each
+/// group's mean, in order of the groups' first points.
+pub fn cluster_points(points: &[ImagePoint], link_px: f64) -> Vec<ImagePoint> {
+    let n = points.len();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            if points[i].to(points[j]).length_px() <= link_px {
+                let (a, b) = (root(&mut parent, i), root(&mut parent, j));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut sums: Vec<(usize, f64, f64, usize)> = Vec::new();
+    for (i, p) in points.iter().enumerate() {
+        let r = root(&mut parent, i);
+        match sums.iter_mut().find(|s| s.0 == r) {
+            Some(s) => {
+                s.1 += p.x;
+                s.2 += p.y;
+                s.3 += 1;
+            }
+            None => sums.push((r, p.x, p.y, 1)),
+        }
+    }
+    sums.iter()
+        .map(|&(_, sx, sy, k)| ImagePoint::new(sx / k as f64, sy / k as f64))
+        .collect()
+}
+
+/// Where a one-pixel curve (a mask such as a skeleton) crosses the circle of `radius_px`
+/// about `center`, sub-pixel.
+///
+/// Every pair of 8-neighbouring curve pixels whose distances to the centre lie on either
+/// side of the radius gives a crossing, linearly interpolated; crossings closer than
+/// `link_px` are merged into their mean.
+pub fn circle_curve_intersections(
+    curve: &GrayImage,
+    center: ImagePoint,
+    radius_px: f64,
+    link_px: f64,
+) -> Vec<ImagePoint> {
+    let (w, h) = curve.dimensions();
+    let x0 = (center.x - radius_px - 2.0).floor().max(0.0) as u32;
+    let y0 = (center.y - radius_px - 2.0).floor().max(0.0) as u32;
+    let x1 = ((center.x + radius_px + 2.0).ceil() as i64).clamp(0, w as i64 - 1) as u32;
+    let y1 = ((center.y + radius_px + 2.0).ceil() as i64).clamp(0, h as i64 - 1) as u32;
+    let f = |x: u32, y: u32| (x as f64 - center.x).hypot(y as f64 - center.y) - radius_px;
+    let mut crossings = Vec::new();
+    if w == 0 || h == 0 || x0 > x1 || y0 > y1 {
+        return crossings;
+    }
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            if curve.get_pixel(x, y)[0] == 0 {
+                continue;
+            }
+            let fp = f(x, y);
+            if fp == 0.0 {
+                crossings.push(ImagePoint::new(x as f64, y as f64));
+                continue;
+            }
+            // Forward neighbours only, so that each pair is seen once.
+            for (dx, dy) in [(1i64, 0i64), (1, 1), (0, 1), (-1, 1)] {
+                let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                    continue;
+                }
+                if curve.get_pixel(nx as u32, ny as u32)[0] == 0 {
+                    continue;
+                }
+                let fq = f(nx as u32, ny as u32);
+                if fq != 0.0 && (fp < 0.0) != (fq < 0.0) {
+                    let t = fp / (fp - fq);
+                    crossings.push(ImagePoint::new(
+                        x as f64 + t * dx as f64,
+                        y as f64 + t * dy as f64,
+                    ));
+                }
+            }
+        }
+    }
+    cluster_points(&crossings, link_px)
+}
+
+/// Where the pixels `edge` touch the curve mask (a curve pixel in their 3 × 3 neighbourhood),
+/// merged into clusters closer than `link_px`: the intersections of an edge and a skeleton.
+pub fn touching_points(edge: &[(u32, u32)], curve: &GrayImage, link_px: f64) -> Vec<ImagePoint> {
+    let (w, h) = curve.dimensions();
+    let hits: Vec<ImagePoint> = edge
+        .iter()
+        .filter(|&&(x, y)| {
+            (-1i64..=1).any(|dy| {
+                (-1i64..=1).any(|dx| {
+                    let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                    nx >= 0
+                        && ny >= 0
+                        && nx < w as i64
+                        && ny < h as i64
+                        && curve.get_pixel(nx as u32, ny as u32)[0] != 0
+                })
+            })
+        })
+        .map(|&(x, y)| ImagePoint::new(f64::from(x), f64::from(y)))
+        .collect();
+    cluster_points(&hits, link_px)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mask_from_rows(rows: &[&str]) -> GrayImage {
+        let h = rows.len() as u32;
+        let w = rows[0].len() as u32;
+        GrayImage::from_fn(w, h, |x, y| {
+            Luma([if rows[y as usize].as_bytes()[x as usize] == b'#' {
+                ON
+            } else {
+                0
+            }])
+        })
+    }
+
+    fn rect_mask(w: u32, h: u32, r: [u32; 4]) -> GrayImage {
+        GrayImage::from_fn(w, h, |x, y| {
+            Luma([if x >= r[0] && x <= r[2] && y >= r[1] && y <= r[3] {
+                ON
+            } else {
+                0
+            }])
+        })
+    }
+
+    #[test]
+    fn otsu_splits_two_levels_and_ignores_pixels_outside_the_mask() {
+        // Left half dark (60), right half bright (220), a very bright strip outside the mask.
+        let gray = GrayImage::from_fn(20, 10, |x, _| {
+            Luma([match x {
+                0..=8 => 60,
+                9..=17 => 220,
+                _ => 255,
+            }])
+        });
+        let mask = rect_mask(20, 10, [0, 0, 17, 9]);
+        let t = otsu_threshold_masked(&gray, &mask).expect("two levels");
+        assert!((60..220).contains(&t), "t = {t}");
+        let empty = GrayImage::new(20, 10);
+        assert_eq!(otsu_threshold_masked(&gray, &empty), None);
+        let flat = GrayImage::from_pixel(4, 4, Luma([7]));
+        assert_eq!(
+            otsu_threshold_masked(&flat, &rect_mask(4, 4, [0, 0, 3, 3])),
+            None
+        );
+    }
+
+    #[test]
+    fn labelling_counts_areas_and_joins_diagonals() {
+        let mask = mask_from_rows(&[
+            "##....#", //
+            "##...#.", //
+            ".....#.", //
+            "#......", //
+        ]);
+        let labels = label_components(&mask);
+        assert_eq!(labels.blobs.len(), 3);
+        assert_eq!(labels.blobs[0].area_px, 4);
+        assert_eq!(labels.blobs[0].centroid, ImagePoint::new(0.5, 0.5));
+        assert_eq!(labels.blobs[0].bbox_px, [0, 0, 1, 1]);
+        // The diagonal pair at the top right is one 8-connected component of 3.
+        assert_eq!(labels.blobs[1].area_px, 3);
+        assert_eq!(labels.blobs[1].bbox_px, [5, 0, 6, 2]);
+        assert_eq!(labels.blobs[2].area_px, 1);
+        assert_eq!(labels.pixels(3), vec![(0, 3)]);
+        let m = labels.mask_of(&[2]);
+        assert_eq!(m.get_pixel(6, 0)[0], ON);
+        assert_eq!(m.get_pixel(0, 0)[0], 0);
+    }
+
+    #[test]
+    fn thinning_a_bar_gives_its_centre_line() {
+        // A 31 x 7 bar (rows 5..=11): the skeleton is the middle row, one pixel thick.
+        let mask = rect_mask(41, 17, [5, 5, 35, 11]);
+        let skel = zhang_suen_thin(&mask);
+        let pixels: Vec<(u32, u32)> = skel
+            .enumerate_pixels()
+            .filter(|p| p.2[0] != 0)
+            .map(|p| (p.0, p.1))
+            .collect();
+        assert!(pixels.len() >= 20, "{} pixels", pixels.len());
+        for &(x, y) in &pixels {
+            if (10..=30).contains(&x) {
+                assert_eq!(y, 8, "pixel ({x}, {y}) off the centre row");
+            }
+        }
+        // One pixel per column in the middle, and one connected piece.
+        for x in 10..=30 {
+            assert_eq!(pixels.iter().filter(|p| p.0 == x).count(), 1);
+        }
+        assert_eq!(label_components(&skel).blobs.len(), 1);
+        // Already thin input is left alone.
+        assert_eq!(zhang_suen_thin(&skel), skel);
+    }
+
+    #[test]
+    fn thinning_a_disc_keeps_its_centre_and_an_l_stays_connected() {
+        let disc = GrayImage::from_fn(21, 21, |x, y| {
+            let d = (x as f64 - 10.0).hypot(y as f64 - 10.0);
+            Luma([if d <= 6.0 { ON } else { 0 }])
+        });
+        let skel = zhang_suen_thin(&disc);
+        let n = skel.pixels().filter(|p| p[0] != 0).count();
+        assert!((1..=4).contains(&n), "{n} pixels");
+        for (x, y, p) in skel.enumerate_pixels() {
+            if p[0] != 0 {
+                assert!((x as i64 - 10).abs() <= 1 && (y as i64 - 10).abs() <= 1);
+            }
+        }
+        let mut l = rect_mask(40, 40, [5, 5, 11, 34]);
+        for (x, y, p) in rect_mask(40, 40, [5, 28, 34, 34]).enumerate_pixels() {
+            if p[0] != 0 {
+                l.put_pixel(x, y, Luma([ON]));
+            }
+        }
+        let skel = zhang_suen_thin(&l);
+        assert_eq!(label_components(&skel).blobs.len(), 1);
+        assert_eq!(skel.get_pixel(8, 15)[0], ON);
+        assert_eq!(skel.get_pixel(20, 31)[0], ON);
+    }
+
+    #[test]
+    fn roberts_marks_the_boundary_of_a_square() {
+        let mask = rect_mask(10, 10, [3, 3, 6, 6]);
+        let edges = roberts_edges(&mask);
+        // Inside and far outside: zero. Top-left corner block (2,2)-(3,3): 255.
+        assert_eq!(edges.get_pixel(4, 4)[0], 0);
+        assert_eq!(edges.get_pixel(0, 0)[0], 0);
+        assert_eq!(edges.get_pixel(2, 2)[0], 255);
+        assert_eq!(edges.get_pixel(6, 4)[0], 255);
+        // The inner boundary of a 4 x 4 square is its 12 border pixels.
+        let b = inner_boundary(&mask);
+        assert_eq!(b.len(), 12);
+        assert!(!b.contains(&(4, 4)) && b.contains(&(3, 3)) && b.contains(&(6, 5)));
+    }
+
+    #[test]
+    fn convex_hull_of_a_square_with_inner_points() {
+        let pts = [
+            (0, 0),
+            (4, 0),
+            (4, 4),
+            (0, 4),
+            (2, 2),
+            (1, 3),
+            (2, 0),
+            (4, 2),
+        ];
+        let hull = convex_hull(&pts);
+        assert_eq!(hull.len(), 4);
+        for corner in [(0, 0), (4, 0), (4, 4), (0, 4)] {
+            assert!(hull.contains(&corner));
+        }
+        let filled = fill_convex_polygon(6, 6, &hull);
+        assert_eq!(filled.pixels().filter(|p| p[0] != 0).count(), 25);
+        // Two blobs merged: the hull of two separate squares fills the gap between them.
+        let two = [
+            (0, 0),
+            (2, 0),
+            (2, 2),
+            (0, 2),
+            (7, 0),
+            (9, 0),
+            (9, 2),
+            (7, 2),
+        ];
+        let merged = fill_convex_polygon(10, 3, &convex_hull(&two));
+        assert_eq!(merged.pixels().filter(|p| p[0] != 0).count(), 30);
+        assert_eq!(convex_hull(&[(1, 1), (1, 1)]), vec![(1, 1)]);
+        let seg = fill_convex_polygon(5, 5, &convex_hull(&[(0, 0), (4, 4)]));
+        assert_eq!(seg.pixels().filter(|p| p[0] != 0).count(), 5);
+    }
+
+    #[test]
+    fn line_fit_recovers_a_known_line_and_rejects_an_outlier() {
+        // y = 0.5 x + 3, exact, plus one far point.
+        let mut pts: Vec<ImagePoint> = (0..20)
+            .map(|i| ImagePoint::new(i as f64, 0.5 * i as f64 + 3.0))
+            .collect();
+        let exact = fit_line(&pts).expect("line");
+        assert!((exact.direction.dy / exact.direction.dx - 0.5).abs() < 1e-12);
+        assert!(exact.rms_px < 1e-9);
+        pts.push(ImagePoint::new(10.0, 30.0));
+        let robust = fit_line_robust(&pts, 1.0).expect("line");
+        assert!((robust.direction.dy / robust.direction.dx - 0.5).abs() < 1e-9);
+        assert_eq!(robust.points_used, 20);
+        // A vertical line.
+        let v: Vec<ImagePoint> = (0..5).map(|i| ImagePoint::new(2.0, i as f64)).collect();
+        let l = fit_line(&v).expect("line");
+        assert!(l.direction.dx.abs() < 1e-12);
+        assert_eq!(fit_line(&v[..1]), None);
+    }
+
+    #[test]
+    fn circle_meets_a_straight_curve_where_expected() {
+        // A horizontal line y = 20 and a circle about (30, 20) of radius 12.5:
+        // crossings at x = 17.5 and x = 42.5.
+        let mut curve = GrayImage::new(60, 40);
+        for x in 0..60 {
+            curve.put_pixel(x, 20, Luma([ON]));
+        }
+        let mut hits = circle_curve_intersections(&curve, ImagePoint::new(30.0, 20.0), 12.5, 2.0);
+        hits.sort_by(|a, b| a.x.total_cmp(&b.x));
+        assert_eq!(hits.len(), 2);
+        assert!((hits[0].x - 17.5).abs() < 1e-9 && (hits[0].y - 20.0).abs() < 1e-9);
+        assert!((hits[1].x - 42.5).abs() < 1e-9);
+        // A diagonal staircase line through the centre: crossings at distance r along it.
+        let mut diag = GrayImage::new(60, 60);
+        for i in 0..60 {
+            diag.put_pixel(i, i, Luma([ON]));
+        }
+        let hits = circle_curve_intersections(&diag, ImagePoint::new(30.0, 30.0), 10.0, 2.0);
+        assert_eq!(hits.len(), 2);
+        for h in hits {
+            let d = (h.x - 30.0).hypot(h.y - 30.0);
+            assert!((d - 10.0).abs() < 0.3, "{h:?}");
+        }
+        // No crossing when the circle misses the curve.
+        assert!(
+            circle_curve_intersections(&curve, ImagePoint::new(30.0, 5.0), 5.0, 2.0).is_empty()
+        );
+    }
+
+    #[test]
+    fn an_edge_meets_a_skeleton_once() {
+        let mut skel = GrayImage::new(20, 20);
+        for y in 0..20 {
+            skel.put_pixel(10, y, Luma([ON]));
+        }
+        let edge: Vec<(u32, u32)> = (0..20).map(|x| (x, 7)).collect();
+        let hits = touching_points(&edge, &skel, 3.0);
+        assert_eq!(hits, vec![ImagePoint::new(10.0, 7.0)]);
+    }
+}
