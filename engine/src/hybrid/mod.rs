@@ -474,6 +474,8 @@ fn to_points(pixels: &[(u32, u32)]) -> Vec<ImagePoint> {
 fn measure_leg(
     analysis: &FrameAnalysis,
     sock_label: u32,
+    ankle_hint: Option<ImagePoint>,
+    foot_prior: Option<FootPrior>,
     setup: &HybridSetup,
     params: &HybridParams,
 ) -> (HybridMeasurement, LegOverlay) {
@@ -490,7 +492,11 @@ fn measure_leg(
     let sock_cut = cut_edge(analysis, &sock, params.cut_edge_reach_px);
     let mut ankle_hits = touching_points(&sock_cut, &analysis.skeleton, params.link_px);
     overlay.intersections.extend(ankle_hits.iter().copied());
-    ankle_hits.sort_by(|a, b| a.y.total_cmp(&b.y));
+    // Without a hint the highest: the cuff is the top of the sock.
+    match ankle_hint {
+        Some(h) => ankle_hits.sort_by(|a, b| dist(*a, h).total_cmp(&dist(*b, h))),
+        None => ankle_hits.sort_by(|a, b| a.y.total_cmp(&b.y)),
+    }
     let ankle = ankle_hits
         .first()
         .copied()
@@ -671,7 +677,8 @@ fn measure_leg(
     }
 
     // Foot: line through the rear part of the sock's lower edge.
-    if let Some(foot) = foot_axis(&sock, ankle, shank_dir, dir, params) {
+    if let Some((foot, prior)) = foot_axis(&sock, ankle, shank_dir, dir, foot_prior, params) {
+        overlay.foot_prior = Some(prior);
         m.thetas
             .set(Segment::Foot, theta_of(foot.from.to(foot.to), dir));
         m.axes.push(foot);
@@ -702,6 +709,7 @@ fn measure_leg(
 
 #[derive(Default)]
 struct LegOverlay {
+    foot_prior: Option<FootPrior>,
     underwear: Option<GrayImage>,
     sock: Option<GrayImage>,
     intersections: Vec<ImagePoint>,
@@ -726,6 +734,26 @@ fn nearest_to_skeleton(
     best.map(|(_, (x, y))| ImagePoint::new(f64::from(x), f64::from(y)))
 }
 
+/// How far around the previous frame's foot the sock pixels of a merged blob are kept, px.
+const PRIOR_MARGIN_PX: f64 = 3.0;
+
+/// … and how far above the previous sole line, pixels (the band the sole can move in).
+const PRIOR_BAND_PX: f64 = 12.0;
+
+/// Largest change of the foot's angle from the previous frame's foot accepted when the
+/// socks are merged, degrees; a larger one is reported as not measured.
+const PRIOR_MAX_TURN_DEG: f64 = 20.0;
+
+/// Where the foot was, relative to the ankle, in the foot's own frame (`u` forward along the
+/// sole, `w` down from the ankle), pixels: for the next frame when the socks merge.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct FootPrior {
+    theta_deg: f64,
+    heel_u_px: f64,
+    toe_u_px: f64,
+    sole_w_px: f64,
+}
+
 /// The foot axis: a line fitted to the rear part of the sock's lower envelope, seen along a
 /// direction first guessed perpendicular to the shank, then refined twice.
 fn foot_axis(
@@ -733,8 +761,9 @@ fn foot_axis(
     ankle: Option<ImagePoint>,
     shank: Option<ImageVector>,
     dir: WalkingDirection,
+    prior: Option<FootPrior>,
     params: &HybridParams,
-) -> Option<SegmentAxis> {
+) -> Option<(SegmentAxis, FootPrior)> {
     let pixels: Vec<ImagePoint> = sock
         .enumerate_pixels()
         .filter(|p| p.2[0] != 0)
@@ -747,6 +776,32 @@ fn foot_axis(
     let mut theta = match shank {
         Some(v) => theta_of(v, dir) + 90.0,
         None => 0.0,
+    };
+    // With the previous frame's foot (socks merged into one blob), keep only the pixels
+    // around where that foot was, relative to the ankle.
+    let pixels = match (prior, ankle) {
+        (Some(pr), Some(_)) => {
+            theta = pr.theta_deg;
+            let u = unit_from_theta(theta, dir);
+            let down = unit_from_theta(theta - 90.0, dir);
+            let kept: Vec<ImagePoint> = pixels
+                .iter()
+                .copied()
+                .filter(|&p| {
+                    let v = origin.to(p);
+                    let (cu, cw) = (dot(v, u), dot(v, down));
+                    cu >= pr.heel_u_px - PRIOR_MARGIN_PX
+                        && cu <= pr.toe_u_px + PRIOR_MARGIN_PX
+                        && cw <= pr.sole_w_px + PRIOR_MARGIN_PX
+                        && cw >= pr.sole_w_px - PRIOR_BAND_PX
+                })
+                .collect();
+            if kept.len() < 10 {
+                return None;
+            }
+            kept
+        }
+        _ => pixels,
     };
     let mut result = None;
     for _ in 0..3 {
@@ -765,6 +820,7 @@ fn foot_axis(
         if length < 4.0 {
             return result;
         }
+        // Per 1-px bin along the foot, the lowest sock pixel: the lower edge.
         let bins = length.ceil() as usize + 1;
         let mut envelope: Vec<Option<(f64, f64)>> = vec![None; bins];
         for &(cu, cw) in &coords {
@@ -787,8 +843,9 @@ fn foot_axis(
             })
             .collect();
         let line = fit_line_robust(&sole, 1.0)?;
+        // The foot points forward: theta(foot) in (-90, 90).
         let mut d = line.direction;
-        if dot(d, u) < 0.0 {
+        if walk_from_image(d, dir).forward < 0.0 {
             d = ImageVector {
                 dx: -d.dx,
                 dy: -d.dy,
@@ -797,11 +854,25 @@ fn foot_axis(
         theta = theta_of(d, dir);
         let rear = offset(origin, u, u_min);
         let heel = offset(line.point, d, dot(line.point.to(rear), d));
-        result = Some(SegmentAxis {
-            segment: Segment::Foot,
-            from: heel,
-            to: offset(heel, d, length),
-        });
+        let sole_w_px = dot(origin.to(line.point), unit_from_theta(theta - 90.0, dir));
+        result = Some((
+            SegmentAxis {
+                segment: Segment::Foot,
+                from: heel,
+                to: offset(heel, d, length),
+            },
+            FootPrior {
+                theta_deg: theta,
+                heel_u_px: u_min,
+                toe_u_px: u_max,
+                sole_w_px,
+            },
+        ));
+    }
+    if let (Some(pr), Some((_, now))) = (prior, result) {
+        if (now.theta_deg - pr.theta_deg).abs() > PRIOR_MAX_TURN_DEG {
+            return None;
+        }
     }
     result
 }
@@ -832,7 +903,7 @@ pub fn measure_hybrid_frame(
         None => analysis.socks.first().copied(),
     };
     let (measurement, leg) = match sock {
-        Some(label) => measure_leg(&analysis, label, setup, params),
+        Some(label) => measure_leg(&analysis, label, None, None, setup, params),
         None => (HybridMeasurement::default(), LegOverlay::default()),
     };
     Ok(HybridFrameResult {
@@ -942,15 +1013,42 @@ pub struct HybridRun {
     pub sock_tracks: usize,
 }
 
-struct Candidate {
-    centroid: ImagePoint,
-    area_px: usize,
-    measurement: HybridMeasurement,
+/// A sock followed from frame to frame by its ankle point.
+struct SockTrack {
+    last_pos: usize,
+    last_ankle: ImagePoint,
+    /// Per frame position: the measurement with this sock, if it was seen.
+    frames: Vec<Option<HybridMeasurement>>,
+    /// Sum and count of the sock's mean grey level over the frames it had a blob to itself.
+    grey_sum: f64,
+    own_frames: usize,
+    /// The last foot seen, for frames where the socks merge.
+    foot_prior: Option<FootPrior>,
 }
 
-/// Measures every frame of `source` (or of `frame_range`, `[first, end)`), choosing the
-/// sock of the leg in focus as the one seen in the most frames: the contralateral sock is
-/// hidden behind the near leg for part of each stride, so its track is shorter.
+impl SockTrack {
+    fn seen(&self) -> usize {
+        self.frames.iter().filter(|f| f.is_some()).count()
+    }
+
+    fn mean_grey(&self) -> f64 {
+        if self.own_frames == 0 {
+            0.0
+        } else {
+            self.grey_sum / self.own_frames as f64
+        }
+    }
+}
+
+/// Frames a sock track may go unseen and still be continued.
+const MAX_SOCK_GAP_FRAMES: usize = 5;
+
+/// Measures every frame of `source` (or of `frame_range`, `[first, end)`), and reports the
+/// leg whose sock is seen in the most frames: the contralateral sock is hidden behind the
+/// near leg for part of each stride. Socks are followed frame to frame by their ankle point
+/// (so two socks merged into one blob are still told apart by their cuffs); when two tracks
+/// are seen about equally often (within 10 % of the frames), the brighter sock, the one
+/// nearer the camera and the light, is taken.
 ///
 /// `foreground` gives each frame's subject mask. Progress is reported once per frame;
 /// `Break` stops with [`HybridError::Cancelled`].
@@ -976,130 +1074,149 @@ pub fn measure_hybrid_trial(
             frame_count,
         });
     }
-    let total = (end - first) as u64;
-    let mut per_frame: Vec<(usize, f64, Vec<Candidate>)> = Vec::with_capacity(end - first);
-    for index in first..end {
+    let n = end - first;
+    let step_px = params.max_sock_step_fraction * (setup.m1_px() + setup.m2_px());
+    let mut tracks: Vec<SockTrack> = Vec::new();
+    let mut times = Vec::with_capacity(n);
+    for (pos, index) in (first..end).enumerate() {
         let frame = source.frame(index).map_err(|source| HybridError::Video {
             frame: index,
             source,
         })?;
+        times.push((index, frame.time_s));
         let mask = foreground.foreground(&frame)?;
-        let analysis = analyse_frame(&frame.gray(), &mask, setup, params)?;
-        let candidates = analysis
+        let gray = frame.gray();
+        let analysis = analyse_frame(&gray, &mask, setup, params)?;
+        // Live tracks and sock blobs are paired nearest first, one to one; a track left
+        // over (two socks merged into one blob) shares the nearest blob.
+        let mut pairs: Vec<(f64, usize, u32)> = Vec::new();
+        for (ti, t) in tracks.iter().enumerate() {
+            let gap = pos - t.last_pos;
+            if gap > MAX_SOCK_GAP_FRAMES {
+                continue;
+            }
+            for &l in &analysis.socks {
+                let d = bbox_distance(&analysis.labels.blobs[l as usize - 1], t.last_ankle);
+                if d <= step_px * gap as f64 {
+                    pairs.push((d, ti, l));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut claims: Vec<(usize, u32)> = Vec::new();
+        for &(_, ti, l) in &pairs {
+            if !claims.iter().any(|c| c.0 == ti || c.1 == l) {
+                claims.push((ti, l));
+            }
+        }
+        for &(_, ti, l) in &pairs {
+            if !claims.iter().any(|c| c.0 == ti) {
+                claims.push((ti, l));
+            }
+        }
+        let unclaimed: Vec<u32> = analysis
             .socks
             .iter()
-            .map(|&label| {
-                let blob = &analysis.labels.blobs[label as usize - 1];
-                Candidate {
-                    centroid: blob.centroid,
-                    area_px: blob.area_px,
-                    measurement: measure_leg(&analysis, label, setup, params).0,
-                }
-            })
+            .copied()
+            .filter(|l| !claims.iter().any(|c| c.1 == *l))
             .collect();
-        per_frame.push((index, frame.time_s, candidates));
-        let done = (index - first + 1) as u64;
+        for (ti, label) in claims.clone() {
+            let hint = Some(tracks[ti].last_ankle);
+            let own = claims.iter().filter(|c| c.1 == label).count() == 1;
+            let prior = if own { None } else { tracks[ti].foot_prior };
+            let (m, leg) = measure_leg(&analysis, label, hint, prior, setup, params);
+            let grey = sock_grey(&analysis, &gray, label);
+            let t = &mut tracks[ti];
+            if let Some(a) = m.ankle {
+                t.last_ankle = a;
+                t.last_pos = pos;
+            }
+            t.foot_prior = leg.foot_prior.or(t.foot_prior);
+            if own {
+                t.grey_sum += grey;
+                t.own_frames += 1;
+            }
+            t.frames[pos] = Some(m);
+        }
+        for label in unclaimed {
+            let (m, leg) = measure_leg(&analysis, label, None, None, setup, params);
+            let Some(a) = m.ankle else { continue };
+            let mut frames = vec![None; n];
+            frames[pos] = Some(m);
+            tracks.push(SockTrack {
+                last_pos: pos,
+                last_ankle: a,
+                frames,
+                grey_sum: sock_grey(&analysis, &gray, label),
+                own_frames: 1,
+                foot_prior: leg.foot_prior,
+            });
+        }
         if on_progress(Progress {
-            done,
-            total: Some(total),
+            done: pos as u64 + 1,
+            total: Some(n as u64),
         })
         .is_break()
         {
             return Err(HybridError::Cancelled);
         }
     }
-    let (chosen, tracks, visible) = choose_sock_track(&per_frame, setup, params);
-    let frames = per_frame
+    let tie = n / 10;
+    let best = tracks.iter().enumerate().max_by(|(_, a), (_, b)| {
+        let (sa, sb) = (a.seen(), b.seen());
+        if sa.abs_diff(sb) > tie {
+            sa.cmp(&sb)
+        } else {
+            a.mean_grey().total_cmp(&b.mean_grey())
+        }
+    });
+    let (visible, chosen) = match best {
+        Some((i, t)) => (t.seen(), Some(i)),
+        None => (0, None),
+    };
+    let track_count = tracks.len();
+    let chosen_frames = match chosen {
+        Some(i) => tracks.swap_remove(i).frames,
+        None => vec![None; n],
+    };
+    let frames = times
         .into_iter()
-        .zip(chosen)
-        .map(|((frame, time_s, mut candidates), pick)| HybridTrialFrame {
+        .zip(chosen_frames)
+        .map(|((frame, time_s), m)| HybridTrialFrame {
             frame,
             time_s,
-            measurement: match pick {
-                Some(i) => candidates.swap_remove(i),
-                None => Candidate {
-                    centroid: ImagePoint::default(),
-                    area_px: 0,
-                    measurement: HybridMeasurement::default(),
-                },
-            }
-            .measurement,
+            measurement: m.unwrap_or_default(),
         })
         .collect();
     Ok(HybridRun {
         frames,
-        sock_visibility: visible as f64 / total as f64,
-        sock_tracks: tracks,
+        sock_visibility: visible as f64 / n as f64,
+        sock_tracks: track_count,
     })
 }
 
-/// Links sock candidates frame to frame (nearest centroid within the allowed step) and picks
-/// the longest track. Returns the candidate index per frame, the number of tracks and the
-/// frames the chosen track covers.
-fn choose_sock_track(
-    per_frame: &[(usize, f64, Vec<Candidate>)],
-    setup: &HybridSetup,
-    params: &HybridParams,
-) -> (Vec<Option<usize>>, usize, usize) {
-    struct Track {
-        last_pos: usize,
-        last: ImagePoint,
-        members: Vec<(usize, usize)>,
-        area: usize,
-    }
-    const MAX_GAP_FRAMES: usize = 5;
-    let step_px = params.max_sock_step_fraction * (setup.m1_px() + setup.m2_px());
-    let mut tracks: Vec<Track> = Vec::new();
-    for (pos, (_, _, candidates)) in per_frame.iter().enumerate() {
-        let mut order: Vec<usize> = (0..candidates.len()).collect();
-        order.sort_by(|&a, &b| candidates[b].area_px.cmp(&candidates[a].area_px));
-        let mut taken: Vec<usize> = Vec::new();
-        for ci in order {
-            let c = &candidates[ci];
-            let best = tracks
-                .iter()
-                .enumerate()
-                .filter(|(ti, t)| {
-                    !taken.contains(ti)
-                        && t.last_pos < pos
-                        && pos - t.last_pos <= MAX_GAP_FRAMES
-                        && dist(t.last, c.centroid) <= step_px * (pos - t.last_pos) as f64
-                })
-                .min_by(|a, b| dist(a.1.last, c.centroid).total_cmp(&dist(b.1.last, c.centroid)))
-                .map(|(ti, _)| ti);
-            let ti = match best {
-                Some(ti) => ti,
-                None => {
-                    tracks.push(Track {
-                        last_pos: pos,
-                        last: c.centroid,
-                        members: Vec::new(),
-                        area: 0,
-                    });
-                    tracks.len() - 1
-                }
-            };
-            let t = &mut tracks[ti];
-            t.last_pos = pos;
-            t.last = c.centroid;
-            t.members.push((pos, ci));
-            t.area += c.area_px;
-            taken.push(ti);
+/// Distance from a point to a blob's bounding box (0 inside), pixels.
+fn bbox_distance(blob: &ops::Blob, p: ImagePoint) -> f64 {
+    let [x0, y0, x1, y1] = blob.bbox_px.map(f64::from);
+    let dx = (x0 - p.x).max(p.x - x1).max(0.0);
+    let dy = (y0 - p.y).max(p.y - y1).max(0.0);
+    dx.hypot(dy)
+}
+
+/// Mean grey level of a garment blob.
+fn sock_grey(analysis: &FrameAnalysis, gray: &GrayImage, label: u32) -> f64 {
+    let (mut sum, mut count) = (0u64, 0u64);
+    for (&l, &g) in analysis.labels.labels.iter().zip(gray.as_raw()) {
+        if l == label {
+            sum += u64::from(g);
+            count += 1;
         }
     }
-    let mut chosen = vec![None; per_frame.len()];
-    let Some(best) = tracks.iter().max_by(|a, b| {
-        a.members
-            .len()
-            .cmp(&b.members.len())
-            .then(a.area.cmp(&b.area))
-    }) else {
-        return (chosen, 0, 0);
-    };
-    for &(pos, ci) in &best.members {
-        chosen[pos] = Some(ci);
+    if count == 0 {
+        0.0
+    } else {
+        sum as f64 / count as f64
     }
-    (chosen, tracks.len(), best.members.len())
 }
 
 #[cfg(test)]

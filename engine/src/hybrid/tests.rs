@@ -47,6 +47,19 @@ fn score(measured: &[Option<f64>], truth: &[f64]) -> Score {
     }
 }
 
+/// Runs a case and checks coverage and each angle's RMSD against `max_rmsd_deg`
+/// (hip, knee, ankle). The bounds are regression limits at what the pipeline achieves now,
+/// not the 2-degree target, which only the single-leg case meets.
+fn check_case(name: &str, scene: &Scene, crouch: bool, max_rmsd_deg: [f64; 3]) {
+    let scores = run_case(name, scene, 40, crouch);
+    for (s, max) in scores.iter().zip(max_rmsd_deg) {
+        assert!(
+            s.coverage >= 0.95 && s.rmsd_deg <= max,
+            "{name}: {s:?} (max {max})"
+        );
+    }
+}
+
 fn run_case(name: &str, scene: &Scene, frames: usize, crouch: bool) -> [Score; 3] {
     let dims = FigureDims::default();
     let mut walk = render_walk(scene, &dims, frames, 40.0, crouch);
@@ -91,8 +104,18 @@ fn run_case(name: &str, scene: &Scene, frames: usize, crouch: bool) -> [Score; 3
         );
         out.push(s);
     }
+    let split = run
+        .frames
+        .iter()
+        .filter(|f| f.measurement.underwear_blobs >= 2)
+        .count();
+    let on_hull = run
+        .frames
+        .iter()
+        .filter(|f| f.measurement.hip_estimated_on_hull)
+        .count();
     eprintln!(
-        "{name:28} sock visibility {:.2}, sock tracks {}",
+        "{name:28} sock visibility {:.2}, sock tracks {}, underwear split in {split} frames, hip on hull in {on_hull}",
         run.sock_visibility, run.sock_tracks
     );
     out.try_into().expect("three scores")
@@ -104,8 +127,107 @@ fn single_leg_plain_background() {
         far_leg: false,
         ..Scene::default()
     };
-    let scores = run_case("single leg, plain", &scene, 40, false);
-    for s in &scores {
-        assert!(s.coverage >= 0.95 && s.rmsd_deg < 3.0, "{s:?}");
+    check_case("single leg, plain", &scene, false, [2.0, 2.0, 2.0]);
+}
+
+#[test]
+fn other_leg_overlapping() {
+    check_case(
+        "both legs, plain",
+        &Scene::default(),
+        false,
+        [3.0, 6.0, 7.0],
+    );
+}
+
+#[test]
+fn arm_occluding_the_underwear() {
+    let scene = Scene {
+        arm: true,
+        ..Scene::default()
+    };
+    check_case("both legs + arm, plain", &scene, false, [3.0, 6.0, 7.0]);
+}
+
+#[test]
+fn arm_occluding_the_underwear_single_leg() {
+    let scene = Scene {
+        arm: true,
+        far_leg: false,
+        ..Scene::default()
+    };
+    check_case("single leg + arm, plain", &scene, false, [2.5, 2.5, 2.0]);
+}
+
+#[test]
+fn cluttered_noisy_right_to_left() {
+    let scene = Scene {
+        arm: true,
+        cluttered: true,
+        noise_sigma: 4.0,
+        direction: WalkingDirection::RightToLeft,
+        ..Scene::default()
+    };
+    check_case("arm, clutter, noise, RTL", &scene, false, [3.0, 6.0, 7.0]);
+}
+
+#[test]
+fn crouch_gait() {
+    let scene = Scene {
+        arm: true,
+        ..Scene::default()
+    };
+    check_case("crouch, both legs + arm", &scene, true, [6.0, 15.0, 10.0]);
+}
+
+/// Per-frame diagnostics of a case (run by hand with `--ignored --nocapture`).
+#[test]
+#[ignore = "diagnostics, prints per-frame values"]
+fn diagnose_both_legs() {
+    let scene = Scene::default();
+    let dims = FigureDims::default();
+    let mut walk = render_walk(&scene, &dims, 40, 40.0, false);
+    let setup = setup_for(&dims, scene.direction);
+    let mut fg = StaticBackground {
+        background: walk.background.clone(),
+        threshold: 30,
+    };
+    let run = measure_hybrid_trial(
+        &mut walk.source,
+        &mut fg,
+        &setup,
+        &HybridParams::default(),
+        None,
+        &mut ignore_progress,
+    )
+    .expect("trial runs");
+    for (f, pose) in run.frames.iter().zip(&walk.poses) {
+        let t = render::truth_thetas(pose);
+        let m = &f.measurement;
+        let e = |a: Angle| {
+            m.thetas
+                .angle_deg(a)
+                .zip(t.angle_deg(a))
+                .map(|(x, y)| (x - y).round())
+        };
+        let foot = m.axes.iter().find(|a| a.segment == Segment::Foot);
+        eprintln!(
+            "{:2} err hip {:?} knee {:?} ankle {:?} | thigh {:?} shank {:?} foot {:?} vs {:.0} {:.0} {:.0} | ankle {:?} foot {:?}",
+            f.frame,
+            e(Angle::HipFlexion),
+            e(Angle::KneeFlexion),
+            e(Angle::AnkleDorsiflexion),
+            m.thetas.thigh_deg.map(f64::round),
+            m.thetas.shank_deg.map(f64::round),
+            m.thetas.foot_deg.map(f64::round),
+            t.thigh_deg.unwrap_or(0.0),
+            t.shank_deg.unwrap_or(0.0),
+            t.foot_deg.unwrap_or(0.0),
+            m.ankle.map(|p| (p.x.round(), p.y.round())),
+            foot.map(|a| ((a.from.x.round(), a.from.y.round()), (a.to.x.round(), a.to.y.round()))),
+        );
     }
+    let mut source = walk.source;
+    let frame = source.frame(7).expect("frame");
+    frame.rgb.save("/tmp/hyb_frame7.png").expect("save");
 }
