@@ -260,6 +260,10 @@ pub struct HybridMeasurement {
     pub knee_from_thigh: Option<ImagePoint>,
     /// Knee from the shank: the M2 circle about the ankle on the skeleton.
     pub knee_from_shank: Option<ImagePoint>,
+    /// Knee where the M1 circle about the hip meets the M2 circle about the ankle, used for
+    /// both thigh and shank when the knee is flexed by at least
+    /// [`KNEE_FROM_CIRCLES_MIN_DEG`] (there the two circles cross steeply).
+    pub knee_from_circles: Option<ImagePoint>,
     /// Ankle: the sock's top edge on the skeleton.
     pub ankle: Option<ImagePoint>,
     /// True when the hip was hidden and estimated on the underwear hull's edge.
@@ -676,6 +680,39 @@ fn measure_leg(
         }
     }
 
+    // With the knee clearly flexed, the two circles (M1 about the hip, M2 about the ankle)
+    // meet at a well-conditioned point: the knee, independent of a skeleton the other leg may
+    // have bent. Near extension they meet at a grazing angle and the skeleton's points stay.
+    if let (Some(h), Some(a), Some(kt), Some(ks)) =
+        (m.hip, ankle, m.knee_from_thigh, m.knee_from_shank)
+    {
+        let mid = ImagePoint::new(0.5 * (kt.x + ks.x), 0.5 * (kt.y + ks.y));
+        // Of the two crossings, the anterior one (positive flexion); the other would be a
+        // hyperextension no knee reaches.
+        let knee = ops::circle_circle_intersections(h, r1, a, r2)
+            .into_iter()
+            .map(|k| {
+                let thigh = theta_of(h.to(k), dir);
+                let shank = theta_of(k.to(a), dir);
+                (k, thigh, shank, crate::geometry::wrap_deg(thigh - shank))
+            })
+            .max_by(|p, q| p.3.total_cmp(&q.3));
+        if let Some((k, thigh, shank, flexion)) = knee {
+            if flexion >= KNEE_FROM_CIRCLES_MIN_DEG && dist(k, mid) <= 2.0 * tol1 * r2 {
+                m.knee_from_circles = Some(k);
+                m.thetas.set(Segment::Thigh, thigh);
+                m.thetas.set(Segment::Shank, shank);
+                for axis in &mut m.axes {
+                    match axis.segment {
+                        Segment::Thigh => axis.to = k,
+                        Segment::Shank => axis.from = k,
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+
     // Foot: line through the rear part of the sock's lower edge.
     if let Some((foot, prior)) = foot_axis(&sock, ankle, shank_dir, dir, foot_prior, params) {
         overlay.foot_prior = Some(prior);
@@ -733,6 +770,9 @@ fn nearest_to_skeleton(
     }
     best.map(|(_, (x, y))| ImagePoint::new(f64::from(x), f64::from(y)))
 }
+
+/// Knee flexion from which the knee is taken where the M1 and M2 circles cross, degrees.
+pub const KNEE_FROM_CIRCLES_MIN_DEG: f64 = 20.0;
 
 /// How far around the previous frame's foot the sock pixels of a merged blob are kept, px.
 const PRIOR_MARGIN_PX: f64 = 3.0;

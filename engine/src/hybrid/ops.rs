@@ -524,6 +524,31 @@ pub fn circle_curve_intersections(
     cluster_points(&crossings, link_px)
 }
 
+/// The points at distance `r0` from `c0` and `r1` from `c1`: none, one (tangent) or two.
+pub fn circle_circle_intersections(
+    c0: ImagePoint,
+    r0: f64,
+    c1: ImagePoint,
+    r1: f64,
+) -> Vec<ImagePoint> {
+    let v = c0.to(c1);
+    let d = v.length_px();
+    if d == 0.0 || d > r0 + r1 || d < (r0 - r1).abs() {
+        return Vec::new();
+    }
+    let a = (r0 * r0 - r1 * r1 + d * d) / (2.0 * d);
+    let h = (r0 * r0 - a * a).max(0.0).sqrt();
+    let (ux, uy) = (v.dx / d, v.dy / d);
+    let base = ImagePoint::new(c0.x + a * ux, c0.y + a * uy);
+    if h == 0.0 {
+        return vec![base];
+    }
+    vec![
+        ImagePoint::new(base.x - h * uy, base.y + h * ux),
+        ImagePoint::new(base.x + h * uy, base.y - h * ux),
+    ]
+}
+
 /// Where the pixels `edge` touch the curve mask (a curve pixel in their 3 × 3 neighbourhood),
 /// merged into clusters closer than `link_px`: the intersections of an edge and a skeleton.
 pub fn touching_points(edge: &[(u32, u32)], curve: &GrayImage, link_px: f64) -> Vec<ImagePoint> {
@@ -769,6 +794,37 @@ mod tests {
         assert!(
             circle_curve_intersections(&curve, ImagePoint::new(30.0, 5.0), 5.0, 2.0).is_empty()
         );
+    }
+
+    #[test]
+    fn two_circles_meet_in_a_3_4_5_triangle() {
+        let mut pts = circle_circle_intersections(
+            ImagePoint::new(0.0, 0.0),
+            5.0,
+            ImagePoint::new(5.0, 0.0),
+            5.0f64.hypot(0.0).min(25f64.sqrt()),
+        );
+        pts.sort_by(|a, b| a.y.total_cmp(&b.y));
+        assert_eq!(pts.len(), 2);
+        assert!((pts[0].x - 2.5).abs() < 1e-12 && (pts[0].y + 4.330127018922193).abs() < 1e-12);
+        // Radii 3 and 4 about points 5 apart: the right angle at (1.8, ±2.4).
+        let p = circle_circle_intersections(
+            ImagePoint::new(0.0, 0.0),
+            3.0,
+            ImagePoint::new(5.0, 0.0),
+            4.0,
+        );
+        assert_eq!(p.len(), 2);
+        for q in p {
+            assert!((q.x - 1.8).abs() < 1e-12 && (q.y.abs() - 2.4).abs() < 1e-12);
+        }
+        assert!(circle_circle_intersections(
+            ImagePoint::new(0.0, 0.0),
+            1.0,
+            ImagePoint::new(5.0, 0.0),
+            1.0
+        )
+        .is_empty());
     }
 
     #[test]

@@ -136,7 +136,7 @@ fn other_leg_overlapping() {
         "both legs, plain",
         &Scene::default(),
         false,
-        [3.0, 6.0, 7.0],
+        [2.0, 4.0, 6.5],
     );
 }
 
@@ -146,7 +146,7 @@ fn arm_occluding_the_underwear() {
         arm: true,
         ..Scene::default()
     };
-    check_case("both legs + arm, plain", &scene, false, [3.0, 6.0, 7.0]);
+    check_case("both legs + arm, plain", &scene, false, [2.5, 4.0, 6.5]);
 }
 
 #[test]
@@ -168,7 +168,7 @@ fn cluttered_noisy_right_to_left() {
         direction: WalkingDirection::RightToLeft,
         ..Scene::default()
     };
-    check_case("arm, clutter, noise, RTL", &scene, false, [3.0, 6.0, 7.0]);
+    check_case("arm, clutter, noise, RTL", &scene, false, [2.5, 4.0, 6.5]);
 }
 
 #[test]
@@ -177,7 +177,7 @@ fn crouch_gait() {
         arm: true,
         ..Scene::default()
     };
-    check_case("crouch, both legs + arm", &scene, true, [6.0, 15.0, 10.0]);
+    check_case("crouch, both legs + arm", &scene, true, [4.0, 5.5, 4.5]);
 }
 
 /// Per-frame diagnostics of a case (run by hand with `--ignored --nocapture`).
@@ -186,7 +186,13 @@ fn crouch_gait() {
 fn diagnose_both_legs() {
     let scene = Scene::default();
     let dims = FigureDims::default();
-    let mut walk = render_walk(&scene, &dims, 40, 40.0, false);
+    let mut walk = render_walk(
+        &scene,
+        &dims,
+        40,
+        40.0,
+        std::env::var_os("HYBRID_CROUCH").is_some(),
+    );
     let setup = setup_for(&dims, scene.direction);
     let mut fg = StaticBackground {
         background: walk.background.clone(),
