@@ -68,6 +68,7 @@ fn run_case(name: &str, scene: &Scene, frames: usize, crouch: bool) -> [Score; 3
         background: walk.background.clone(),
         threshold: 30,
     };
+    let started = std::time::Instant::now();
     let run = measure_hybrid_trial(
         &mut walk.source,
         &mut fg,
@@ -77,6 +78,11 @@ fn run_case(name: &str, scene: &Scene, frames: usize, crouch: bool) -> [Score; 3
         &mut ignore_progress,
     )
     .expect("trial runs");
+    let fps = frames as f64 / started.elapsed().as_secs_f64();
+    eprintln!(
+        "{name:28} {fps:.0} frames/s at {}x{} (background subtraction included)",
+        scene.width, scene.height
+    );
     let truths: Vec<SegmentThetas> = walk.poses.iter().map(render::truth_thetas).collect();
     let mut out = Vec::new();
     for angle in [
@@ -178,6 +184,143 @@ fn crouch_gait() {
         ..Scene::default()
     };
     check_case("crouch, both legs + arm", &scene, true, [4.0, 5.5, 4.5]);
+}
+
+#[test]
+fn one_frame_gives_the_rendered_angles() {
+    let scene = Scene {
+        far_leg: false,
+        ..Scene::default()
+    };
+    let dims = FigureDims::default();
+    let pose = render::FigurePose {
+        pelvis_theta_deg: 5.0,
+        near: render::LegPose {
+            hip_flexion_deg: 20.0,
+            knee_flexion_deg: 35.0,
+            ankle_dorsiflexion_deg: 5.0,
+        },
+        far: render::LegPose::default(),
+        arm_swing_deg: 0.0,
+        hip_x_px: 240.0,
+    };
+    let background = render::render_background(&scene);
+    let rgb = render::render_frame(&scene, &dims, &pose, &background, 0);
+    let fg = foreground_from_background(&rgb, &background, 30);
+    let gray = crate::video::gray_from_rgb(&rgb);
+    let setup = setup_for(&dims, scene.direction);
+    let result =
+        measure_hybrid_frame(&gray, &fg, &setup, &HybridParams::default(), None).expect("frame");
+    let m = &result.measurement;
+    // Within 3 degrees: the hip point sits a pixel or two off the joint (see the deltas).
+    let close = |a: Option<f64>, b: f64| (a.expect("measured") - b).abs() <= 3.0;
+    assert!(close(m.hip_flexion_deg, 20.0), "{m:?}");
+    assert!(close(m.knee_flexion_deg, 35.0), "{m:?}");
+    assert!(close(m.ankle_dorsiflexion_deg, 5.0), "{m:?}");
+    assert!(close(m.thetas.pelvis_deg, 5.0), "{m:?}");
+    assert!(m.quality > 0.5 && m.quality <= 1.0, "{}", m.quality);
+    assert_eq!(m.axes.len(), 4);
+    assert_eq!(result.overlay.circles.len(), 2);
+    assert!(!result.overlay.skeleton_px.is_empty());
+    assert!(result.overlay.underwear.is_some() && result.overlay.sock.is_some());
+    // The garment threshold lies between skin and white.
+    assert!((90..230).contains(&result.overlay.garment_threshold));
+}
+
+#[test]
+fn nothing_in_the_frame_measures_nothing() {
+    let gray = GrayImage::new(64, 48);
+    let fg = GrayImage::new(64, 48);
+    let setup = setup_for(&FigureDims::default(), WalkingDirection::LeftToRight);
+    let r = measure_hybrid_frame(&gray, &fg, &setup, &HybridParams::default(), None)
+        .expect("empty frame is not an error");
+    assert_eq!(r.measurement.hip_flexion_deg, None);
+    assert_eq!(r.measurement.knee_flexion_deg, None);
+    assert_eq!(r.measurement.ankle_dorsiflexion_deg, None);
+    assert_eq!(r.measurement.quality, 0.0);
+}
+
+#[test]
+fn bad_inputs_are_errors() {
+    let setup = setup_for(&FigureDims::default(), WalkingDirection::LeftToRight);
+    let err = measure_hybrid_frame(
+        &GrayImage::new(64, 48),
+        &GrayImage::new(32, 48),
+        &setup,
+        &HybridParams::default(),
+        None,
+    );
+    assert!(matches!(
+        err,
+        Err(HybridError::MaskSize { mask_width: 32, .. })
+    ));
+    let anthro = Anthropometrics {
+        m1_hip_to_condyle: Some(380.0),
+        m2_condyle_to_sock: None,
+        m3_foot_length: None,
+        extra: Default::default(),
+    };
+    let err = HybridSetup::from_anthropometrics(&anthro, 2.0, WalkingDirection::LeftToRight);
+    assert!(matches!(
+        err,
+        Err(HybridError::MissingMeasurement {
+            name: "m2_condyle_to_sock",
+            ..
+        })
+    ));
+    let anthro = Anthropometrics {
+        m2_condyle_to_sock: Some(320.0),
+        ..anthro
+    };
+    let ok = HybridSetup::from_anthropometrics(&anthro, 2.0, WalkingDirection::LeftToRight)
+        .expect("setup");
+    assert_eq!(ok.m1_px(), 190.0);
+    assert!(matches!(
+        HybridSetup::from_anthropometrics(&anthro, 0.0, WalkingDirection::LeftToRight),
+        Err(HybridError::InvalidScale { .. })
+    ));
+}
+
+#[test]
+fn a_trial_can_be_cancelled() {
+    let scene = Scene::default();
+    let dims = FigureDims::default();
+    let mut walk = render_walk(&scene, &dims, 4, 40.0, false);
+    let mut fg = StaticBackground {
+        background: walk.background.clone(),
+        threshold: 30,
+    };
+    let mut calls = 0;
+    let result = measure_hybrid_trial(
+        &mut walk.source,
+        &mut fg,
+        &setup_for(&dims, scene.direction),
+        &HybridParams::default(),
+        Some([0, 4]),
+        &mut |_| {
+            calls += 1;
+            if calls == 2 {
+                std::ops::ControlFlow::Break(())
+            } else {
+                std::ops::ControlFlow::Continue(())
+            }
+        },
+    );
+    assert!(matches!(result, Err(HybridError::Cancelled)));
+    assert_eq!(calls, 2);
+    let mut fg2 = StaticBackground {
+        background: walk.background.clone(),
+        threshold: 30,
+    };
+    let empty = measure_hybrid_trial(
+        &mut walk.source,
+        &mut fg2,
+        &setup_for(&dims, scene.direction),
+        &HybridParams::default(),
+        Some([3, 3]),
+        &mut ignore_progress,
+    );
+    assert!(matches!(empty, Err(HybridError::FrameRange { .. })));
 }
 
 /// Per-frame diagnostics of a case (run by hand with `--ignored --nocapture`).
