@@ -782,7 +782,7 @@ const PRIOR_BAND_PX: f64 = 12.0;
 
 /// Largest change of the foot's angle from the previous frame's foot accepted when the
 /// socks are merged, degrees; a larger one is reported as not measured.
-const PRIOR_MAX_TURN_DEG: f64 = 20.0;
+const PRIOR_MAX_TURN_DEG: f64 = 14.0;
 
 /// Where the foot was, relative to the ankle, in the foot's own frame (`u` forward along the
 /// sole, `w` down from the ankle), pixels: for the next frame when the socks merge.
