@@ -14,6 +14,7 @@
 pub mod calibration;
 pub mod compare;
 pub mod geometry;
+pub mod hybrid;
 pub mod io;
 pub mod job;
 pub mod kinematics;
