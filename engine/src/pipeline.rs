@@ -3,13 +3,24 @@
 //! of `angles.csv` and `tracking.csv`.
 //!
 //! A trial without patches gets the ones [`suggest_patches`] places, and the run says so.
+//! A `hybrid` trial is measured from its garments instead ([`crate::hybrid`]): the subject's
+//! M1 and M2 and the session's calibration (for millimetres per pixel) are required, and the
+//! background is the temporal median of frames sampled over the trial.
 
 use std::ops::RangeInclusive;
 use std::path::PathBuf;
 
+use std::sync::Arc;
+
+use crate::calibration::calibrate_plane_from_image;
+use crate::hybrid::{
+    measure_hybrid_trial, HybridError, HybridParams, HybridSetup, StaticBackground,
+};
 use crate::io::results::{FrameAngles, PatchPose};
 use crate::io::session::{Session, Trial};
 use crate::job::ProgressFn;
+use crate::kinematics::Protocol;
+use crate::segmentation::background_from_source;
 use crate::tracking::{
     suggest_patches, track_trial, PatchSpec, TrackError, TrackerParams, TrackingReport, TrialSetup,
 };
@@ -44,6 +55,24 @@ pub enum PipelineError {
         trial: String,
         /// What the tracker said.
         source: TrackError,
+    },
+    /// A hybrid trial could not be measured.
+    #[error("trial {trial:?}: {source}")]
+    Hybrid {
+        /// The trial.
+        trial: String,
+        /// What the hybrid measurement said.
+        source: HybridError,
+    },
+    /// A field the measurement needs is missing or unusable.
+    #[error("trial {trial:?}, field `{field}`: {message}")]
+    Needs {
+        /// The trial.
+        trial: String,
+        /// The session field, e.g. `anthropometrics_mm` or `calibration`.
+        field: &'static str,
+        /// What is wrong and what to do.
+        message: String,
     },
     /// The caller asked the job to stop.
     #[error("trial {trial:?}: cancelled")]
@@ -164,11 +193,15 @@ pub fn tracking_setup(trial: &Trial, frames: &RangeInclusive<usize>) -> (TrialSe
 /// [`PipelineError::Cancelled`] when `on_progress` breaks.
 pub fn measure_trial(
     source: &mut dyn FrameSource,
+    session: &Session,
     trial: &Trial,
     frames: RangeInclusive<usize>,
     params: &TrackerParams,
     on_progress: &mut ProgressFn<'_>,
 ) -> Result<TrialRun, PipelineError> {
+    if trial.protocol == Protocol::Hybrid {
+        return measure_hybrid(source, session, trial, frames, on_progress);
+    }
     let (setup, patches_suggested) = tracking_setup(trial, &frames);
     let run = track_trial(source, &setup, params, on_progress).map_err(|e| match e {
         TrackError::Cancelled => PipelineError::Cancelled {
@@ -203,6 +236,110 @@ pub fn measure_trial(
             score: p.score,
             active: p.active,
         }));
+    }
+    Ok(out)
+}
+
+/// Millimetres per pixel in the walking plane from the session's calibration, if it has one.
+///
+/// # Errors
+/// A checkerboard image whose board cannot be found or read.
+pub fn session_mm_per_px(session: &Session) -> Result<Option<f64>, String> {
+    let Some(c) = &session.calibration else {
+        return Ok(None);
+    };
+    match c.kind.as_str() {
+        "scale" => Ok(c.mm_per_px),
+        "checkerboard" => {
+            let (Some(image), Some([cols, rows]), Some(square_mm)) =
+                (&c.image, c.inner_corners, c.square_mm)
+            else {
+                return Ok(None);
+            };
+            let plane =
+                calibrate_plane_from_image(&session.resolve(image), (cols, rows), square_mm, None)
+                    .map_err(|e| e.to_string())?;
+            Ok(Some(plane.mm_per_px))
+        }
+        _ => Ok(None),
+    }
+}
+
+/// Temporal-median frames sampled for the hybrid protocol's background.
+const BACKGROUND_SAMPLES: usize = 25;
+/// A channel differing from the background by more than this is foreground (grey levels).
+const FOREGROUND_THRESHOLD: u8 = 30;
+
+fn measure_hybrid(
+    source: &mut dyn FrameSource,
+    session: &Session,
+    trial: &Trial,
+    frames: RangeInclusive<usize>,
+    on_progress: &mut ProgressFn<'_>,
+) -> Result<TrialRun, PipelineError> {
+    let needs = |field, message: String| PipelineError::Needs {
+        trial: trial.name.clone(),
+        field,
+        message,
+    };
+    let anthropometrics = session.anthropometrics_mm.as_ref().ok_or_else(|| {
+        needs(
+            "anthropometrics_mm",
+            "the hybrid protocol needs the subject's m1_hip_to_condyle and m2_condyle_to_sock"
+                .into(),
+        )
+    })?;
+    let mm_per_px = session_mm_per_px(session)
+        .map_err(|e| needs("calibration", e))?
+        .ok_or_else(|| {
+            needs(
+                "calibration",
+                "the hybrid protocol needs a calibration (checkerboard or scale) to turn M1 and M2 into pixels".into(),
+            )
+        })?;
+    let hybrid_error = |source| PipelineError::Hybrid {
+        trial: trial.name.clone(),
+        source,
+    };
+    let setup = HybridSetup::from_anthropometrics(anthropometrics, mm_per_px, trial.direction)
+        .map_err(hybrid_error)?;
+    let background = background_from_source(source, frames.clone(), BACKGROUND_SAMPLES)
+        .map_err(|e| needs("video", format!("cannot estimate the background: {e}")))?;
+    let mut foreground = StaticBackground {
+        background: Arc::new(background),
+        threshold: FOREGROUND_THRESHOLD,
+    };
+    let run = measure_hybrid_trial(
+        source,
+        &mut foreground,
+        &setup,
+        &HybridParams::default(),
+        Some([*frames.start(), frames.end() + 1]),
+        on_progress,
+    )
+    .map_err(|e| match e {
+        HybridError::Cancelled => PipelineError::Cancelled {
+            trial: trial.name.clone(),
+        },
+        e => hybrid_error(e),
+    })?;
+    let mut out = TrialRun::default();
+    for f in run.frames {
+        let m = &f.measurement;
+        let angles_deg = vec![
+            m.hip_flexion_deg,
+            m.knee_flexion_deg,
+            m.ankle_dorsiflexion_deg,
+        ];
+        if angles_deg.iter().any(Option::is_none) {
+            out.report.lost_frames.push(f.frame);
+        }
+        out.angles.push(FrameAngles {
+            frame: f.frame,
+            time_s: f.time_s,
+            angles_deg,
+            quality: m.quality,
+        });
     }
     Ok(out)
 }

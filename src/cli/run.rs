@@ -82,15 +82,16 @@ fn run_trial(session: &Session, trial: &Trial, args: &RunArgs) -> anyhow::Result
         .with_context(|| format!("cannot create the output folder {}", dir.display()))?;
     let bar = FrameBar::new(&trial.name, frame_total as u64);
     let params = TrackerParams::default();
-    let run = match pipeline::measure_trial(source.as_mut(), trial, frames, &params, &mut |p| {
-        bar.update(p)
-    }) {
-        Ok(run) => run,
-        Err(e) => {
-            bar.abandon();
-            return Err(e.into());
-        }
-    };
+    let run =
+        match pipeline::measure_trial(source.as_mut(), session, trial, frames, &params, &mut |p| {
+            bar.update(p)
+        }) {
+            Ok(run) => run,
+            Err(e) => {
+                bar.abandon();
+                return Err(e.into());
+            }
+        };
     bar.finish(run.angles.len());
     let angles_path = dir.join("angles.csv");
     write_angles_csv(&angles_path, trial.protocol, &run.angles)
