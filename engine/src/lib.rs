@@ -17,4 +17,5 @@ pub mod io;
 pub mod job;
 pub mod kinematics;
 pub mod pipeline;
+pub mod report;
 pub mod video;

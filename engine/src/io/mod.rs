@@ -1,5 +1,6 @@
 //! Reading and writing files: session files, C3D marker data and the CSV outputs.
 
 pub mod c3d;
+pub mod export;
 pub mod results;
 pub mod session;
