@@ -1012,16 +1012,23 @@ fn comparison_table(l: &mut Layout, input: &ReportInput) {
         "RMSD_V max (°)",
         "Δ_V max (°)",
     ];
-    let widths = [70.0, 110.0, 38.0, 46.0, 38.0, 32.0, 42.0, 68.0, 64.0];
+    let widths = [62.0, 118.0, 38.0, 46.0, 38.0, 32.0, 42.0, 70.0, 64.0];
     let mut rows = Vec::new();
     for t in with {
         let Some(m) = &t.metrics else { continue };
         for (column, a) in &m.angles {
             let v = m.variability.get(column);
+            let angle = t
+                .trial
+                .protocol
+                .angles()
+                .iter()
+                .find(|a| a.column() == column)
+                .map_or_else(|| column.clone(), |a| angle_title(*a).to_string());
             rows.push((
                 vec![
                     t.trial.name.clone(),
-                    column.clone(),
+                    angle,
                     format!("{:.1}", a.delta_deg),
                     format!("{:.1}", a.rmsd_deg),
                     fmt_opt(a.r, 2),

@@ -34,6 +34,12 @@ pub(crate) fn session_json() -> String {
 /// Rows following the free-speed normative mean of each angle, cycle after cycle, plus
 /// `knee_offset_deg` on the knee; frame 100 has no knee value (a gap).
 pub(crate) fn rows(knee_offset_deg: f64) -> Vec<FrameAngles> {
+    rows_spread(knee_offset_deg, 0.0)
+}
+
+/// As [`rows`], with the knee of the cycles starting at 10, 70 and 130 moved by
+/// −`spread_deg`, 0 and +`spread_deg` (so the mean offset stays `knee_offset_deg`).
+pub(crate) fn rows_spread(knee_offset_deg: f64, spread_deg: f64) -> Vec<FrameAngles> {
     let norm = Normative::schwartz_2008().expect("embedded");
     let free = norm.class(SpeedClass::Free).expect("free");
     let at = |angle: Angle, frame: usize| {
@@ -47,7 +53,11 @@ pub(crate) fn rows(knee_offset_deg: f64) -> Vec<FrameAngles> {
             angles_deg: vec![
                 at(Angle::HipFlexion, frame),
                 (frame != 100)
-                    .then(|| at(Angle::KneeFlexion, frame).map(|v| v + knee_offset_deg))
+                    .then(|| {
+                        let cycle = (frame as f64 - 10.0).div_euclid(CYCLE_FRAMES as f64);
+                        let spread = spread_deg * (cycle - 1.0).clamp(-1.0, 1.0);
+                        at(Angle::KneeFlexion, frame).map(|v| v + knee_offset_deg + spread)
+                    })
                     .flatten(),
                 at(Angle::AnkleDorsiflexion, frame),
             ],
@@ -74,7 +84,7 @@ pub(crate) fn input() -> ReportInput {
         },
         TrialResults {
             trial: session.trials[1].clone(),
-            rows: rows(5.0),
+            rows: rows_spread(5.0, 3.0),
             metrics: None,
             marker_based: None,
             leg_x_px: leg_x(),
@@ -110,8 +120,14 @@ fn analysis_of_normative_curves_scores_zero_and_an_offset_scores_the_offset() {
         .iter()
         .find(|s| s.side == Side::Left)
         .expect("left");
-    let gvs_left = left.variable_score_deg.expect("score").mean;
-    assert!((gvs_left - 5.0).abs() < 0.5, "{gvs_left}");
+    // Cycles 2°, 5° and 8° above the norm: variable scores ≈ 2, 5, 8, mean 5, SD 3.
+    let gvs_left = left.variable_score_deg.expect("score");
+    assert!((gvs_left.mean - 5.0).abs() < 0.5, "{gvs_left:?}");
+    assert!((gvs_left.sd - 3.0).abs() < 0.5, "{gvs_left:?}");
+    // Point-by-point SD over the three left cycles: exactly 3° (values −3, 0, +3 around
+    // the mean), away from the gap.
+    let sd = left.mean[20].expect("three cycles").sd;
+    assert!((sd - 3.0).abs() < 1e-9, "{sd}");
     // The gap at frame 100 (cycle 2, 50 %) is kept as a gap, never a made-up value.
     let c2 = &right.cycles[1].cycle;
     assert_eq!(c2.start_frame, 70);
