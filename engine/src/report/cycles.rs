@@ -158,6 +158,34 @@ pub struct CycleValues {
     pub min_at_percent: f64,
     /// Range of motion, max − min, degrees.
     pub rom_deg: f64,
+    /// Maximum during stance (0 % to toe off), degrees; `None` without a toe off.
+    pub stance_max_deg: Option<f64>,
+    /// Minimum during stance, degrees.
+    pub stance_min_deg: Option<f64>,
+    /// Maximum during swing (toe off to 100 %), degrees; `None` without a toe off or when
+    /// the phase is stance only.
+    pub swing_max_deg: Option<f64>,
+    /// Minimum during swing, degrees.
+    pub swing_min_deg: Option<f64>,
+}
+
+/// Maximum and minimum of the points of `curve` whose percentage is in `range`.
+fn extremes(
+    curve: &[Option<f64>],
+    range: std::ops::RangeInclusive<f64>,
+) -> (Option<f64>, Option<f64>) {
+    let steps = curve.len().saturating_sub(1).max(1) as f64;
+    let inside = curve
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| range.contains(&(100.0 * *k as f64 / steps)))
+        .filter_map(|(_, v)| *v);
+    inside.fold((None, None), |(max, min): (Option<f64>, Option<f64>), v| {
+        (
+            Some(max.map_or(v, |m| m.max(v))),
+            Some(min.map_or(v, |m| m.min(v))),
+        )
+    })
 }
 
 /// Peaks, range of motion and the values at initial contact and toe off of a normalised
@@ -177,7 +205,18 @@ pub fn cycle_values(curve: &[Option<f64>], toe_off_percent: Option<f64>) -> Opti
     }
     let (max_deg, kmax) = max?;
     let (min_deg, kmin) = min?;
+    // Toe off is included in both phases: it ends stance and starts swing.
+    let to = toe_off_percent.filter(|p| p.is_finite() && (0.0..=100.0).contains(p));
+    let (stance_max_deg, stance_min_deg) =
+        to.map_or((None, None), |p| extremes(curve, 0.0..=p + 1e-9));
+    let (swing_max_deg, swing_min_deg) = to
+        .filter(|p| *p < 100.0)
+        .map_or((None, None), |p| extremes(curve, p - 1e-9..=100.0));
     Some(CycleValues {
+        stance_max_deg,
+        stance_min_deg,
+        swing_max_deg,
+        swing_min_deg,
         initial_contact_deg: curve.first().copied().flatten(),
         toe_off_deg: toe_off_percent.and_then(|p| value_at_percent(curve, p)),
         max_deg,
@@ -395,6 +434,18 @@ mod tests {
         assert!((v.initial_contact_deg.expect("IC") - 10.0).abs() < 1e-9);
         let to_want = 10.0 + 20.0 * (1.2 * PI).sin();
         assert!((v.toe_off_deg.expect("TO") - to_want).abs() < 1e-9);
+        // Stance 0–60 %: max 30 (25 %), min at toe off; swing 60–100 %: min −10 (75 %),
+        // max 10 (100 %).
+        assert!((v.stance_max_deg.expect("stance") - 30.0).abs() < 1e-9);
+        assert!((v.stance_min_deg.expect("stance") - to_want).abs() < 1e-9);
+        assert!((v.swing_min_deg.expect("swing") + 10.0).abs() < 1e-9);
+        assert!((v.swing_max_deg.expect("swing") - 10.0).abs() < 1e-9);
+        let stance_only = cycle_values(&curve, Some(100.0)).expect("values");
+        assert_eq!(stance_only.swing_max_deg, None);
+        assert_eq!(
+            cycle_values(&curve, None).expect("values").stance_max_deg,
+            None
+        );
         // Between points: 60.5 % is the mean of points 60 and 61.
         let half = value_at_percent(&curve, 60.5).expect("inside");
         let mid = (curve[60].expect("v") + curve[61].expect("v")) / 2.0;

@@ -445,6 +445,14 @@ pub struct ValueSummary {
     pub min_at_percent: Option<MeanSd>,
     /// Range of motion, degrees.
     pub rom_deg: Option<MeanSd>,
+    /// Maximum during stance, degrees.
+    pub stance_max_deg: Option<MeanSd>,
+    /// Minimum during stance, degrees.
+    pub stance_min_deg: Option<MeanSd>,
+    /// Maximum during swing, degrees.
+    pub swing_max_deg: Option<MeanSd>,
+    /// Minimum during swing, degrees.
+    pub swing_min_deg: Option<MeanSd>,
 }
 
 impl ValueSummary {
@@ -465,6 +473,10 @@ impl ValueSummary {
             min_deg: f(&|v: &cycles::CycleValues| Some(v.min_deg)),
             min_at_percent: f(&|v: &cycles::CycleValues| Some(v.min_at_percent)),
             rom_deg: f(&|v: &cycles::CycleValues| Some(v.rom_deg)),
+            stance_max_deg: f(&|v: &cycles::CycleValues| v.stance_max_deg),
+            stance_min_deg: f(&|v: &cycles::CycleValues| v.stance_min_deg),
+            swing_max_deg: f(&|v: &cycles::CycleValues| v.swing_max_deg),
+            swing_min_deg: f(&|v: &cycles::CycleValues| v.swing_min_deg),
         }
     }
 }

@@ -270,7 +270,19 @@ impl Layout {
         };
         self.ensure(2.0 * ROW_H);
         draw_header(self);
+        // A group's label (first cell) is repeated when the group continues on a new page.
+        let mut group_label = String::new();
         for (cells, colour) in rows {
+            let mut cells = cells.clone();
+            if let Some(first) = cells.first_mut() {
+                if first.is_empty() {
+                    if self.y + ROW_H > CONTENT_BOTTOM_PT && !group_label.is_empty() {
+                        *first = group_label.clone();
+                    }
+                } else {
+                    group_label = first.clone();
+                }
+            }
             if self.y + ROW_H > CONTENT_BOTTOM_PT {
                 self.new_page();
                 draw_header(self);
@@ -872,6 +884,50 @@ fn parameter_table(l: &mut Layout, analysis: &Analysis) {
         }
         if p.sides.is_empty() {
             rows.push((vec![joint.clone(), "–".into(), "0".into()], GREY));
+        }
+    }
+    l.table(&header, &widths, &rows);
+
+    l.heading("Peaks by phase", 40.0);
+    l.paragraph(
+        "Mean ± SD over cycles, degrees. Stance: initial contact to toe off; swing: toe off to the next initial contact (none when the phase is stance only).",
+        7.2,
+        DARK,
+    );
+    let header = [
+        "Joint",
+        "Side",
+        "Stance max",
+        "Stance min",
+        "Swing max",
+        "Swing min",
+    ];
+    let widths = [140.0, 44.0, 80.0, 80.0, 80.0, 80.0];
+    let mut rows = Vec::new();
+    for p in &analysis.panels {
+        let cells = |label: &str, side: &str, v: &super::ValueSummary| -> Vec<String> {
+            vec![
+                label.to_string(),
+                side.to_string(),
+                fmt_msd(v.stance_max_deg, 1),
+                fmt_msd(v.stance_min_deg, 1),
+                fmt_msd(v.swing_max_deg, 1),
+                fmt_msd(v.swing_min_deg, 1),
+            ]
+        };
+        let joint = angle_title(p.angle);
+        let mut first = true;
+        if let Some(nv) = &p.norm_values {
+            rows.push((cells(joint, "Norm", nv), GREY));
+            first = false;
+        }
+        for s in &p.sides {
+            let label = if first { joint } else { "" };
+            first = false;
+            rows.push((
+                cells(label, side_name(s.side), &s.values),
+                side_colour(s.side),
+            ));
         }
     }
     l.table(&header, &widths, &rows);
