@@ -310,6 +310,16 @@ impl Layout {
     }
 }
 
+/// A short joint label for table rows.
+const fn angle_short(angle: Angle) -> &'static str {
+    match angle {
+        Angle::HipFlexion => "Hip flex/ext",
+        Angle::KneeFlexion => "Knee flex/ext",
+        Angle::AnkleDorsiflexion => "Ankle dors/plant",
+        Angle::ForefootDorsiflexion => "Forefoot dors/plant",
+    }
+}
+
 fn fmt_msd(v: Option<MeanSd>, decimals: usize) -> String {
     match v {
         Some(m) if m.n > 1 => format!("{:.*} ± {:.*}", decimals, m.mean, decimals, m.sd),
@@ -847,8 +857,8 @@ fn parameter_table(l: &mut Layout, analysis: &Analysis) {
     let mut rows = Vec::new();
     for p in &analysis.panels {
         let joint = match p.phase {
-            Phase::Cycle => angle_title(p.angle).to_string(),
-            Phase::Stance => format!("{} (stance)", angle_title(p.angle)),
+            Phase::Cycle => angle_short(p.angle).to_string(),
+            Phase::Stance => format!("{} (stance)", angle_short(p.angle)),
         };
         let row = |label: &str, side: &str, n: String, v: &super::ValueSummary| -> Vec<String> {
             vec![
@@ -915,7 +925,7 @@ fn parameter_table(l: &mut Layout, analysis: &Analysis) {
                 fmt_msd(v.swing_min_deg, 1),
             ]
         };
-        let joint = angle_title(p.angle);
+        let joint = angle_short(p.angle);
         let mut first = true;
         if let Some(nv) = &p.norm_values {
             rows.push((cells(joint, "Norm", nv), GREY));

@@ -321,3 +321,62 @@ fn a_malformed_angles_table_names_the_line() {
     .expect_err("bad cell");
     assert!(matches!(err, ReportError::Table { line: 3, .. }), "{err}");
 }
+
+#[test]
+fn ankle_foot_trials_are_normalised_over_stance_against_the_stance_part_of_the_norm() {
+    let json = r#"{"format": "sagitta-session", "version": 1,
+        "trials": [{"name": "af01", "video": "af01.mp4", "fps": 60, "protocol": "ankle-foot",
+        "side": "left", "direction": "right-to-left", "reference_frame": 10,
+        "events": {"heel_strike": [10, 70], "toe_off": [46]}}]}"#;
+    let session = Session::from_json_str(json, Path::new("/tmp/af.sagitta.json")).expect("valid");
+    // Ankle: a ramp from −5° at heel strike to +10° at toe off; forefoot constant 3°.
+    let rows: Vec<FrameAngles> = (0..80)
+        .map(|f| FrameAngles {
+            frame: f,
+            time_s: f as f64 / FPS,
+            angles_deg: vec![Some(-5.0 + 15.0 * (f as f64 - 10.0) / 36.0), Some(3.0)],
+            quality: 1.0,
+        })
+        .collect();
+    let input = ReportInput::from_session(
+        &session,
+        vec![TrialResults {
+            trial: session.trials[0].clone(),
+            rows,
+            metrics: None,
+            marker_based: None,
+            leg_x_px: Vec::new(),
+        }],
+    );
+    let norm = Normative::schwartz_2008().expect("embedded");
+    let a = analyse(&input, &norm, Some(SpeedClass::Free));
+    assert_eq!(a.panels.len(), 2);
+    let ankle = &a.panels[0];
+    assert_eq!(
+        (ankle.angle, ankle.phase),
+        (Angle::AnkleDorsiflexion, Phase::Stance)
+    );
+    // The norm over stance ends at the free-speed foot off (59 % of the cycle).
+    let n = ankle.norm.as_ref().expect("norm");
+    let free = norm.class(SpeedClass::Free).expect("free");
+    let want = free.curves[&Angle::AnkleDorsiflexion]
+        .at(59.0)
+        .expect("in")
+        .0;
+    assert!((n.at(100.0).expect("in").0 - want).abs() < 1e-12);
+    assert_eq!(ankle.norm_toe_off_percent, None);
+    let side = &ankle.sides[0];
+    let v = side.values;
+    assert!((v.initial_contact_deg.expect("ic").mean + 5.0).abs() < 1e-9);
+    assert!((v.toe_off_deg.expect("to").mean - 10.0).abs() < 1e-9);
+    assert!((v.rom_deg.expect("rom").mean - 15.0).abs() < 1e-9);
+    assert_eq!(v.swing_max_deg, None);
+    // Forefoot: no normative data, no score; no cycle-phase panel, so no profile score.
+    assert!(a.panels[1].norm.is_none());
+    assert!(a.profile_scores.is_empty());
+    let pdf = report_pdf(&input, &ReportOptions::default()).expect("pdf");
+    assert!(pdf.starts_with(b"%PDF-"));
+    if let Some(out) = std::env::var_os("SAGITTA_REPORT_OUT_AF") {
+        std::fs::write(out, &pdf).expect("write");
+    }
+}
