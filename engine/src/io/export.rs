@@ -579,6 +579,9 @@ mod tests {
         let input = input();
         let trial = &input.trials[0];
         let bytes = c3d_bytes(trial).expect("exported");
+        if let Some(out) = std::env::var_os("SAGITTA_C3D_OUT") {
+            std::fs::write(out, &bytes).expect("write");
+        }
         let c3d = C3dFile::from_bytes(&bytes).expect("reads back");
         assert!(c3d.warnings.is_empty(), "{:?}", c3d.warnings);
         assert_eq!(c3d.labels, ["RHipAngles", "RKneeAngles", "RAnkleAngles"]);
