@@ -19,6 +19,7 @@ pub mod io;
 pub mod job;
 pub mod kinematics;
 pub mod pipeline;
+pub mod report;
 pub mod segmentation;
 pub mod tracking;
 pub mod video;
