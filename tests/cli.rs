@@ -423,3 +423,54 @@ fn mb_angles_from_a_shared_plug_in_gait_trial() {
     ]);
     assert!(!o.status.success());
 }
+
+#[test]
+fn report_from_run_results() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_frames(&dir.path().join("frames"), 30);
+    let mut session: serde_json::Value =
+        serde_json::from_str(&session_json("frames", Some(30.0), None, 10)).expect("json");
+    session["subject"] = serde_json::json!({ "id": "P01-secret", "age_years": 9 });
+    session["trials"][0]["events"] =
+        serde_json::json!({ "heel_strike": [2, 14, 26], "toe_off": [9, 21] });
+    let path = dir.path().join("s.sagitta.json");
+    std::fs::write(&path, session.to_string()).expect("write");
+    let out = dir.path().join("out");
+    let o = sagitta(&[
+        "run",
+        path.to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let pdf = dir.path().join("report.pdf");
+    let o = sagitta(&[
+        "report",
+        path.to_str().expect("utf8"),
+        "--results",
+        out.to_str().expect("utf8"),
+        "--out",
+        pdf.to_str().expect("utf8"),
+        "--pseudonymise",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(&pdf).expect("read pdf");
+    assert!(bytes.starts_with(b"%PDF-"));
+    assert!(bytes.windows(5).any(|w| w == b"%%EOF"));
+    // Pseudonymised: the ID appears nowhere in the file (text is stored as glyphs, so check
+    // the raw bytes and the metadata both).
+    assert!(!bytes.windows(9).any(|w| w == b"P01-secre"));
+
+    let o = sagitta(&[
+        "report",
+        path.to_str().expect("utf8"),
+        "--results",
+        out.to_str().expect("utf8"),
+        "--out",
+        pdf.to_str().expect("utf8"),
+        "--speed-class",
+        "warp",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("speed class"), "{}", stderr(&o));
+}

@@ -341,5 +341,12 @@ fn measure_hybrid(
             quality: m.quality,
         });
     }
+    if !out.report.lost_frames.is_empty() {
+        out.report.warnings.push(format!(
+            "{} of {} frames have an angle the garments could not give (empty cells)",
+            out.report.lost_frames.len(),
+            out.angles.len()
+        ));
+    }
     Ok(out)
 }

@@ -7,6 +7,7 @@ mod calibrate;
 mod mb_angles;
 mod probe;
 mod progress;
+mod report;
 mod run;
 
 use std::path::PathBuf;
@@ -29,6 +30,8 @@ pub enum Command {
     Run(RunArgs),
     /// Calibrate the camera from checkerboard photos and write `calib.json`.
     Calibrate(CalibrateArgs),
+    /// Write the clinical report (PDF) from a session and the results of `sagitta run`.
+    Report(ReportArgs),
     /// Sagittal angles from a marker-based C3D trial, as a reference CSV.
     MbAngles(MbAnglesArgs),
     /// Print a video's frame count, rate, size, codec and whether its frame rate varies.
@@ -78,6 +81,35 @@ fn parse_corners(text: &str) -> Result<(u32, u32), String> {
             .map_err(|_| format!("expected COLUMNSxROWS such as 9x6, got {text:?}"))
     };
     Ok((parse(c)?, parse(r)?))
+}
+
+/// Arguments of `sagitta report`.
+#[derive(Debug, clap::Args)]
+pub struct ReportArgs {
+    /// The session file (`*.sagitta.json`).
+    pub session: PathBuf,
+    /// The `--out` folder of `sagitta run` (`<trial>/angles.csv`, `metrics.json`).
+    #[arg(long, value_name = "DIR")]
+    pub results: PathBuf,
+    /// Where to write the PDF.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Laboratory name for the header (default: "Gait laboratory").
+    #[arg(long, value_name = "NAME")]
+    pub lab: Option<String>,
+    /// Leave the subject's ID and notes out of the file.
+    #[arg(long)]
+    pub pseudonymise: bool,
+    /// Name to print instead of the ID when pseudonymising.
+    #[arg(long, requires = "pseudonymise")]
+    pub pseudonym: Option<String>,
+    /// Normative speed class: very-slow, slow, free, fast, very-fast (default: from the
+    /// subject's walking speed when known, else free).
+    #[arg(long, value_name = "CLASS")]
+    pub speed_class: Option<String>,
+    /// Session date for the header (default: the session file's date).
+    #[arg(long, value_name = "DATE")]
+    pub date: Option<String>,
 }
 
 /// Arguments of `sagitta mb-angles`.
@@ -139,6 +171,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Run(args) => run::run(&args),
         Command::Calibrate(args) => calibrate::calibrate(&args),
         Command::MbAngles(args) => mb_angles::mb_angles(&args),
+        Command::Report(args) => report::report(&args),
         Command::Probe(args) => probe::probe(&args),
     }
 }

@@ -109,14 +109,6 @@ fn run_trial(session: &Session, trial: &Trial, args: &RunArgs) -> anyhow::Result
     for warning in &run.report.warnings {
         eprintln!("warning: trial {:?}: {warning}", trial.name);
     }
-    if !run.report.lost_frames.is_empty() {
-        eprintln!(
-            "warning: trial {:?}: {} of {} frames have an unmeasured angle (empty cells, low quality)",
-            trial.name,
-            run.report.lost_frames.len(),
-            run.angles.len()
-        );
-    }
     eprintln!("{}: wrote {}", trial.name, dir.display());
     Ok(())
 }
