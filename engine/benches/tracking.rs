@@ -29,7 +29,7 @@ use sagitta_engine::tracking::search::{
 use sagitta_engine::tracking::{
     track_trial, FloatImage, PatchRole, PatchSpec, TemplatePolicy, TrackerParams, TrialSetup,
 };
-use sagitta_engine::video::{Frame, FrameSource, VideoError, VideoInfo};
+use sagitta_engine::video::MemorySource;
 
 /// Seeded noise, box-blurred twice: a smooth texture like skin and cloth under a lens.
 fn texture(w: u32, h: u32, seed: u64) -> FloatImage {
@@ -222,31 +222,6 @@ fn mog(c: &mut Criterion) {
     group.finish();
 }
 
-/// Frames held in memory.
-struct MemorySource {
-    info: VideoInfo,
-    times_s: Vec<f64>,
-    frames: Vec<Arc<RgbImage>>,
-}
-
-impl FrameSource for MemorySource {
-    fn info(&self) -> &VideoInfo {
-        &self.info
-    }
-
-    fn times_s(&self) -> &[f64] {
-        &self.times_s
-    }
-
-    fn frame(&mut self, index: usize) -> Result<Frame, VideoError> {
-        Ok(Frame {
-            index,
-            time_s: self.times_s[index],
-            rgb: Arc::clone(&self.frames[index]),
-        })
-    }
-}
-
 /// A textured thigh and shank swinging over a textured background, 640x480, 20 frames; the
 /// knee protocol with two 40x48 patches per segment.
 fn leg_trial() -> (MemorySource, TrialSetup, Vec<f64>) {
@@ -359,18 +334,7 @@ fn leg_trial() -> (MemorySource, TrialSetup, Vec<f64>) {
             ),
         ],
     };
-    let source = MemorySource {
-        info: VideoInfo {
-            frame_count: n,
-            fps: 60.0,
-            width: w,
-            height: h,
-            codec: "memory".into(),
-            variable_frame_rate: false,
-        },
-        times_s: (0..n).map(|i| i as f64 / 60.0).collect(),
-        frames,
-    };
+    let source = MemorySource::from_shared(frames, 60.0);
     (source, setup, truth)
 }
 

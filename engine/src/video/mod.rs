@@ -9,6 +9,7 @@
 mod cache;
 mod ffmpeg;
 mod folder;
+mod memory;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -17,6 +18,7 @@ use image::{GrayImage, RgbImage};
 
 pub use self::ffmpeg::FfmpegSource;
 pub use self::folder::{natural_cmp, ImageFolderSource, IMAGE_EXTENSIONS};
+pub use self::memory::MemorySource;
 
 /// Opens a video file or a folder of numbered images.
 ///
