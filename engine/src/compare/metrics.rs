@@ -108,18 +108,22 @@ pub fn time_normalise(
     }
     let steps = (NORMALISED_POINTS - 1) as f64;
     Ok((0..NORMALISED_POINTS)
-        .map(|k| {
-            let u = start + (end - start) * k as f64 / steps;
-            let i = (u.floor() as usize).min(curve.len() - 1);
-            let frac = u - i as f64;
-            let a = curve[i]?;
-            if frac <= 1e-9 {
-                return Some(a);
-            }
-            let b = (*curve.get(i + 1)?)?;
-            Some(a + (b - a) * frac)
-        })
+        .map(|k| sample_gapped(curve, start + (end - start) * k as f64 / steps))
         .collect())
+}
+
+/// The curve's value at the fractional sample index `u`, linearly interpolated between its
+/// two neighbours; `None` when either neighbour is a gap or `u` is past the end.
+/// `u` must not be negative.
+pub fn sample_gapped(curve: &[Option<f64>], u: f64) -> Option<f64> {
+    let i = (u.floor() as usize).min(curve.len().checked_sub(1)?);
+    let frac = u - i as f64;
+    let a = curve[i]?;
+    if frac <= 1e-9 {
+        return Some(a);
+    }
+    let b = (*curve.get(i + 1)?)?;
+    Some(a + (b - a) * frac)
 }
 
 /// Each phase (`(start, end)` frames, e.g. from [`super::events::phases`]) of `curve`

@@ -131,14 +131,7 @@ pub fn value_at_percent(curve: &[Option<f64>], percent: f64) -> Option<f64> {
     if !(0.0..=steps + 1e-9).contains(&u) {
         return None;
     }
-    let i = (u.floor() as usize).min(curve.len() - 1);
-    let frac = u - i as f64;
-    let a = curve[i]?;
-    if frac <= 1e-9 {
-        return Some(a);
-    }
-    let b = (*curve.get(i + 1)?)?;
-    Some(a + (b - a) * frac)
+    crate::compare::metrics::sample_gapped(curve, u)
 }
 
 /// The clinical values of one normalised curve.
