@@ -21,5 +21,6 @@ pub mod kinematics;
 pub mod pipeline;
 pub mod report;
 pub mod segmentation;
+pub mod synth;
 pub mod tracking;
 pub mod video;

@@ -12,6 +12,8 @@ use std::path::PathBuf;
 
 use std::sync::Arc;
 
+use image::GrayImage;
+
 use crate::calibration::calibrate_plane_from_image;
 use crate::hybrid::{
     measure_hybrid_trial, HybridError, HybridParams, HybridSetup, StaticBackground,
@@ -20,7 +22,8 @@ use crate::io::results::{FrameAngles, PatchPose};
 use crate::io::session::{Session, Trial};
 use crate::job::ProgressFn;
 use crate::kinematics::Protocol;
-use crate::segmentation::background_from_source;
+use crate::segmentation::{background_from_source, MogModel};
+use crate::tracking::suggest::fit_patches_to_mask;
 use crate::tracking::{
     suggest_patches, track_trial, PatchSpec, TrackError, TrackerParams, TrackingReport, TrialSetup,
 };
@@ -202,7 +205,10 @@ pub fn measure_trial(
     if trial.protocol == Protocol::Hybrid {
         return measure_hybrid(source, session, trial, frames, on_progress);
     }
-    let (setup, patches_suggested) = tracking_setup(trial, &frames);
+    let (mut setup, patches_suggested) = tracking_setup(trial, &frames);
+    if patches_suggested {
+        fit_suggested_patches(source, &mut setup, params);
+    }
     let run = track_trial(source, &setup, params, on_progress).map_err(|e| match e {
         TrackError::Cancelled => PipelineError::Cancelled {
             trial: trial.name.clone(),
@@ -238,6 +244,40 @@ pub fn measure_trial(
         }));
     }
     Ok(out)
+}
+
+/// Frames sampled over the clip for the background that suggested patches are fitted to.
+const SUGGEST_BACKGROUND_SAMPLES: usize = 25;
+
+/// Fits the landmark-only suggested patches to the subject's silhouette on the reference
+/// frame ([`fit_patches_to_mask`]): the background is the temporal median of frames sampled
+/// over the whole clip and the reference frame is segmented against it. When the frames
+/// cannot be read or the mask misses the segment axes (e.g. a subject who never moves), the
+/// landmark-only suggestion stands.
+fn fit_suggested_patches(
+    source: &mut dyn FrameSource,
+    setup: &mut TrialSetup,
+    params: &TrackerParams,
+) {
+    let count = source.info().frame_count;
+    if count < 3 {
+        return;
+    }
+    let Ok(background) = background_from_source(source, 0..=count - 1, SUGGEST_BACKGROUND_SAMPLES)
+    else {
+        return;
+    };
+    let Ok(mut model) = MogModel::from_background_rgb(&background, params.mog.clone()) else {
+        return;
+    };
+    let Ok(reference) = source.frame(setup.reference_frame) else {
+        return;
+    };
+    let mut mask = GrayImage::new(1, 1);
+    if model.apply_rgb(&reference.rgb, &mut mask).is_err() {
+        return;
+    }
+    fit_patches_to_mask(&mut setup.patches, setup.protocol, &setup.landmarks, &mask);
 }
 
 /// Millimetres per pixel in the walking plane from the session's calibration, if it has one.

@@ -9,6 +9,8 @@
 
 use std::collections::BTreeMap;
 
+use image::GrayImage;
+
 use crate::geometry::{ImagePoint, WalkingDirection};
 use crate::kinematics::Protocol;
 
@@ -80,6 +82,124 @@ pub fn suggest_patches(
         }
     }
     patches
+}
+
+/// Moves and narrows suggested patches onto the subject: for each segment, the silhouette's
+/// half-width on either side of the axis is measured in `mask` (the reference frame's
+/// foreground) at several points along the patch, and the patches are fitted inside it with a
+/// margin (front and rear each in their half; one main patch when the segment is too narrow
+/// for two). A segment whose axis is not on the foreground (a wrong mask) keeps the
+/// landmark-only suggestion. Returns how many segments were fitted.
+pub fn fit_patches_to_mask(
+    patches: &mut Vec<PatchSpec>,
+    protocol: Protocol,
+    landmarks: &BTreeMap<String, ImagePoint>,
+    mask: &GrayImage,
+) -> usize {
+    let (w, h) = (mask.width() as f64, mask.height() as f64);
+    let on = |p: ImagePoint| {
+        p.x >= 0.0
+            && p.y >= 0.0
+            && p.x <= w - 1.0
+            && p.y <= h - 1.0
+            && mask.get_pixel(p.x.round() as u32, p.y.round() as u32).0[0] >= 128
+    };
+    let mut fitted = 0;
+    for axis in protocol.axes() {
+        let (Some(&a), Some(&b)) = (landmarks.get(axis.from), landmarks.get(axis.to)) else {
+            continue;
+        };
+        let mine: Vec<usize> = (0..patches.len())
+            .filter(|&i| patches[i].segment == axis.segment)
+            .collect();
+        let Some(&first) = mine.first() else { continue };
+        let v = a.to(b);
+        let length = v.length_px();
+        if length < 8.0 {
+            continue;
+        }
+        let (ux, uy) = (v.dx / length, v.dy / length);
+        // The normal the suggestion called "front" for a vertical axis (it points forward).
+        let template = patches[first].clone();
+        let front = mine
+            .iter()
+            .find(|&&i| patches[i].role == PatchRole::Front)
+            .map(|&i| patches[i].center);
+        let mid = ImagePoint::new((a.x + b.x) / 2.0, (a.y + b.y) / 2.0);
+        let (mut nx, mut ny) = (-uy, ux);
+        if let Some(f) = front {
+            if (f.x - mid.x) * nx + (f.y - mid.y) * ny < 0.0 {
+                (nx, ny) = (-nx, -ny);
+            }
+        }
+        // No limb is wider than this either side of its axis; beyond it is another segment.
+        let max_px = 0.22 * length;
+        let reach = |p: ImagePoint, sx: f64, sy: f64| -> f64 {
+            let mut d = 0.0;
+            let mut misses = 0;
+            let mut last_on = 0.0;
+            while d < max_px {
+                d += 0.5;
+                if on(ImagePoint::new(p.x + sx * d, p.y + sy * d)) {
+                    last_on = d;
+                    misses = 0;
+                } else {
+                    misses += 1;
+                    if misses >= 3 {
+                        break;
+                    }
+                }
+            }
+            last_on
+        };
+        let (mut plus, mut minus, mut on_axis) = (Vec::new(), Vec::new(), 0usize);
+        let samples = 9;
+        for k in 0..samples {
+            let t = 0.3 + 0.4 * k as f64 / (samples - 1) as f64;
+            let p = ImagePoint::new(a.x + v.dx * t, a.y + v.dy * t);
+            if on(p) {
+                on_axis += 1;
+            }
+            plus.push(reach(p, nx, ny));
+            minus.push(reach(p, -nx, -ny));
+        }
+        if on_axis * 10 < samples * 8 {
+            continue;
+        }
+        let low = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 5]
+        };
+        let (wp, wm) = (low(&mut plus), low(&mut minus));
+        let margin = |w: f64| (0.15 * w).max(2.0);
+        let along = (ALONG_FRACTION * length)
+            .clamp(SIDE_RANGE_PX.0, SIDE_RANGE_PX.1)
+            .round() as u32;
+        let make = |role, offset: f64, across: f64| PatchSpec {
+            role,
+            center: ImagePoint::new(mid.x + nx * offset, mid.y + ny * offset),
+            size_px: [along, across.round().max(5.0) as u32],
+            ..template.clone()
+        };
+        let mut new = Vec::new();
+        let (fp, fm) = (wp - margin(wp), wm - margin(wm));
+        if fp - margin(wp) >= 7.0 && fm - margin(wm) >= 7.0 {
+            let (lo_p, lo_m) = (margin(wp).min(0.25 * wp), margin(wm).min(0.25 * wm));
+            new.push(make(PatchRole::Front, 0.5 * (lo_p + fp), fp - lo_p));
+            new.push(make(PatchRole::Rear, -0.5 * (lo_m + fm), fm - lo_m));
+        } else if fp + fm >= 5.0 {
+            new.push(make(PatchRole::Main, 0.5 * (fp - fm), fp + fm));
+        } else {
+            continue;
+        }
+        patches.retain(|p| p.segment != axis.segment);
+        let at = first.min(patches.len());
+        for (j, p) in new.into_iter().enumerate() {
+            patches.insert(at + j, p);
+        }
+        fitted += 1;
+    }
+    fitted
 }
 
 #[cfg(test)]
@@ -159,5 +279,46 @@ mod tests {
         let partial = landmarks(&[("GT", 0.0, 0.0), ("LE", 0.0, 100.0)]);
         let patches = suggest_patches(Protocol::Knee, WalkingDirection::LeftToRight, &partial);
         assert!(patches.iter().all(|p| p.segment == Segment::Thigh));
+    }
+
+    #[test]
+    fn fitted_patches_lie_inside_a_known_silhouette() {
+        // A vertical bar 40 px wide (x in [80, 120)) around the thigh and shank axes.
+        let mask = GrayImage::from_fn(200, 420, |x, _| {
+            image::Luma([if (80..120).contains(&x) { 255 } else { 0 }])
+        });
+        let lm = landmarks(&[
+            ("GT", 100.0, 10.0),
+            ("LE", 100.0, 200.0),
+            ("HF", 100.0, 210.0),
+            ("LM", 100.0, 400.0),
+        ]);
+        let mut patches = suggest_patches(Protocol::Knee, WalkingDirection::LeftToRight, &lm);
+        let n = fit_patches_to_mask(&mut patches, Protocol::Knee, &lm, &mask);
+        assert_eq!(n, 2);
+        assert_eq!(patches.len(), 4);
+        for p in &patches {
+            // Aligned with the axis: the across size is along image x.
+            let half = f64::from(p.size_px[1]) / 2.0;
+            assert!(
+                p.center.x - half >= 80.0 && p.center.x + half <= 120.0,
+                "{p:?}"
+            );
+            assert!(p.size_px[1] >= 7, "{p:?}");
+            match p.role {
+                PatchRole::Front => assert!(p.center.x > 100.0),
+                PatchRole::Rear => assert!(p.center.x < 100.0),
+                PatchRole::Main => unreachable!(),
+            }
+        }
+        // A mask that misses the axis changes nothing.
+        let empty = GrayImage::new(200, 420);
+        let before = suggest_patches(Protocol::Knee, WalkingDirection::LeftToRight, &lm);
+        let mut after = before.clone();
+        assert_eq!(
+            fit_patches_to_mask(&mut after, Protocol::Knee, &lm, &empty),
+            0
+        );
+        assert_eq!(before, after);
     }
 }

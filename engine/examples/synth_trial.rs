@@ -1,0 +1,155 @@
+//! Renders a synthetic walking trial with known angles: a folder of PNG frames, a session
+//! file with the operator's landmarks and patches, and the true angles as the session's
+//! reference CSV.
+//!
+//! ```text
+//! cargo run -p sagitta_engine --example synth_trial -- OUT_DIR [--protocol knee]
+//!     [--c3d FILE] [--side right] [--direction left-to-right] [--mm-per-px 2.2]
+//!     [--size 640x480] [--noise 3] [--drift 0.15] [--jpeg 80] [--clutter] [--arm]
+//!     [--crouch 25] [--child] [--frames 90] [--seed 1] [--jpeg-files]
+//! ```
+//! Then `sagitta run OUT_DIR/synth.sagitta.json --out RESULTS` tracks it and
+//! `OUT_DIR/truth.csv` holds the true angles.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use sagitta_engine::compare::events::Side;
+use sagitta_engine::geometry::WalkingDirection;
+use sagitta_engine::io::session::{Calibration, Extra, Reference, Session, Subject, Sync};
+use sagitta_engine::kinematics::Protocol;
+use sagitta_engine::synth::{gait, render_trial, BodyDims, Crouch, SceneParams};
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<(), String> {
+    let mut args = std::env::args().skip(1);
+    let out = PathBuf::from(args.next().ok_or("usage: synth_trial OUT_DIR [options]")?);
+    let mut scene = SceneParams::default();
+    let mut c3d: Option<PathBuf> = None;
+    let mut crouch = 0.0;
+    let mut frames = 90usize;
+    let mut child = false;
+    let mut jpeg_files = false;
+    let fps = 60.0;
+    let rest: Vec<String> = args.collect();
+    let mut i = 0;
+    let value = |i: &mut usize| -> Result<String, String> {
+        *i += 1;
+        rest.get(*i)
+            .cloned()
+            .ok_or_else(|| format!("{} needs a value", rest[*i - 1]))
+    };
+    while i < rest.len() {
+        match rest[i].as_str() {
+            "--protocol" => {
+                let v = value(&mut i)?;
+                scene.protocol = Protocol::parse(&v).ok_or(format!("unknown protocol {v}"))?;
+            }
+            "--c3d" => c3d = Some(PathBuf::from(value(&mut i)?)),
+            "--side" => {
+                scene.side = match value(&mut i)?.as_str() {
+                    "left" => Side::Left,
+                    _ => Side::Right,
+                }
+            }
+            "--direction" => {
+                scene.direction = match value(&mut i)?.as_str() {
+                    "right-to-left" => WalkingDirection::RightToLeft,
+                    _ => WalkingDirection::LeftToRight,
+                }
+            }
+            "--mm-per-px" => {
+                scene.mm_per_px = value(&mut i)?.parse().map_err(|e| format!("{e}"))?
+            }
+            "--size" => {
+                let v = value(&mut i)?;
+                let (w, h) = v.split_once('x').ok_or("--size WxH")?;
+                scene.width_px = w.parse().map_err(|e| format!("{e}"))?;
+                scene.height_px = h.parse().map_err(|e| format!("{e}"))?;
+            }
+            "--noise" => scene.noise_sigma = value(&mut i)?.parse().map_err(|e| format!("{e}"))?,
+            "--drift" => {
+                scene.lighting_drift = value(&mut i)?.parse().map_err(|e| format!("{e}"))?
+            }
+            "--jpeg" => {
+                scene.jpeg_quality = Some(value(&mut i)?.parse().map_err(|e| format!("{e}"))?)
+            }
+            "--clutter" => scene.clutter = true,
+            "--arm" => scene.arm = true,
+            "--child" => child = true,
+            "--jpeg-files" => jpeg_files = true,
+            "--crouch" => crouch = value(&mut i)?.parse().map_err(|e| format!("{e}"))?,
+            "--frames" => frames = value(&mut i)?.parse().map_err(|e| format!("{e}"))?,
+            "--seed" => scene.seed = value(&mut i)?.parse().map_err(|e| format!("{e}"))?,
+            other => return Err(format!("unknown option {other}")),
+        }
+        i += 1;
+    }
+    if child {
+        scene.dims = BodyDims::default().scaled(0.75);
+    }
+    let crouch = Crouch { knee_deg: crouch };
+    let walk = match &c3d {
+        Some(path) => gait::c3d_gait(path, scene.side, fps, 20, &scene.dims, crouch)?,
+        None => gait::normative_gait(
+            &scene.dims,
+            fps,
+            frames,
+            1.1,
+            1250.0 * scene.dims.thigh_mm / 420.0,
+            crouch,
+        )?,
+    };
+    let trial = render_trial(&walk, fps, &scene)?;
+    let frames_dir = out.join("frames");
+    std::fs::create_dir_all(&frames_dir).map_err(|e| format!("{}: {e}", frames_dir.display()))?;
+    for (k, f) in trial.frames.iter().enumerate() {
+        let path = frames_dir.join(format!("{k:04}.{}", if jpeg_files { "jpg" } else { "png" }));
+        f.save(&path)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    std::fs::write(out.join("truth.csv"), trial.truth_csv()).map_err(|e| e.to_string())?;
+    let mut t = trial.trial("synth", "frames", true);
+    t.reference = Some(Reference {
+        kind: "csv".into(),
+        path: "truth.csv".into(),
+        sync: Some(Sync {
+            mb_time_at_frame0_s: 0.0,
+            extra: Extra::default(),
+        }),
+        ..Reference::default()
+    });
+    let mut session = Session::new(&out);
+    session.subject = Some(Subject {
+        id: Some("SYNTH01".into()),
+        notes: Some("synthetic trial rendered by sagitta_engine::synth".into()),
+        ..Subject::default()
+    });
+    session.calibration = Some(Calibration {
+        kind: "scale".into(),
+        mm_per_px: Some(scene.mm_per_px),
+        ..Calibration::default()
+    });
+    session.trials = vec![t];
+    session
+        .save(&out.join("synth.sagitta.json"))
+        .map_err(|e| e.to_string())?;
+    eprintln!(
+        "{} frames, range {:?}, reference frame {}, {} patches -> {}",
+        trial.frames.len(),
+        trial.frame_range,
+        trial.reference_frame,
+        trial.patches.len(),
+        out.display()
+    );
+    Ok(())
+}
