@@ -44,6 +44,7 @@ fn run(trial: &SynthTrial, with_patches: bool) -> Vec<AngleScore> {
     if std::env::var_os("SYNTH_REFERENCE").is_some() {
         params.template_policy = sagitta_engine::tracking::TemplatePolicy::Reference;
     }
+    let started = std::time::Instant::now();
     let run = measure_trial(
         &mut source,
         &session,
@@ -53,6 +54,15 @@ fn run(trial: &SynthTrial, with_patches: bool) -> Vec<AngleScore> {
         &mut ignore_progress,
     )
     .expect("tracking runs");
+    let elapsed_s = started.elapsed().as_secs_f64();
+    println!(
+        "  {} frames {}x{}, {} patches: {:.1} frames/s (test build, shared machine)",
+        run.angles.len(),
+        trial.scene.width_px,
+        trial.scene.height_px,
+        run.patch_specs.len(),
+        run.angles.len() as f64 / elapsed_s
+    );
     if std::env::var_os("SYNTH_DEBUG").is_some() {
         eprintln!("patches: {:?}", run.patch_specs);
         for f in &run.angles {

@@ -23,7 +23,7 @@ pub mod search;
 pub mod suggest;
 pub mod tracker;
 
-pub use search::{search_patch, Pose, SearchParams, SearchScratch};
+pub use search::{lk_refine, search_patch, Pose, Refinement, SearchParams, SearchScratch};
 pub use suggest::suggest_patches;
 pub use tracker::{
     track_trial, AngleValue, FrameTracking, PatchPose, PatchRole, PatchSpec, RigidTransform,

@@ -223,6 +223,15 @@ impl Template {
         self.energy
     }
 
+    /// The pixels [`Template::score`] compares: their row-major indices (`None`: all of
+    /// them), their values less their mean, and the sum of those squared.
+    pub fn used_pixels(&self) -> (Option<&[u32]>, &[f32], f64) {
+        match &self.masked {
+            Some(m) => (Some(&m.indices), &m.zero_mean, m.energy),
+            None => (None, &self.zero_mean, self.energy),
+        }
+    }
+
     /// The correlation coefficient of the template with an image of the same size, row-major.
     ///
     /// # Panics

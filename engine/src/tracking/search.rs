@@ -54,9 +54,11 @@ pub struct SearchParams {
     pub rotation_step_deg: f64,
     /// Rotation search: translation slack at each angle, pixels.
     pub rotation_radius_px: u32,
-    /// Refinement iterations (quadratic fits with halving steps); 0 gives whole-pixel,
-    /// whole-step results.
+    /// Refinement iterations (Gauss–Newton steps, or quadratic fits with halving steps); 0
+    /// gives whole-pixel, whole-step results.
     pub refine_iterations: u32,
+    /// How the pose is refined below a pixel and a step of angle.
+    pub refinement: Refinement,
     /// How the correlation numerator is computed.
     pub method: NumeratorMethod,
 }
@@ -73,11 +75,21 @@ impl Default for SearchParams {
             radius_px: 16,
             rotation_range_deg: 10.0,
             rotation_step_deg: 2.0,
-            rotation_radius_px: 2,
-            refine_iterations: 4,
+            rotation_radius_px: 0,
+            refine_iterations: 8,
+            refinement: Refinement::GaussNewton,
             method: NumeratorMethod::Auto,
         }
     }
+}
+
+/// The sub-pixel, sub-degree refinement of [`search_patch`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Refinement {
+    /// Gauss–Newton on the normalised patch ([`lk_refine`]): fast and precise.
+    GaussNewton,
+    /// Quadratic fits of the score on 3×3×3 grids of halving steps ([`refine_pose`]).
+    QuadraticFit,
 }
 
 /// The best pose found and its correlation coefficient.
@@ -405,6 +417,148 @@ pub fn refine_pose(
     best
 }
 
+/// Gauss–Newton refinement of a pose that maximises the correlation coefficient
+/// (Lucas–Kanade, forward additive, on the brightness-normalised patch).
+///
+/// Each iteration samples the frame on the patch's rotated grid with a one-pixel border,
+/// takes the gradients along the patch's own axes by central differences, and solves the
+/// 3×3 normal equations of `min Σ ((I − μ_I)/σ_I − (T − μ_T)/σ_T)²` in (shift along the
+/// patch's x, shift along its y, rotation), the Jacobian's columns made zero-mean so that
+/// brightness and contrast changes do not move the pose. A step is kept only when it raises
+/// the score (otherwise it is halved once, then the refinement stops); it stops early when
+/// the step is below 0.002 px and 0.002°. About 1.5 bilinear samplings of the patch per
+/// iteration, against 27 for a quadratic fit of a 3×3×3 score grid.
+pub fn lk_refine(
+    frame: &FloatImage,
+    template: &Template,
+    start: Pose,
+    iterations: u32,
+    scratch: &mut SearchScratch,
+) -> Match {
+    let (w, h) = (template.width(), template.height());
+    let mut best = Match {
+        pose: start,
+        score: score_at(frame, template, start, scratch),
+    };
+    let (indices, t_zero_mean, t_energy) = template.used_pixels();
+    let n = t_zero_mean.len();
+    if n < 6 || t_energy <= 0.0 {
+        return best;
+    }
+    let t_rms = (t_energy / n as f64).sqrt();
+    let (hx, hy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    let bw = w + 2;
+    let mut values = vec![0.0f64; n];
+    let mut jac = vec![[0.0f64; 3]; n];
+    for _ in 0..iterations {
+        sample_patch(
+            frame,
+            best.pose,
+            bw as u32,
+            h as u32 + 2,
+            &mut scratch.window,
+        );
+        let big = scratch.window.as_raw();
+        let pixel = |k: usize| match indices {
+            Some(ix) => ix[k] as usize,
+            None => k,
+        };
+        let (mut mean_i, mut mean_j) = (0.0f64, [0.0f64; 3]);
+        for k in 0..n {
+            let i = pixel(k);
+            let (x, y) = (i % w, i / w);
+            let c = (y + 1) * bw + x + 1;
+            let v = f64::from(big[c]);
+            let gu = 0.5 * (f64::from(big[c + 1]) - f64::from(big[c - 1]));
+            let gv = 0.5 * (f64::from(big[c + bw]) - f64::from(big[c - bw]));
+            let (a, b) = (x as f64 - hx, y as f64 - hy);
+            let j = [gu, gv, a * gv - b * gu];
+            values[k] = v;
+            jac[k] = j;
+            mean_i += v;
+            for q in 0..3 {
+                mean_j[q] += j[q];
+            }
+        }
+        mean_i /= n as f64;
+        for m in &mut mean_j {
+            *m /= n as f64;
+        }
+        let var_i = values.iter().map(|v| (v - mean_i).powi(2)).sum::<f64>() / n as f64;
+        if var_i <= 1e-6 {
+            break;
+        }
+        let sigma = var_i.sqrt();
+        let mut jtj = [[0.0f64; 3]; 3];
+        let mut jtr = [0.0f64; 3];
+        for k in 0..n {
+            let r = (values[k] - mean_i) / sigma - f64::from(t_zero_mean[k]) / t_rms;
+            let j = [
+                (jac[k][0] - mean_j[0]) / sigma,
+                (jac[k][1] - mean_j[1]) / sigma,
+                (jac[k][2] - mean_j[2]) / sigma,
+            ];
+            for p in 0..3 {
+                jtr[p] += j[p] * r;
+                for q in p..3 {
+                    jtj[p][q] += j[p] * j[q];
+                }
+            }
+        }
+        (jtj[1][0], jtj[2][0], jtj[2][1]) = (jtj[0][1], jtj[0][2], jtj[1][2]);
+        let Some(delta) = solve3(jtj, jtr.map(|v| -v)) else {
+            break;
+        };
+        // delta: shift along the patch's x and y (pixels), rotation (radians).
+        let mut step = 1.0;
+        let mut moved = false;
+        for _ in 0..2 {
+            let (du, dv, dt) = (delta[0] * step, delta[1] * step, delta[2] * step);
+            let candidate = Pose {
+                center: best.pose.point_at(du, dv),
+                angle_deg: best.pose.angle_deg + dt.to_degrees(),
+            };
+            let score = score_at(frame, template, candidate, scratch);
+            if score > best.score {
+                best = Match {
+                    pose: candidate,
+                    score,
+                };
+                moved = du.abs().max(dv.abs()) > 0.002 || dt.to_degrees().abs() > 0.002;
+                break;
+            }
+            step *= 0.5;
+        }
+        if !moved {
+            break;
+        }
+    }
+    best
+}
+
+/// Solves the symmetric 3×3 system `a x = b` by Cramer's rule; `None` when singular.
+fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
+    let det3 = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let det = det3(&a);
+    let scale = a[0][0].abs() * a[1][1].abs() * a[2][2].abs();
+    if !det.is_finite() || det.abs() <= 1e-12 * scale.max(1e-300) {
+        return None;
+    }
+    let mut x = [0.0; 3];
+    for (col, out) in x.iter_mut().enumerate() {
+        let mut m = a;
+        for row in 0..3 {
+            m[row][col] = b[row];
+        }
+        *out = det3(&m) / det;
+    }
+    Some(x)
+}
+
 /// Finds `template` in `frame` near `predicted`: translation search, rotation search around
 /// the predicted angle, then refinement (see the module doc).
 ///
@@ -431,18 +585,28 @@ pub fn search_patch(
     let n = (params.rotation_range_deg.max(0.0) / step).ceil() as i64;
     let mut per_angle = Vec::with_capacity((2 * n + 1) as usize);
     for k in -n..=n {
-        let angle_deg = predicted.angle_deg + k as f64 * step;
-        let m = translation_search(
-            frame,
-            template,
-            Pose {
-                center: coarse.pose.center,
-                angle_deg,
-            },
-            params.rotation_radius_px,
-            params.method,
-            scratch,
-        )?;
+        let pose = Pose {
+            center: coarse.pose.center,
+            angle_deg: predicted.angle_deg + k as f64 * step,
+        };
+        let m = if params.rotation_radius_px == 0 {
+            // The score at the translation's best position: rotation is about the patch's
+            // centre, so the best position hardly moves with the angle and the refinement
+            // takes up what it does.
+            Match {
+                pose,
+                score: score_at(frame, template, pose, scratch),
+            }
+        } else {
+            translation_search(
+                frame,
+                template,
+                pose,
+                params.rotation_radius_px,
+                params.method,
+                scratch,
+            )?
+        };
         per_angle.push(m);
     }
     let (k_best, mut best) =
@@ -469,14 +633,23 @@ pub fn search_patch(
     } else {
         best = coarse;
     }
-    Ok(refine_pose(
-        frame,
-        template,
-        best.pose,
-        step / 2.0,
-        params.refine_iterations,
-        scratch,
-    ))
+    Ok(match params.refinement {
+        Refinement::GaussNewton => lk_refine(
+            frame,
+            template,
+            best.pose,
+            params.refine_iterations,
+            scratch,
+        ),
+        Refinement::QuadraticFit => refine_pose(
+            frame,
+            template,
+            best.pose,
+            step / 2.0,
+            params.refine_iterations,
+            scratch,
+        ),
+    })
 }
 
 #[cfg(test)]

@@ -31,7 +31,9 @@ use crate::segmentation::{background_from_source, MogModel, MogParams};
 use crate::video::FrameSource;
 
 use super::ncc::Template;
-use super::search::{sample_patch, search_patch, Match, Pose, SearchParams, SearchScratch};
+use super::search::{
+    lk_refine, sample_patch, search_patch, Match, Pose, SearchParams, SearchScratch,
+};
 use super::{float_from_gray, FloatImage, TrackError};
 
 pub use crate::io::session::PatchRole;
@@ -640,13 +642,15 @@ fn match_patch(
                 };
                 (m, next)
             } else {
-                let correct = SearchParams {
-                    radius_px: max_correction_px.ceil() as u32 + 1,
-                    rotation_range_deg: max_correction_deg,
-                    ..params.search.clone()
-                };
-                let corrected =
-                    search_patch(frame, &state.reference_template, m.pose, &correct, scratch)?;
+                // The drift check: refine from the current template's match with the
+                // reference template (Gauss–Newton converges within the tolerances).
+                let corrected = lk_refine(
+                    frame,
+                    &state.reference_template,
+                    m.pose,
+                    params.search.refine_iterations.max(4),
+                    scratch,
+                );
                 let shift = m.pose.center.to(corrected.pose.center).length_px();
                 let turn = (m.pose.angle_deg - corrected.pose.angle_deg).abs();
                 let agrees =
