@@ -43,12 +43,20 @@ pub enum Command {
 pub struct RunArgs {
     /// The session file (`*.sagitta.json`).
     pub session: PathBuf,
-    /// Folder for the results: `DIR/<trial>/angles.csv`, `tracking.csv`.
+    /// Folder for the results: `DIR/<trial>/angles.csv`, `tracking.csv`, `events.json` and,
+    /// with a reference, `metrics.json`, `reference_angles.csv`; `DIR/metrics_summary.json`.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Only this trial.
     #[arg(long, value_name = "NAME")]
     pub trial: Option<String>,
+    /// Cutoff of the zero-lag Butterworth filter (2nd order, two passes) applied to both
+    /// systems before comparing with a reference, Hz.
+    #[arg(long, value_name = "HZ", default_value_t = 6.0)]
+    pub filter_hz: f64,
+    /// Compare with the reference unfiltered.
+    #[arg(long, conflicts_with = "filter_hz")]
+    pub no_filter: bool,
 }
 
 /// Arguments of `sagitta calibrate`.

@@ -10,13 +10,17 @@
 //!
 //! [`marker_angles`] computes the marker-based sagittal angles from a C3D file (or reads the
 //! file's own model angles); [`events`] takes gait events from the file's `EVENT` group.
+//! [`trial_metrics`] puts it together for one trial and across trials (`metrics.json`,
+//! `reference_angles.csv`, `metrics_summary.json`).
 
 pub mod events;
 pub mod filter;
+pub mod foot_events;
 pub mod marker_angles;
 pub mod metrics;
 pub mod resample;
 pub mod sync;
+pub mod trial_metrics;
 
 use std::path::PathBuf;
 
@@ -74,6 +78,24 @@ pub enum CompareError {
         /// What is missing or wrong.
         reason: String,
         /// The C3D file.
+        path: PathBuf,
+    },
+    /// A trial's reference file is missing, malformed or of an unknown kind.
+    #[error("reference: {reason}: {path}")]
+    Reference {
+        /// What is wrong.
+        reason: String,
+        /// The file.
+        path: PathBuf,
+    },
+    /// A results file could not be read or written.
+    #[error("cannot {action} {path}: {source}")]
+    Io {
+        /// `read` or `write`.
+        action: &'static str,
+        /// The underlying error.
+        source: std::io::Error,
+        /// The file.
         path: PathBuf,
     },
     /// The C3D file could not be read.

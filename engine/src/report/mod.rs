@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use crate::compare::metrics::{AngleMetrics, Variability, NORMALISED_POINTS};
+use crate::compare::trial_metrics::results_events;
 use crate::io::results::FrameAngles;
 use crate::io::session::{
     Anthropometrics, Calibration, Session, SessionError, Side, Subject, Trial,
@@ -329,8 +330,9 @@ fn read_text(path: &Path, what: &'static str) -> Result<Option<String>, ReportEr
 
 /// Reads the session file and, per trial, `results_dir/<trial>/angles.csv` (required;
 /// trials without it are left out with a warning), `metrics.json`, `tracking.csv` (for the
-/// stride length) and `reference_angles.csv` (the marker-based angles at the video frames,
-/// laid out like `angles.csv`) when present.
+/// stride length), `reference_angles.csv` (the marker-based angles at the video frames,
+/// laid out like `angles.csv`) and, for a trial whose session has no events, the events
+/// `events.json` says were used, when present.
 ///
 /// # Errors
 /// [`ReportError::Session`] for the session file; [`ReportError::Table`] or
@@ -370,6 +372,24 @@ pub fn load_report_input(
         let leg_x_px = read_text(&dir.join("tracking.csv"), "tracking.csv")?
             .map(|t| leg_x_from_tracking(&t))
             .unwrap_or_default();
+        let mut trial = trial.clone();
+        if trial
+            .events
+            .as_ref()
+            .is_none_or(|e| e.heel_strike.len() < 2)
+        {
+            // `sagitta run` writes the events it found (reference or tracked foot).
+            if let Some(found) = results_events(&trial, &dir).map_err(|e| ReportError::Metrics {
+                reason: e.to_string(),
+                path: dir.join("events.json"),
+            })? {
+                trial.events = Some(crate::io::session::Events {
+                    heel_strike: found.heel_strike,
+                    toe_off: found.toe_off,
+                    ..Default::default()
+                });
+            }
+        }
         if trial
             .events
             .as_ref()
@@ -381,7 +401,7 @@ pub fn load_report_input(
             ));
         }
         trials.push(TrialResults {
-            trial: trial.clone(),
+            trial,
             rows,
             metrics,
             marker_based,
