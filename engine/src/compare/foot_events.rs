@@ -322,43 +322,108 @@ pub fn tracked_foot_events(
         heel_strike: e.heel_strike.iter().map(|f| f + first_frame).collect(),
         toe_off: e.toe_off.iter().map(|f| f + first_frame).collect(),
     };
+    let scale = landmark_scale_px(tracks);
     match proximal_forward {
         Some(prox) => {
             let (heel_f, filtered) = smooth(forward(heel), fps);
             let (toe_f, _) = smooth(forward(toe), fps);
             let (prox, _) = smooth(prox, fps);
+            // A leg that does not walk (a static scene, a lost track) has no events: the
+            // heel must move at least a tenth of the landmarks' spread about the proximal
+            // point, or every jitter would be an extreme.
+            let relative: Vec<Option<f64>> = heel_f
+                .iter()
+                .zip(&prox)
+                .map(|(h, p)| Some((*h)? - (*p)?))
+                .collect();
+            let walks = range_of(&relative) >= MIN_EXCURSION_FRACTION * scale;
             Some(FootEvents {
                 method: FootEventMethod::Zeni2008,
                 heel,
                 toe,
                 proximal,
                 filtered,
-                events: shift(zeni_events(
-                    &heel_f,
-                    &toe_f,
-                    &prox,
-                    fps,
-                    ZeniParams::default(),
-                )),
+                events: if walks {
+                    shift(zeni_events(
+                        &heel_f,
+                        &toe_f,
+                        &prox,
+                        fps,
+                        ZeniParams::default(),
+                    ))
+                } else {
+                    LegEvents::default()
+                },
             })
         }
         None => {
             let (heel_p, filtered) = smoothed_points(heel);
             let (toe_p, _) = smoothed_points(toe);
+            let (x, y): (Vec<_>, Vec<_>) = heel_p
+                .iter()
+                .map(|p| (p.map(|p| p.x), p.map(|p| p.y)))
+                .unzip();
+            let top = percentile_95(&speeds(&x, &y, fps)).unwrap_or(0.0);
+            let walks = top >= MIN_SWING_SPEED_FRACTION * scale;
             Some(FootEvents {
                 method: FootEventMethod::FootVelocity,
                 heel,
                 toe,
                 proximal: None,
                 filtered,
-                events: shift(velocity_events(
-                    &heel_p,
-                    &toe_p,
-                    fps,
-                    VelocityParams::default(),
-                )),
+                events: if walks {
+                    shift(velocity_events(
+                        &heel_p,
+                        &toe_p,
+                        fps,
+                        VelocityParams::default(),
+                    ))
+                } else {
+                    LegEvents::default()
+                },
             })
         }
+    }
+}
+
+/// Zeni's method needs the heel to move about the proximal point by at least this fraction
+/// of [`landmark_scale_px`] (walking: about 0.5 of the hip-to-ankle distance).
+const MIN_EXCURSION_FRACTION: f64 = 0.1;
+/// The velocity method needs the heel's 95th-percentile speed to reach this fraction of
+/// [`landmark_scale_px`] per second (a swinging foot: several shank lengths per second).
+const MIN_SWING_SPEED_FRACTION: f64 = 0.5;
+
+/// The largest distance between two tracked landmarks in the first frame where both are
+/// present: the size of the leg in the image, pixels.
+fn landmark_scale_px(tracks: &BTreeMap<&'static str, Vec<Option<ImagePoint>>>) -> f64 {
+    let mut best = 0.0f64;
+    let list: Vec<&Vec<Option<ImagePoint>>> = tracks.values().collect();
+    for (i, a) in list.iter().enumerate() {
+        for b in &list[i + 1..] {
+            if let Some((p, q)) = a
+                .iter()
+                .zip(b.iter())
+                .find_map(|(p, q)| Some(((*p)?, (*q)?)))
+            {
+                best = best.max(p.to(q).length_px());
+            }
+        }
+    }
+    best
+}
+
+/// Range (max − min) of the present values, 0 when none.
+fn range_of(values: &[Option<f64>]) -> f64 {
+    let (lo, hi) = values
+        .iter()
+        .flatten()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(*v), hi.max(*v))
+        });
+    if hi >= lo {
+        hi - lo
+    } else {
+        0.0
     }
 }
 
@@ -549,6 +614,24 @@ mod tests {
         // The toe's speed ∝ sin(πk/20) first exceeds the threshold at k = 2 (0.31; k = 1
         // gives 0.16): frames 32, 82, 132, two frames after the lift.
         assert_eq!(e.toe_off, [32, 82, 132]);
+
+        // Through tracked_foot_events (no proximal point: foot velocity), filtered at 6 Hz,
+        // frames counted from 1000: the same events within a frame.
+        let tracks: BTreeMap<&'static str, Vec<Option<ImagePoint>>> =
+            [("CA", heel), ("TOE", toe)].into_iter().collect();
+        let e =
+            tracked_foot_events(&tracks, WalkingDirection::LeftToRight, fps, 1000).expect("events");
+        assert_eq!(e.method, FootEventMethod::FootVelocity);
+        assert_eq!((e.heel, e.toe, e.proximal), ("CA", "TOE", None));
+        let near = |got: &[usize], want: &[usize]| {
+            got.len() == want.len() && got.iter().zip(want).all(|(g, w)| g.abs_diff(1000 + w) <= 1)
+        };
+        assert!(
+            near(&e.events.heel_strike, &[49, 99, 149]),
+            "{:?}",
+            e.events
+        );
+        assert!(near(&e.events.toe_off, &[32, 82, 132]), "{:?}", e.events);
     }
 
     #[test]
@@ -580,5 +663,28 @@ mod tests {
         // or near the filtered ends, so only interior ones count.
         assert_eq!(e.events.heel_strike, [260, 310]);
         assert_eq!(e.events.toe_off, [235, 285, 335]);
+
+        // A leg standing still with 0.05 px of jitter: no events (the landmarks are 400 px
+        // apart; the heel moves far less than a tenth of that about the thigh).
+        let jitter = |f: usize| 0.05 * ((f * 7919) % 13) as f64 / 13.0;
+        let still: BTreeMap<&'static str, Vec<Option<ImagePoint>>> = [
+            (
+                "GT",
+                (0..n)
+                    .map(|_| Some(ImagePoint::new(500.0, 100.0)))
+                    .collect(),
+            ),
+            (
+                "LM",
+                (0..n)
+                    .map(|f| Some(ImagePoint::new(500.0 + jitter(f), 500.0)))
+                    .collect(),
+            ),
+        ]
+        .into_iter()
+        .collect();
+        let e =
+            tracked_foot_events(&still, WalkingDirection::LeftToRight, 50.0, 0).expect("method");
+        assert_eq!(e.events, LegEvents::default());
     }
 }
