@@ -4,7 +4,9 @@
 //! line before exiting non-zero.
 
 mod calibrate;
+mod export;
 mod mb_angles;
+mod overlay;
 mod probe;
 mod progress;
 mod report;
@@ -34,6 +36,9 @@ pub enum Command {
     Report(ReportArgs),
     /// Sagittal angles from a marker-based C3D trial, as a reference CSV.
     MbAngles(MbAnglesArgs),
+    /// Export the results of `sagitta run` as CSV, XLSX, C3D, the session file and overlay
+    /// videos.
+    Export(ExportArgs),
     /// Print a video's frame count, rate, size, codec and whether its frame rate varies.
     Probe(ProbeArgs),
 }
@@ -120,6 +125,26 @@ pub struct ReportArgs {
     pub date: Option<String>,
 }
 
+/// Arguments of `sagitta export`.
+#[derive(Debug, clap::Args)]
+pub struct ExportArgs {
+    /// The session file (`*.sagitta.json`).
+    pub session: PathBuf,
+    /// The `--out` folder of `sagitta run`.
+    #[arg(long, value_name = "DIR")]
+    pub results: PathBuf,
+    /// Folder to write into: `<trial>_frames.csv` (per frame), `<trial>_cycles.csv` (101
+    /// points per cycle), `<session>.xlsx`, `<trial>_angles.c3d`, a copy of the session file.
+    #[arg(long, value_name = "OUTDIR")]
+    pub out: PathBuf,
+    /// Comma-separated formats: csv, xlsx, c3d, session.
+    #[arg(long, value_name = "LIST", default_value = "csv,xlsx,c3d,session")]
+    pub format: String,
+    /// Also write `<trial>_overlay.mp4`: the video with the tracked patches and segment axes.
+    #[arg(long)]
+    pub overlay: bool,
+}
+
 /// Arguments of `sagitta mb-angles`.
 #[derive(Debug, clap::Args)]
 pub struct MbAnglesArgs {
@@ -179,6 +204,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Run(args) => run::run(&args),
         Command::Calibrate(args) => calibrate::calibrate(&args),
         Command::MbAngles(args) => mb_angles::mb_angles(&args),
+        Command::Export(args) => export::export(&args),
         Command::Report(args) => report::report(&args),
         Command::Probe(args) => probe::probe(&args),
     }

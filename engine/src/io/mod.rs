@@ -2,5 +2,6 @@
 
 pub mod c3d;
 pub mod export;
+pub mod overlay;
 pub mod results;
 pub mod session;

@@ -122,6 +122,86 @@ pub fn write_tracking_csv(path: &Path, rows: &[PatchPose]) -> std::io::Result<()
     write_atomic(path, tracking_csv(rows).as_bytes())
 }
 
+/// A malformed `tracking.csv` line.
+#[derive(Debug, thiserror::Error)]
+#[error("tracking.csv line {line}: {reason}")]
+pub struct TrackingCsvError {
+    /// Line number, from 1.
+    pub line: usize,
+    /// What is wrong.
+    pub reason: String,
+}
+
+fn segment_named(name: &str) -> Option<Segment> {
+    [
+        Segment::Pelvis,
+        Segment::Thigh,
+        Segment::Shank,
+        Segment::Foot,
+        Segment::Rearfoot,
+        Segment::Forefoot,
+    ]
+    .into_iter()
+    .find(|s| s.as_str() == name)
+}
+
+fn role_named(name: &str) -> Option<PatchRole> {
+    [PatchRole::Front, PatchRole::Rear, PatchRole::Main]
+        .into_iter()
+        .find(|r| r.as_str() == name)
+}
+
+/// Parses `tracking.csv` text (the columns of [`TRACKING_HEADER`], by name).
+///
+/// # Errors
+/// [`TrackingCsvError`] for a missing column or a cell that does not parse.
+pub fn parse_tracking_csv(text: &str) -> Result<Vec<PatchPose>, TrackingCsvError> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let Some((_, header)) = lines.next() else {
+        return Ok(Vec::new());
+    };
+    let columns: Vec<&str> = header.split(',').map(str::trim).collect();
+    let mut index = [0usize; 9];
+    for (slot, name) in index.iter_mut().zip(TRACKING_HEADER.split(',')) {
+        *slot = columns
+            .iter()
+            .position(|c| *c == name)
+            .ok_or_else(|| TrackingCsvError {
+                line: 1,
+                reason: format!("no `{name}` column"),
+            })?;
+    }
+    let mut out = Vec::new();
+    for (i, line) in lines {
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        let bad = |name: &str| TrackingCsvError {
+            line: i + 1,
+            reason: format!("`{name}` does not parse"),
+        };
+        let cell = |k: usize| cells.get(index[k]).copied().unwrap_or("");
+        let number = |k: usize, name: &str| cell(k).parse::<f64>().map_err(|_| bad(name));
+        out.push(PatchPose {
+            frame: cell(0).parse().map_err(|_| bad("frame"))?,
+            patch: cell(1).parse().map_err(|_| bad("patch"))?,
+            segment: segment_named(cell(2)).ok_or_else(|| bad("segment"))?,
+            role: role_named(cell(3)).ok_or_else(|| bad("role"))?,
+            x: number(4, "x")?,
+            y: number(5, "y")?,
+            angle_deg: number(6, "angle_deg")?,
+            score: number(7, "score")?,
+            active: match cell(8) {
+                "1" | "true" => true,
+                "0" | "false" => false,
+                _ => return Err(bad("active")),
+            },
+        });
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -140,6 +220,26 @@ mod tests {
             angles_header(Protocol::AnkleFoot),
             "frame,time_s,ankle_dorsiflexion_deg,forefoot_dorsiflexion_deg,quality"
         );
+    }
+
+    #[test]
+    fn tracking_csv_reads_back() {
+        let rows = vec![PatchPose {
+            frame: 7,
+            patch: 1,
+            segment: Segment::Rearfoot,
+            role: PatchRole::Rear,
+            x: 12.5,
+            y: -3.25,
+            angle_deg: 4.125,
+            score: 0.875,
+            active: false,
+        }];
+        assert_eq!(
+            parse_tracking_csv(&tracking_csv(&rows)).expect("parsed"),
+            rows
+        );
+        assert!(parse_tracking_csv("frame,patch\n1,2\n").is_err());
     }
 
     #[test]
