@@ -7,7 +7,8 @@
 //!   fills landmarks the map leaves out), with the file's gait events (or Zeni's events from
 //!   its markers).
 //! - [`compare_trial`] aligns the reference once per trial (the session's `sync`, or the
-//!   cross-correlation of the angle the video moves most), then compares every angle the
+//!   cross-correlation of the angle the video moves most, over every offset that leaves 20
+//!   frames of overlap), then compares every angle the
 //!   reference has ([`super::compare_angle`]), the same filter applied to both systems.
 //! - [`variability_groups`] time-normalises each trial's marker-based curve (at the video
 //!   frames) to 101 points over the phases its events bound and gives `rmsd_v_max` and
@@ -29,6 +30,7 @@ use super::metrics::{
     normalised_phases, variability, FilterInfo, SyncMethod, TrialMetrics, Variability,
     NORMALISED_POINTS,
 };
+use super::sync::SyncParams;
 use super::{compare_angle, Alignment, CompareError, CompareParams, SampledCurve};
 use crate::geometry::WalkingDirection;
 use crate::io::c3d::C3dFile;
@@ -276,9 +278,9 @@ pub struct TrialComparison {
     pub warnings: Vec<String>,
 }
 
-/// One angle of the markerless rows as a curve indexed by frame number from 0 (frames
-/// before the first row are gaps).
-fn markerless_curve(rows: &[FrameAngles], index: usize) -> Vec<Option<f64>> {
+/// One angle of a table's rows as a curve indexed by frame number from 0 (frames before
+/// the first row are gaps).
+fn curve_by_frame(rows: &[FrameAngles], index: usize) -> Vec<Option<f64>> {
     let len = rows.iter().map(|r| r.frame + 1).max().unwrap_or(0);
     let mut out = vec![None; len];
     for r in rows {
@@ -302,10 +304,38 @@ fn range_of(values: &[Option<f64>]) -> f64 {
     }
 }
 
+/// Automatic alignment over every offset that leaves the default minimum overlap (20
+/// frames) between the video frames of `rows` and the reference: without a `sync` the
+/// program knows nothing of when either recording started.
+fn search_every_overlap(rows: &[FrameAngles], fps: f64, reference: &SampledCurve) -> SyncParams {
+    let defaults = SyncParams::default();
+    let (Some(first), Some(last)) = (
+        rows.iter().map(|r| r.frame).min(),
+        rows.iter().map(|r| r.frame).max(),
+    ) else {
+        return defaults;
+    };
+    let overlap_s = defaults.min_overlap_frames as f64 / fps;
+    let reference_end_s = reference.start_time_s
+        + reference.values.len().saturating_sub(1) as f64 / reference.rate_hz;
+    let lo = reference.start_time_s - last as f64 / fps + overlap_s;
+    let hi = reference_end_s - first as f64 / fps - overlap_s;
+    if hi.is_finite() && lo.is_finite() && hi > lo {
+        SyncParams {
+            center_s: 0.5 * (lo + hi),
+            max_lag_s: 0.5 * (hi - lo),
+            ..defaults
+        }
+    } else {
+        defaults
+    }
+}
+
 /// Compares a trial's markerless `rows` (sampled at `fps`, frame `k` at video time
 /// `k / fps`) with its reference: one offset for the whole trial (`mb_time_at_frame0_s`, or
-/// found automatically on the angle whose markerless range is largest), then every angle the
-/// reference has, `filter` applied to both systems when given.
+/// found automatically on the angle whose markerless range is largest, over every offset
+/// that leaves 20 frames of overlap), then every angle the reference has, `filter` applied
+/// to both systems when given.
 ///
 /// # Errors
 /// [`CompareError::TooFewFrames`] when no angle has two frames both systems cover; the
@@ -334,17 +364,17 @@ pub fn compare_trial(
             let &(index, _, curve) = pairs
                 .iter()
                 .max_by(|a, b| {
-                    range_of(&markerless_curve(rows, a.0))
-                        .total_cmp(&range_of(&markerless_curve(rows, b.0)))
+                    range_of(&curve_by_frame(rows, a.0))
+                        .total_cmp(&range_of(&curve_by_frame(rows, b.0)))
                 })
                 .ok_or(CompareError::TooFewFrames { n: 0, needed: 2 })?;
             let auto = compare_angle(
-                &markerless_curve(rows, index),
+                &curve_by_frame(rows, index),
                 fps,
                 curve,
                 CompareParams {
                     filter,
-                    ..CompareParams::default()
+                    alignment: Alignment::Automatic(search_every_overlap(rows, fps, curve)),
                 },
             )?;
             (auto.metrics.sync_offset_s, SyncMethod::CrossCorrelation)
@@ -373,7 +403,7 @@ pub fn compare_trial(
             },
             filter,
         };
-        match compare_angle(&markerless_curve(rows, index), fps, curve, params) {
+        match compare_angle(&curve_by_frame(rows, index), fps, curve, params) {
             Ok(c) => {
                 metrics.angles.insert(angle.column().to_string(), c.metrics);
                 for r in &mut reference_rows {
@@ -523,7 +553,7 @@ pub fn variability_groups(trials: &[TrialCurves]) -> Vec<GroupVariability> {
         let bounds = phases(&t.events, stance);
         let mut used = false;
         for (index, &angle) in t.protocol.angles().iter().enumerate() {
-            let curve = markerless_curve(&t.reference_rows, index);
+            let curve = curve_by_frame(&t.reference_rows, index);
             let normalised = normalised_phases(&curve, &bounds);
             let normalised: Vec<_> = normalised
                 .into_iter()
