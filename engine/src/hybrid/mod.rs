@@ -198,6 +198,9 @@ pub struct HybridParams {
     pub max_sock_step_fraction: f64,
     /// Most sock candidates measured in a frame (default 3).
     pub max_sock_candidates: usize,
+    /// Take the far leg out of the silhouette and the far sock out of the garments where
+    /// they are clearly darker than the near ones (default true): see the module docs.
+    pub separate_far_leg: bool,
 }
 
 impl Default for HybridParams {
@@ -215,6 +218,7 @@ impl Default for HybridParams {
             knee_tolerance_fraction: 0.3,
             max_sock_step_fraction: 0.25,
             max_sock_candidates: 3,
+            separate_far_leg: true,
         }
     }
 }
@@ -304,11 +308,16 @@ pub struct HybridFrameResult {
     pub overlay: HybridOverlay,
 }
 
-/// The per-frame analysis shared by every sock candidate.
+/// The per-frame analysis shared by every sock candidate, in the coordinates of the
+/// foreground's bounding box (plus a margin): `origin` is that box's top-left pixel in the
+/// frame.
 struct FrameAnalysis {
+    origin: (u32, u32),
+    frame_size: (u32, u32),
     width: u32,
     height: u32,
     threshold: u8,
+    gray: GrayImage,
     foreground: GrayImage,
     garments: GrayImage,
     labels: Labels,
@@ -325,18 +334,20 @@ fn analyse_frame(
     params: &HybridParams,
 ) -> Result<FrameAnalysis, HybridError> {
     setup.validate()?;
-    let (w, h) = gray.dimensions();
-    if foreground.dimensions() != (w, h) {
+    let (fw, fh) = gray.dimensions();
+    if foreground.dimensions() != (fw, fh) {
         return Err(HybridError::MaskSize {
             mask_width: foreground.width(),
             mask_height: foreground.height(),
-            frame_width: w,
-            frame_height: h,
+            frame_width: fw,
+            frame_height: fh,
         });
     }
+    let (origin, gray, foreground) = crop_to_foreground(gray, foreground, ROI_MARGIN_PX);
+    let (w, h) = gray.dimensions();
     let threshold = params
         .garment_threshold
-        .or_else(|| otsu_threshold_masked(gray, foreground))
+        .or_else(|| otsu_threshold_masked(&gray, &foreground))
         .unwrap_or(u8::MAX);
     let mut garments = GrayImage::new(w, h);
     for ((dst, &g), &f) in garments
@@ -348,6 +359,16 @@ fn analyse_frame(
             *dst = ON;
         }
     }
+    let foreground = if params.separate_far_leg {
+        near_silhouette(
+            &gray,
+            &foreground,
+            &mut garments,
+            params.min_garment_area_px,
+        )
+    } else {
+        foreground
+    };
     let labels = label_components(&garments);
     let leg_px = setup.m1_px() + setup.m2_px();
     let big: Vec<&ops::Blob> = labels
@@ -366,17 +387,20 @@ fn analyse_frame(
     };
     socks.sort_by_key(|b| std::cmp::Reverse(b.area_px));
     socks.truncate(params.max_sock_candidates.max(1));
-    let skeleton = skeleton_in_box(foreground);
+    let skeleton = zhang_suen_thin(&foreground);
     let skeleton_list = skeleton
         .enumerate_pixels()
         .filter(|p| p.2[0] != 0)
         .map(|p| (p.0, p.1))
         .collect();
     Ok(FrameAnalysis {
+        origin,
+        frame_size: (fw, fh),
         width: w,
         height: h,
         threshold,
-        foreground: foreground.clone(),
+        gray,
+        foreground,
         garments,
         socks: socks.iter().map(|b| b.label).collect(),
         labels,
@@ -385,34 +409,238 @@ fn analyse_frame(
     })
 }
 
-/// Thins only the foreground's bounding box (plus a margin), for speed.
-fn skeleton_in_box(foreground: &GrayImage) -> GrayImage {
+/// The near side of the subject: `foreground` without the far leg, which the near leg's
+/// light leaves in shade.
+///
+/// The skin (foreground, not garment) and the garments are each tested for two clear
+/// populations of grey ([`ops::darker_mode_valley`]); where found, the darker population's
+/// thick parts (blobs with at least `min_area_px` pixels whose four neighbours are all in
+/// the blob: the far thigh and shank, the far sock, not the one-pixel fringes that blur
+/// leaves along edges) are taken out of the silhouette, and the far sock out of `garments`.
+/// The largest 8-connected component that remains is the near silhouette. Without two
+/// populations the foreground is returned as it is.
+fn near_silhouette(
+    gray: &GrayImage,
+    foreground: &GrayImage,
+    garments: &mut GrayImage,
+    min_area_px: usize,
+) -> GrayImage {
+    let mut skin_hist = [0u64; 256];
+    let mut white_hist = [0u64; 256];
+    for ((&g, &f), &w) in gray
+        .as_raw()
+        .iter()
+        .zip(foreground.as_raw())
+        .zip(garments.as_raw())
+    {
+        if f != 0 {
+            if w != 0 {
+                white_hist[usize::from(g)] += 1;
+            } else {
+                skin_hist[usize::from(g)] += 1;
+            }
+        }
+    }
+    let mut near = foreground.clone();
+    let mut changed = false;
+    let (w, h) = gray.dimensions();
+    if let Some(v) = ops::darker_mode_valley(&skin_hist, 4, 10, 0.6, 0.02) {
+        let dark = GrayImage::from_fn(w, h, |x, y| {
+            let i = (y * w + x) as usize;
+            let is =
+                foreground.as_raw()[i] != 0 && garments.as_raw()[i] == 0 && gray.as_raw()[i] <= v;
+            Luma([if is { ON } else { 0 }])
+        });
+        changed |= take_out_thick(&dark, min_area_px, &mut [&mut near]);
+    }
+    if let Some(v) = ops::darker_mode_valley(&white_hist, 4, 12, 0.6, 0.02) {
+        let dim = GrayImage::from_fn(w, h, |x, y| {
+            let i = (y * w + x) as usize;
+            Luma([if garments.as_raw()[i] != 0 && gray.as_raw()[i] <= v {
+                ON
+            } else {
+                0
+            }])
+        });
+        changed |= take_out_thick(&dim, min_area_px, &mut [&mut near, garments]);
+    }
+    if !changed {
+        return near;
+    }
+    // The far leg's blurred fringe along the near leg: slivers an opening removes.
+    let near = dilate3(&erode3(&near));
+    let labels = label_components(&near);
+    match labels.blobs.iter().max_by_key(|b| b.area_px) {
+        Some(b) => labels.mask_of(&[b.label]),
+        None => near,
+    }
+}
+
+/// Erosion of a mask by the 3 × 3 square (outside the image counts as off).
+fn erode3(mask: &GrayImage) -> GrayImage {
+    morph3(mask, true)
+}
+
+/// Dilation of a mask by the 3 × 3 square.
+fn dilate3(mask: &GrayImage) -> GrayImage {
+    morph3(mask, false)
+}
+
+/// Separable 3 × 3 erosion (`erode`) or dilation.
+fn morph3(mask: &GrayImage, erode: bool) -> GrayImage {
+    let (w, h) = (mask.width() as usize, mask.height() as usize);
+    let src = mask.as_raw();
+    let pick = |a: u8, b: u8, c: u8| {
+        let on = if erode {
+            a != 0 && b != 0 && c != 0
+        } else {
+            a != 0 || b != 0 || c != 0
+        };
+        if on {
+            ON
+        } else {
+            0
+        }
+    };
+    let get = |v: &[u8], i: Option<usize>| i.map_or(0, |i| v[i]);
+    let mut rows = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let l = (x > 0).then(|| i - 1);
+            let r = (x + 1 < w).then_some(i + 1);
+            rows[i] = pick(get(src, l), src[i], get(src, r));
+        }
+    }
+    let mut out = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let u = (y > 0).then(|| i - w);
+            let d = (y + 1 < h).then_some(i + w);
+            out[i] = pick(get(&rows, u), rows[i], get(&rows, d));
+        }
+    }
+    GrayImage::from_raw(w as u32, h as u32, out).unwrap_or_else(|| mask.clone())
+}
+
+/// Clears in every mask of `targets` the blobs of `dim` with at least `min_area_px` pixels
+/// whose four neighbours are all in the blob; true when any was.
+fn take_out_thick(dim: &GrayImage, min_area_px: usize, targets: &mut [&mut GrayImage]) -> bool {
+    let (w, h) = dim.dimensions();
+    let labels = label_components(dim);
+    let mut interior = vec![0usize; labels.blobs.len() + 1];
+    let wu = w as usize;
+    for y in 1..(h as usize).saturating_sub(1) {
+        for x in 1..wu.saturating_sub(1) {
+            let i = y * wu + x;
+            let l = labels.labels[i];
+            if l != 0
+                && [i - 1, i + 1, i - wu, i + wu]
+                    .iter()
+                    .all(|&j| labels.labels[j] == l)
+            {
+                interior[l as usize] += 1;
+            }
+        }
+    }
+    if !interior.iter().any(|&n| n >= min_area_px) {
+        return false;
+    }
+    for (i, &l) in labels.labels.iter().enumerate() {
+        if l != 0 && interior[l as usize] >= min_area_px {
+            for t in targets.iter_mut() {
+                t.as_mut()[i] = 0;
+            }
+        }
+    }
+    true
+}
+
+/// Margin kept around the foreground's bounding box, pixels.
+const ROI_MARGIN_PX: u32 = 4;
+
+/// The foreground's bounding box plus `margin` (clipped to the frame): its top-left pixel
+/// and the grey picture and mask cropped to it. An empty mask gives a 1 × 1 crop.
+fn crop_to_foreground(
+    gray: &GrayImage,
+    foreground: &GrayImage,
+    margin: u32,
+) -> ((u32, u32), GrayImage, GrayImage) {
     let (w, h) = foreground.dimensions();
     let mut bbox = [u32::MAX, u32::MAX, 0u32, 0u32];
-    for (x, y, p) in foreground.enumerate_pixels() {
-        if p[0] != 0 {
+    for (y, row) in foreground
+        .as_raw()
+        .chunks_exact(w.max(1) as usize)
+        .enumerate()
+    {
+        let first = row.iter().position(|&v| v != 0);
+        if let Some(first) = first {
+            let last = row.iter().rposition(|&v| v != 0).unwrap_or(first);
             bbox = [
-                bbox[0].min(x),
-                bbox[1].min(y),
-                bbox[2].max(x),
-                bbox[3].max(y),
+                bbox[0].min(first as u32),
+                bbox[1].min(y as u32),
+                bbox[2].max(last as u32),
+                bbox[3].max(y as u32),
             ];
         }
     }
-    let mut out = GrayImage::new(w, h);
     if bbox[0] == u32::MAX {
-        return out;
+        return ((0, 0), GrayImage::new(1, 1), GrayImage::new(1, 1));
     }
-    let (x0, y0) = (bbox[0].saturating_sub(1), bbox[1].saturating_sub(1));
-    let (x1, y1) = ((bbox[2] + 1).min(w - 1), (bbox[3] + 1).min(h - 1));
-    let crop = image::imageops::crop_imm(foreground, x0, y0, x1 - x0 + 1, y1 - y0 + 1).to_image();
-    let thin = zhang_suen_thin(&crop);
-    for (x, y, p) in thin.enumerate_pixels() {
-        if p[0] != 0 {
-            out.put_pixel(x + x0, y + y0, Luma([ON]));
-        }
+    let (x0, y0) = (
+        bbox[0].saturating_sub(margin),
+        bbox[1].saturating_sub(margin),
+    );
+    let (x1, y1) = ((bbox[2] + margin).min(w - 1), (bbox[3] + margin).min(h - 1));
+    let (cw, ch) = (x1 - x0 + 1, y1 - y0 + 1);
+    let crop = |img: &GrayImage| image::imageops::crop_imm(img, x0, y0, cw, ch).to_image();
+    ((x0, y0), crop(gray), crop(foreground))
+}
+
+/// Moves every point of a measurement by `(dx, dy)` pixels.
+fn shift_measurement(m: &mut HybridMeasurement, dx: f64, dy: f64) {
+    let mv = |p: &mut ImagePoint| {
+        p.x += dx;
+        p.y += dy;
+    };
+    for p in [
+        &mut m.hip,
+        &mut m.knee_from_thigh,
+        &mut m.knee_from_shank,
+        &mut m.knee_from_circles,
+        &mut m.ankle,
+        &mut m.sock_centroid,
+    ]
+    .into_iter()
+    .flatten()
+    {
+        mv(p);
     }
+    for a in &mut m.axes {
+        mv(&mut a.from);
+        mv(&mut a.to);
+    }
+}
+
+/// A crop-sized mask placed back into a frame-sized one.
+fn uncrop(mask: &GrayImage, origin: (u32, u32), frame_size: (u32, u32)) -> GrayImage {
+    let mut out = GrayImage::new(frame_size.0, frame_size.1);
+    image::imageops::replace(&mut out, mask, i64::from(origin.0), i64::from(origin.1));
     out
+}
+
+impl FrameAnalysis {
+    fn to_crop(&self, p: ImagePoint) -> ImagePoint {
+        ImagePoint::new(
+            p.x - f64::from(self.origin.0),
+            p.y - f64::from(self.origin.1),
+        )
+    }
+
+    fn shift_out(&self, m: &mut HybridMeasurement) {
+        shift_measurement(m, f64::from(self.origin.0), f64::from(self.origin.1));
+    }
 }
 
 fn image_from_walk(v: WalkVector, direction: WalkingDirection) -> ImageVector {
@@ -555,10 +783,11 @@ fn measure_leg(
             let cut = cut_edge(analysis, &hull_mask, params.cut_edge_reach_px);
             let side =
                 |&(x, y): &(u32, u32)| dot(axis.point.to(ImagePoint::new(x.into(), y.into())), n);
-            let upper: Vec<(u32, u32)> = cut.iter().copied().filter(|p| side(p) > 0.0).collect();
             let lower_cut: Vec<(u32, u32)> =
                 cut.iter().copied().filter(|p| side(p) < 0.0).collect();
-            // Pelvis: line through the upper edge, posterior to anterior.
+            // Pelvis: line through the upper edge, posterior to anterior. The hull's top per
+            // column spans the gaps an arm leaves in the garment's own edge.
+            let upper = hull_top_edge(&hull_mask, PELVIS_END_TRIM_FRACTION);
             if upper.len() >= 6 {
                 if let Some(line) = fit_line_robust(&to_points(&upper), 1.5) {
                     let mut d = line.direction;
@@ -742,6 +971,28 @@ fn measure_leg(
     }
     m.quality = quality;
     (m, overlay)
+}
+
+/// Share of the underwear hull's width left out at each end of its top edge (the corners).
+const PELVIS_END_TRIM_FRACTION: f64 = 0.1;
+
+/// The topmost pixel of every column of a convex mask, without `trim` of the columns at
+/// each end.
+fn hull_top_edge(hull: &GrayImage, trim: f64) -> Vec<(u32, u32)> {
+    let (w, h) = hull.dimensions();
+    let raw = hull.as_raw();
+    let tops: Vec<(u32, u32)> = (0..w)
+        .filter_map(|x| {
+            (0..h)
+                .find(|&y| raw[(y * w + x) as usize] != 0)
+                .map(|y| (x, y))
+        })
+        .collect();
+    let cut = (trim * tops.len() as f64).round() as usize;
+    if tops.len() <= 2 * cut {
+        return Vec::new();
+    }
+    tops[cut..tops.len() - cut].to_vec()
 }
 
 #[derive(Default)]
@@ -934,6 +1185,7 @@ pub fn measure_hybrid_frame(
     sock_hint: Option<ImagePoint>,
 ) -> Result<HybridFrameResult, HybridError> {
     let analysis = analyse_frame(gray, foreground, setup, params)?;
+    let sock_hint = sock_hint.map(|h| analysis.to_crop(h));
     let sock = match sock_hint {
         Some(hint) => analysis.socks.iter().copied().min_by(|&a, &b| {
             let da = dist(analysis.labels.blobs[a as usize - 1].centroid, hint);
@@ -942,24 +1194,35 @@ pub fn measure_hybrid_frame(
         }),
         None => analysis.socks.first().copied(),
     };
-    let (measurement, leg) = match sock {
+    let (mut measurement, leg) = match sock {
         Some(label) => measure_leg(&analysis, label, None, None, setup, params),
         None => (HybridMeasurement::default(), LegOverlay::default()),
     };
+    analysis.shift_out(&mut measurement);
+    let (ox, oy) = analysis.origin;
+    let shift = |p: ImagePoint| ImagePoint::new(p.x + f64::from(ox), p.y + f64::from(oy));
+    let full = |m: &GrayImage| uncrop(m, analysis.origin, analysis.frame_size);
     Ok(HybridFrameResult {
         measurement,
         overlay: HybridOverlay {
             garment_threshold: analysis.threshold,
-            garments: analysis.garments,
-            underwear: leg.underwear,
-            sock: leg.sock,
+            garments: full(&analysis.garments),
+            underwear: leg.underwear.as_ref().map(full),
+            sock: leg.sock.as_ref().map(full),
             skeleton_px: analysis
                 .skeleton_list
                 .iter()
-                .map(|&(x, y)| [x, y])
+                .map(|&(x, y)| [x + ox, y + oy])
                 .collect(),
-            intersections: leg.intersections,
-            circles: leg.circles,
+            intersections: leg.intersections.into_iter().map(shift).collect(),
+            circles: leg
+                .circles
+                .into_iter()
+                .map(|c| OverlayCircle {
+                    center: shift(c.center),
+                    radius_px: c.radius_px,
+                })
+                .collect(),
         },
     })
 }
@@ -1136,7 +1399,10 @@ pub fn measure_hybrid_trial(
                 continue;
             }
             for &l in &analysis.socks {
-                let d = bbox_distance(&analysis.labels.blobs[l as usize - 1], t.last_ankle);
+                let d = bbox_distance(
+                    &analysis.labels.blobs[l as usize - 1],
+                    analysis.to_crop(t.last_ankle),
+                );
                 if d <= step_px * gap as f64 {
                     pairs.push((d, ti, l));
                 }
@@ -1161,11 +1427,12 @@ pub fn measure_hybrid_trial(
             .filter(|l| !claims.iter().any(|c| c.1 == *l))
             .collect();
         for (ti, label) in claims.clone() {
-            let hint = Some(tracks[ti].last_ankle);
+            let hint = Some(analysis.to_crop(tracks[ti].last_ankle));
             let own = claims.iter().filter(|c| c.1 == label).count() == 1;
             let prior = if own { None } else { tracks[ti].foot_prior };
-            let (m, leg) = measure_leg(&analysis, label, hint, prior, setup, params);
-            let grey = sock_grey(&analysis, &gray, label);
+            let (mut m, leg) = measure_leg(&analysis, label, hint, prior, setup, params);
+            analysis.shift_out(&mut m);
+            let grey = sock_grey(&analysis, label);
             let t = &mut tracks[ti];
             if let Some(a) = m.ankle {
                 t.last_ankle = a;
@@ -1179,7 +1446,8 @@ pub fn measure_hybrid_trial(
             t.frames[pos] = Some(m);
         }
         for label in unclaimed {
-            let (m, leg) = measure_leg(&analysis, label, None, None, setup, params);
+            let (mut m, leg) = measure_leg(&analysis, label, None, None, setup, params);
+            analysis.shift_out(&mut m);
             let Some(a) = m.ankle else { continue };
             let mut frames = vec![None; n];
             frames[pos] = Some(m);
@@ -1187,7 +1455,7 @@ pub fn measure_hybrid_trial(
                 last_pos: pos,
                 last_ankle: a,
                 frames,
-                grey_sum: sock_grey(&analysis, &gray, label),
+                grey_sum: sock_grey(&analysis, label),
                 own_frames: 1,
                 foot_prior: leg.foot_prior,
             });
@@ -1215,10 +1483,11 @@ pub fn measure_hybrid_trial(
         None => (0, None),
     };
     let track_count = tracks.len();
-    let chosen_frames = match chosen {
+    let mut chosen_frames = match chosen {
         Some(i) => tracks.swap_remove(i).frames,
         None => vec![None; n],
     };
+    reject_outliers(&mut chosen_frames);
     let frames = times
         .into_iter()
         .zip(chosen_frames)
@@ -1235,6 +1504,97 @@ pub fn measure_hybrid_trial(
     })
 }
 
+/// Frames on either side of a frame that its segment angles are checked against.
+pub const OUTLIER_WINDOW_FRAMES: usize = 3;
+
+/// Largest difference of a segment's angle from the median of its neighbours within
+/// [`OUTLIER_WINDOW_FRAMES`] still accepted, degrees: pelvis, thigh, shank, foot. A larger
+/// one (a wrong skeleton branch, the other sock) is reported as not measured.
+pub const OUTLIER_MAX_DEVIATION_DEG: [f64; 4] = [6.0, 10.0, 10.0, 12.0];
+
+/// Clears segment angles that jump away from their neighbours in time (see
+/// [`OUTLIER_MAX_DEVIATION_DEG`]), then recomputes the joint angles and their axes.
+fn reject_outliers(frames: &mut [Option<HybridMeasurement>]) {
+    let segments = [
+        Segment::Pelvis,
+        Segment::Thigh,
+        Segment::Shank,
+        Segment::Foot,
+    ];
+    let series: Vec<Vec<Option<f64>>> = segments
+        .iter()
+        .map(|&seg| {
+            frames
+                .iter()
+                .map(|f| {
+                    f.as_ref()
+                        .and_then(|m| *segment_slot(&mut m.thetas.clone(), seg))
+                })
+                .collect()
+        })
+        .collect();
+    for (k, &seg) in segments.iter().enumerate() {
+        let v = &series[k];
+        for i in 0..frames.len() {
+            let Some(x) = v[i] else { continue };
+            let lo = i.saturating_sub(OUTLIER_WINDOW_FRAMES);
+            let hi = (i + OUTLIER_WINDOW_FRAMES).min(frames.len() - 1);
+            let around: Vec<(f64, f64)> = (lo..=hi)
+                .filter(|&j| j != i)
+                .filter_map(|j| v[j].map(|y| (j as f64 - i as f64, y)))
+                .collect();
+            let Some(expected) = theil_sen_at_zero(&around) else {
+                continue;
+            };
+            if crate::geometry::wrap_deg(x - expected).abs() > OUTLIER_MAX_DEVIATION_DEG[k] {
+                if let Some(m) = frames[i].as_mut() {
+                    *segment_slot(&mut m.thetas, seg) = None;
+                    m.axes.retain(|a| a.segment != seg);
+                }
+            }
+        }
+    }
+    for m in frames.iter_mut().flatten() {
+        m.hip_flexion_deg = m.thetas.angle_deg(Angle::HipFlexion);
+        m.knee_flexion_deg = m.thetas.angle_deg(Angle::KneeFlexion);
+        m.ankle_dorsiflexion_deg = m.thetas.angle_deg(Angle::AnkleDorsiflexion);
+    }
+}
+
+/// The Theil–Sen line through `(t, y)` points (median of the pairwise slopes, median
+/// intercept) at `t = 0`; `None` for fewer than three points.
+fn theil_sen_at_zero(points: &[(f64, f64)]) -> Option<f64> {
+    if points.len() < 3 {
+        return None;
+    }
+    let mut slopes = Vec::with_capacity(points.len() * points.len() / 2);
+    for (a, p) in points.iter().enumerate() {
+        for q in &points[a + 1..] {
+            if q.0 != p.0 {
+                slopes.push(crate::geometry::wrap_deg(q.1 - p.1) / (q.0 - p.0));
+            }
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let slope = median(&mut slopes);
+    let mut intercepts: Vec<f64> = points.iter().map(|p| p.1 - slope * p.0).collect();
+    Some(median(&mut intercepts))
+}
+
+/// The slot of a segment's theta (pelvis, thigh, shank, foot; anything else: the forefoot).
+fn segment_slot(thetas: &mut SegmentThetas, segment: Segment) -> &mut Option<f64> {
+    match segment {
+        Segment::Pelvis => &mut thetas.pelvis_deg,
+        Segment::Thigh => &mut thetas.thigh_deg,
+        Segment::Shank => &mut thetas.shank_deg,
+        Segment::Foot | Segment::Rearfoot => &mut thetas.foot_deg,
+        Segment::Forefoot => &mut thetas.forefoot_deg,
+    }
+}
+
 /// Distance from a point to a blob's bounding box (0 inside), pixels.
 fn bbox_distance(blob: &ops::Blob, p: ImagePoint) -> f64 {
     let [x0, y0, x1, y1] = blob.bbox_px.map(f64::from);
@@ -1244,9 +1604,9 @@ fn bbox_distance(blob: &ops::Blob, p: ImagePoint) -> f64 {
 }
 
 /// Mean grey level of a garment blob.
-fn sock_grey(analysis: &FrameAnalysis, gray: &GrayImage, label: u32) -> f64 {
+fn sock_grey(analysis: &FrameAnalysis, label: u32) -> f64 {
     let (mut sum, mut count) = (0u64, 0u64);
-    for (&l, &g) in analysis.labels.labels.iter().zip(gray.as_raw()) {
+    for (&l, &g) in analysis.labels.labels.iter().zip(analysis.gray.as_raw()) {
         if l == label {
             sum += u64::from(g);
             count += 1;

@@ -72,6 +72,57 @@ pub fn otsu_from_histogram(hist: &[u64; 256]) -> Option<u8> {
     Some(best.1)
 }
 
+/// The valley below a histogram's main mode that sets off a clear darker population (the
+/// far leg in the shade of the near one), or `None` when there is none.
+///
+/// The histogram is smoothed over `2 × smooth_bins + 1` bins; its highest bin is the main
+/// mode. The valley is the level below it that lies deepest under the highest bin darker
+/// than itself, that bin (the darker mode) being at least `min_separation` levels below the
+/// main mode. It counts when it is at most `max_valley_ratio` times the darker mode's height
+/// and at least `min_share` of the pixels are at or below it. Brighter outliers (a light wall
+/// inside the mask) do not matter.
+pub fn darker_mode_valley(
+    hist: &[u64; 256],
+    smooth_bins: usize,
+    min_separation: usize,
+    max_valley_ratio: f64,
+    min_share: f64,
+) -> Option<u8> {
+    let total: u64 = hist.iter().sum();
+    if total == 0 {
+        return None;
+    }
+    let mut smooth = [0.0f64; 256];
+    for (i, v) in smooth.iter_mut().enumerate() {
+        let (a, b) = (i.saturating_sub(smooth_bins), (i + smooth_bins).min(255));
+        *v = hist[a..=b].iter().sum::<u64>() as f64 / (b - a + 1) as f64;
+    }
+    let main = (0..256).max_by(|&a, &b| smooth[a].total_cmp(&smooth[b]))?;
+    // For every level v below the main mode: the highest bin darker than v (prefix maximum)
+    // and how deep v lies under it.
+    let mut best: Option<(f64, usize)> = None;
+    let (mut peak, mut peak_at) = (0.0f64, 0usize);
+    for v in 1..main {
+        if smooth[v - 1] > peak {
+            peak = smooth[v - 1];
+            peak_at = v - 1;
+        }
+        if peak <= 0.0 || peak_at + min_separation > main {
+            continue;
+        }
+        let depth = smooth[v] / peak;
+        if best.is_none_or(|b| depth < b.0) {
+            best = Some((depth, v));
+        }
+    }
+    let (depth, valley) = best?;
+    if depth > max_valley_ratio {
+        return None;
+    }
+    let below: u64 = hist[..=valley].iter().sum();
+    (below as f64 >= min_share * total as f64).then_some(valley as u8)
+}
+
 /// One 8-connected component of a mask.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Blob {
@@ -618,6 +669,28 @@ mod tests {
             otsu_threshold_masked(&flat, &rect_mask(4, 4, [0, 0, 3, 3])),
             None
         );
+    }
+
+    #[test]
+    fn darker_mode_valley_finds_the_far_leg_and_ignores_bright_outliers() {
+        // The far leg at 75 (20 %), the near leg at 93 (60 %), a light wall at 200 (20 %).
+        let bell = |v: usize, m: f64, n: f64| n * (-((v as f64 - m) / 3.0).powi(2) / 2.0).exp();
+        let hist = |f: &dyn Fn(usize) -> f64| -> [u64; 256] {
+            std::array::from_fn(|v| f(v).round() as u64)
+        };
+        let three = hist(&|v| bell(v, 75.0, 200.0) + bell(v, 93.0, 600.0) + bell(v, 200.0, 200.0));
+        let valley = darker_mode_valley(&three, 2, 8, 0.5, 0.02).expect("darker mode");
+        assert!((80..=88).contains(&valley), "{valley}");
+        // One population, with or without a brighter one: nothing darker to take out.
+        let one = hist(&|v| bell(v, 90.0, 1000.0));
+        assert_eq!(darker_mode_valley(&one, 2, 8, 0.5, 0.02), None);
+        let near_and_wall = hist(&|v| bell(v, 90.0, 1000.0) + bell(v, 200.0, 300.0));
+        assert_eq!(darker_mode_valley(&near_and_wall, 2, 8, 0.5, 0.02), None);
+        // Too few dark pixels to be a population.
+        let mut rare = one;
+        rare[40] = 10;
+        assert_eq!(darker_mode_valley(&rare, 2, 8, 0.5, 0.02), None);
+        assert_eq!(darker_mode_valley(&[0; 256], 2, 8, 0.5, 0.02), None);
     }
 
     #[test]

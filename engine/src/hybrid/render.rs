@@ -74,6 +74,27 @@ impl Default for FigureDims {
     }
 }
 
+impl FigureDims {
+    /// Every size multiplied by `factor` (e.g. 4/3 for a 640 × 480 frame).
+    pub fn scaled(&self, factor: f64) -> Self {
+        Self {
+            thigh_px: self.thigh_px * factor,
+            shank_px: self.shank_px * factor,
+            sock_cuff_from_knee_px: self.sock_cuff_from_knee_px * factor,
+            thigh_radius_px: self.thigh_radius_px * factor,
+            shank_radius_px: self.shank_radius_px * factor,
+            ankle_height_px: self.ankle_height_px * factor,
+            heel_px: self.heel_px * factor,
+            toe_px: self.toe_px * factor,
+            pelvis_depth_px: self.pelvis_depth_px * factor,
+            underwear_height_px: self.underwear_height_px * factor,
+            torso_height_px: self.torso_height_px * factor,
+            arm_length_px: self.arm_length_px * factor,
+            arm_radius_px: self.arm_radius_px * factor,
+        }
+    }
+}
+
 /// Joint angles of one leg, degrees, as the spec defines them (flexion positive).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LegPose {
@@ -119,6 +140,14 @@ pub struct Scene {
     pub arm: bool,
     /// Row of the ground line, pixels.
     pub ground_y_px: f64,
+    /// A [1 2 1] / 4 blur across rows and columns, as a slightly soft lens gives.
+    pub blur: bool,
+    /// JPEG-like quantisation: per 8 × 8 block and channel, the block mean rounded to steps
+    /// of 8 and the pixels' deviations from it to this step, grey levels (0: none).
+    pub block_quantisation_step: u8,
+    /// Lighting drift: the whole picture's gain goes through `1 ± lighting_drift` over the
+    /// sequence, with a left-to-right gradient of half that (0: constant light).
+    pub lighting_drift: f64,
     /// Seed of the clutter and the noise.
     pub seed: u64,
 }
@@ -135,7 +164,28 @@ impl Default for Scene {
             far_leg: true,
             arm: false,
             ground_y_px: 345.0,
+            blur: false,
+            block_quantisation_step: 0,
+            lighting_drift: 0.0,
             seed: 1,
+        }
+    }
+}
+
+impl Scene {
+    /// A scene as a real clinic gives it: both legs, the arm over the underwear, a
+    /// cluttered wall, sensor noise (σ 4), a soft lens, JPEG-like blocks and drifting light.
+    pub fn realistic(direction: WalkingDirection) -> Self {
+        Self {
+            direction,
+            cluttered: true,
+            noise_sigma: 4.0,
+            far_leg: true,
+            arm: true,
+            blur: true,
+            block_quantisation_step: 6,
+            lighting_drift: 0.06,
+            ..Self::default()
         }
     }
 }
@@ -470,6 +520,27 @@ pub fn render_frame(
         );
         fill_capsule(&mut img, shoulder, hand, dims.arm_radius_px, SKIN);
     }
+    camera_effects(scene, &mut img, frame_index);
+    img
+}
+
+/// What the camera does to the scene: lighting drift, lens blur, sensor noise, JPEG-like
+/// block quantisation, in that order.
+fn camera_effects(scene: &Scene, img: &mut RgbImage, frame_index: u64) {
+    if scene.lighting_drift != 0.0 {
+        let t = std::f64::consts::TAU * frame_index as f64 / 50.0;
+        let gain = 1.0 + scene.lighting_drift * t.sin();
+        let w = f64::from(img.width().max(1));
+        for (x, _, p) in img.enumerate_pixels_mut() {
+            let g = gain * (1.0 + 0.5 * scene.lighting_drift * (f64::from(x) / w - 0.5));
+            for c in p.0.iter_mut() {
+                *c = (f64::from(*c) * g).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    if scene.blur {
+        blur_121(img);
+    }
     if scene.noise_sigma > 0.0 {
         let mut rng = Rng::new(scene.seed.wrapping_add(frame_index.wrapping_mul(7919)));
         for v in img.iter_mut() {
@@ -477,24 +548,179 @@ pub fn render_frame(
             *v = noisy.round().clamp(0.0, 255.0) as u8;
         }
     }
-    img
+    if scene.block_quantisation_step > 0 {
+        quantise_blocks(img, f64::from(scene.block_quantisation_step));
+    }
+}
+
+/// Separable [1 2 1] / 4 blur, edges replicated.
+fn blur_121(img: &mut RgbImage) {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if w == 0 || h == 0 {
+        return;
+    }
+    let src = img.as_raw().clone();
+    let mut tmp = vec![0u8; src.len()];
+    let idx = |x: usize, y: usize, c: usize| (y * w + x) * 3 + c;
+    for y in 0..h {
+        for x in 0..w {
+            let (xl, xr) = (x.saturating_sub(1), (x + 1).min(w - 1));
+            for c in 0..3 {
+                let v = u32::from(src[idx(xl, y, c)])
+                    + 2 * u32::from(src[idx(x, y, c)])
+                    + u32::from(src[idx(xr, y, c)]);
+                tmp[idx(x, y, c)] = ((v + 2) / 4) as u8;
+            }
+        }
+    }
+    let out: &mut [u8] = img;
+    for y in 0..h {
+        let (yu, yd) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        for x in 0..w {
+            for c in 0..3 {
+                let v = u32::from(tmp[idx(x, yu, c)])
+                    + 2 * u32::from(tmp[idx(x, y, c)])
+                    + u32::from(tmp[idx(x, yd, c)]);
+                out[idx(x, y, c)] = ((v + 2) / 4) as u8;
+            }
+        }
+    }
+}
+
+/// Per 8 × 8 block and channel: the mean rounded to a step of 8, each pixel's deviation from
+/// the true mean rounded to `step`: the blocking and banding of a strongly compressed video.
+fn quantise_blocks(img: &mut RgbImage, step: f64) {
+    let (w, h) = (img.width(), img.height());
+    for by in (0..h).step_by(8) {
+        for bx in (0..w).step_by(8) {
+            let (x1, y1) = ((bx + 8).min(w), (by + 8).min(h));
+            for c in 0..3 {
+                let mut sum = 0.0;
+                for y in by..y1 {
+                    for x in bx..x1 {
+                        sum += f64::from(img.get_pixel(x, y).0[c]);
+                    }
+                }
+                let mean = sum / f64::from((x1 - bx) * (y1 - by));
+                let dc = (mean / 8.0).round() * 8.0;
+                for y in by..y1 {
+                    for x in bx..x1 {
+                        let p = img.get_pixel_mut(x, y);
+                        let dev = ((f64::from(p.0[c]) - mean) / step).round() * step;
+                        p.0[c] = (dc + dev).round().clamp(0.0, 255.0) as u8;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// One gait cycle's sagittal hip, knee and ankle curves, heel strike to heel strike, evenly
+/// sampled (the last sample is just before the next heel strike), degrees.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GaitCurves {
+    /// Hip flexion.
+    pub hip_flexion_deg: Vec<f64>,
+    /// Knee flexion.
+    pub knee_flexion_deg: Vec<f64>,
+    /// Ankle dorsiflexion.
+    pub ankle_dorsiflexion_deg: Vec<f64>,
+}
+
+impl GaitCurves {
+    /// The mean curves of Schwartz et al. 2008's typically developing children at free
+    /// speed (the embedded normative data), 0 … 98 % of the cycle.
+    ///
+    /// # Errors
+    /// When the embedded normative data do not parse (a build defect).
+    pub fn schwartz_free() -> Result<Self, crate::report::ReportError> {
+        use crate::kinematics::Angle;
+        let norm = crate::report::normative::Normative::schwartz_2008()?;
+        let class = norm
+            .class(crate::report::normative::SpeedClass::Free)
+            .ok_or_else(|| crate::report::ReportError::Normative {
+                reason: "no free-speed class".into(),
+            })?;
+        let curve = |angle: Angle| -> Vec<f64> {
+            class.curves.get(&angle).map_or_else(Vec::new, |c| {
+                // Drop the 100 % row: the cycle is periodic.
+                let n = c.mean_deg.len().saturating_sub(1);
+                c.mean_deg[..n].to_vec()
+            })
+        };
+        Ok(Self {
+            hip_flexion_deg: curve(Angle::HipFlexion),
+            knee_flexion_deg: curve(Angle::KneeFlexion),
+            ankle_dorsiflexion_deg: curve(Angle::AnkleDorsiflexion),
+        })
+    }
+
+    /// The pose at `phase` (0 … 1, wrapped) by linear interpolation, periodic; `crouch` adds
+    /// the flexed posture of crouch gait (hip +15°, knee +25°, ankle +10°).
+    pub fn pose_at(&self, phase: f64, crouch: bool) -> LegPose {
+        let sample = |v: &[f64]| -> f64 {
+            if v.is_empty() {
+                return 0.0;
+            }
+            let n = v.len();
+            let x = phase.rem_euclid(1.0) * n as f64;
+            let i = (x.floor() as usize).min(n - 1);
+            let t = x - i as f64;
+            v[i] * (1.0 - t) + v[(i + 1) % n] * t
+        };
+        let c = if crouch { 1.0 } else { 0.0 };
+        LegPose {
+            hip_flexion_deg: sample(&self.hip_flexion_deg) + 15.0 * c,
+            knee_flexion_deg: sample(&self.knee_flexion_deg) + 25.0 * c,
+            ankle_dorsiflexion_deg: sample(&self.ankle_dorsiflexion_deg) + 10.0 * c,
+        }
+    }
 }
 
 /// A walking sequence: poses for `frames` frames at `frames_per_cycle`, the far leg half a
 /// cycle out of phase, the arm swinging against the near leg, the hip moving across the
-/// middle half of the frame.
+/// middle half of the frame. Joint angles from [`gait_leg_pose`].
 pub fn walk_poses(
     scene: &Scene,
     frames: usize,
     frames_per_cycle: f64,
     crouch: bool,
 ) -> Vec<FigurePose> {
+    walk_poses_with(scene, frames, frames_per_cycle, crouch, &|phase, crouch| {
+        gait_leg_pose(phase, crouch)
+    })
+}
+
+/// [`walk_poses`] with the joint angles of `curves` (e.g. real ones, [`GaitCurves`]).
+pub fn walk_poses_from_curves(
+    scene: &Scene,
+    frames: usize,
+    frames_per_cycle: f64,
+    crouch: bool,
+    curves: &GaitCurves,
+) -> Vec<FigurePose> {
+    walk_poses_with(scene, frames, frames_per_cycle, crouch, &|phase, crouch| {
+        curves.pose_at(phase, crouch)
+    })
+}
+
+fn walk_poses_with(
+    scene: &Scene,
+    frames: usize,
+    frames_per_cycle: f64,
+    crouch: bool,
+    leg: &dyn Fn(f64, bool) -> LegPose,
+) -> Vec<FigurePose> {
     let w = f64::from(scene.width);
+    let mean_hip = (0..40)
+        .map(|k| leg(f64::from(k) / 40.0, crouch).hip_flexion_deg)
+        .sum::<f64>()
+        / 40.0;
     (0..frames)
         .map(|i| {
             let phase = i as f64 / frames_per_cycle;
-            let near = gait_leg_pose(phase.rem_euclid(1.0), crouch);
-            let far = gait_leg_pose((phase + 0.5).rem_euclid(1.0), crouch);
+            let near = leg(phase.rem_euclid(1.0), crouch);
+            let far = leg((phase + 0.5).rem_euclid(1.0), crouch);
             let progress = if frames > 1 {
                 i as f64 / (frames - 1) as f64
             } else {
@@ -507,8 +733,7 @@ pub fn walk_poses(
             };
             FigurePose {
                 pelvis_theta_deg: 4.0 + 2.0 * (2.0 * std::f64::consts::TAU * phase).sin(),
-                arm_swing_deg: -0.6
-                    * (near.hip_flexion_deg - 12.0 - if crouch { 15.0 } else { 0.0 }),
+                arm_swing_deg: -0.9 * (near.hip_flexion_deg - mean_hip),
                 near,
                 far,
                 hip_x_px,
@@ -537,16 +762,37 @@ pub fn render_walk(
     frames_per_cycle: f64,
     crouch: bool,
 ) -> RenderedWalk {
+    render_poses(
+        scene,
+        dims,
+        walk_poses(scene, frames, frames_per_cycle, crouch),
+    )
+}
+
+/// Renders one frame per pose at 60 frames/s.
+///
+/// The empty scene returned is what a background model learns: the wall seen through the
+/// same lens (blurred and block-quantised like the frames), without their noise and drift.
+pub fn render_poses(scene: &Scene, dims: &FigureDims, poses: Vec<FigurePose>) -> RenderedWalk {
     let background = render_background(scene);
-    let poses = walk_poses(scene, frames, frames_per_cycle, crouch);
     let images = poses
         .iter()
         .enumerate()
         .map(|(i, pose)| render_frame(scene, dims, pose, &background, i as u64))
         .collect();
+    let mut seen = background;
+    camera_effects(
+        &Scene {
+            noise_sigma: 0.0,
+            lighting_drift: 0.0,
+            ..*scene
+        },
+        &mut seen,
+        0,
+    );
     RenderedWalk {
         source: MemorySource::new(images, 60.0),
-        background: Arc::new(background),
+        background: Arc::new(seen),
         poses,
     }
 }

@@ -19,7 +19,6 @@ fn setup_for(dims: &FigureDims, direction: WalkingDirection) -> HybridSetup {
 struct Score {
     rmsd_deg: f64,
     delta_deg: f64,
-    max_abs_deg: f64,
     coverage: f64,
 }
 
@@ -38,31 +37,75 @@ fn score(measured: &[Option<f64>], truth: &[f64]) -> Score {
         .sum::<f64>()
         / n)
         .sqrt();
-    let max_abs = pairs.iter().map(|p| (p.0 - p.1).abs()).fold(0.0, f64::max);
     Score {
         rmsd_deg: rmsd,
         delta_deg: (mm - mt).abs(),
-        max_abs_deg: max_abs,
         coverage: n / truth.len() as f64,
     }
 }
 
-/// Runs a case and checks coverage and each angle's RMSD against `max_rmsd_deg`
-/// (hip, knee, ankle). The bounds are regression limits at what the pipeline achieves now,
-/// not the 2-degree target, which only the single-leg case meets.
-fn check_case(name: &str, scene: &Scene, crouch: bool, max_rmsd_deg: [f64; 3]) {
-    let scores = run_case(name, scene, 40, crouch);
-    for (s, max) in scores.iter().zip(max_rmsd_deg) {
+/// The targets, per angle: RMSD, |delta|, coverage.
+const TARGET_RMSD_DEG: f64 = 2.0;
+const TARGET_DELTA_DEG: f64 = 2.0;
+const TARGET_COVERAGE: f64 = 0.95;
+
+/// Which joint-angle curves drive a rendered walk.
+#[derive(Clone, Copy)]
+enum Kinematics {
+    /// [`render::gait_leg_pose`] (smooth, made up).
+    Synthetic,
+    /// Schwartz 2008 free-speed means (real children, averaged).
+    Schwartz,
+}
+
+/// Renders `frames` frames at 40 frames per cycle and scores them.
+fn run_scenario(
+    name: &str,
+    scene: &Scene,
+    kinematics: Kinematics,
+    crouch: bool,
+    frames: usize,
+) -> [Score; 3] {
+    let dims = FigureDims::default();
+    let poses = match kinematics {
+        Kinematics::Synthetic => render::walk_poses(scene, frames, 40.0, crouch),
+        Kinematics::Schwartz => {
+            let curves = render::GaitCurves::schwartz_free().expect("embedded normative data");
+            render::walk_poses_from_curves(scene, frames, 40.0, crouch, &curves)
+        }
+    };
+    let walk = render::render_poses(scene, &dims, poses);
+    run_walk(name, scene, walk)
+}
+
+/// Where a case does not meet the targets yet: per angle (hip, knee, ankle) the
+/// RMSD and |delta| it must stay under and the coverage it must reach — regression limits at
+/// what the pipeline achieves now. `None`: the targets.
+type Limits = Option<[(f64, f64, f64); 3]>;
+
+/// Asserts each angle's score against the targets, or against `limits`.
+fn check(name: &str, scores: &[Score; 3], limits: Limits) {
+    for (i, s) in scores.iter().enumerate() {
+        let (rmsd, delta, coverage) = match limits {
+            Some(l) => l[i],
+            None => (TARGET_RMSD_DEG, TARGET_DELTA_DEG, TARGET_COVERAGE),
+        };
         assert!(
-            s.coverage >= 0.95 && s.rmsd_deg <= max,
-            "{name}: {s:?} (max {max})"
+            s.coverage >= coverage && s.rmsd_deg <= rmsd && s.delta_deg <= delta,
+            "{name} angle {i}: {s:?} (max rmsd {rmsd}, max delta {delta}, min coverage {coverage})"
         );
     }
 }
 
-fn run_case(name: &str, scene: &Scene, frames: usize, crouch: bool) -> [Score; 3] {
+/// Runs a case (Schwartz curves, 60 frames) and checks it.
+fn check_case(name: &str, scene: &Scene, crouch: bool, limits: Limits) {
+    let scores = run_scenario(name, scene, Kinematics::Schwartz, crouch, 60);
+    check(name, &scores, limits);
+}
+
+fn run_walk(name: &str, scene: &Scene, mut walk: render::RenderedWalk) -> [Score; 3] {
     let dims = FigureDims::default();
-    let mut walk = render_walk(scene, &dims, frames, 40.0, crouch);
+    let frames = walk.poses.len();
     let setup = setup_for(&dims, scene.direction);
     let mut fg = StaticBackground {
         background: walk.background.clone(),
@@ -79,12 +122,9 @@ fn run_case(name: &str, scene: &Scene, frames: usize, crouch: bool) -> [Score; 3
     )
     .expect("trial runs");
     let fps = frames as f64 / started.elapsed().as_secs_f64();
-    eprintln!(
-        "{name:28} {fps:.0} frames/s at {}x{} (background subtraction included)",
-        scene.width, scene.height
-    );
     let truths: Vec<SegmentThetas> = walk.poses.iter().map(render::truth_thetas).collect();
     let mut out = Vec::new();
+    let mut line = format!("| {name:34} |");
     for angle in [
         Angle::HipFlexion,
         Angle::KneeFlexion,
@@ -100,29 +140,17 @@ fn run_case(name: &str, scene: &Scene, frames: usize, crouch: bool) -> [Score; 3
             .map(|t| t.angle_deg(angle).expect("truth"))
             .collect();
         let s = score(&measured, &truth);
-        eprintln!(
-            "{name:28} {:26} rmsd {:5.2} deg  delta {:5.2} deg  max|err| {:5.2} deg  coverage {:5.1} %",
-            angle.column(),
+        line.push_str(&format!(
+            " {:4.2} / {:4.2} / {:3.0} % |",
             s.rmsd_deg,
             s.delta_deg,
-            s.max_abs_deg,
             100.0 * s.coverage
-        );
+        ));
         out.push(s);
     }
-    let split = run
-        .frames
-        .iter()
-        .filter(|f| f.measurement.underwear_blobs >= 2)
-        .count();
-    let on_hull = run
-        .frames
-        .iter()
-        .filter(|f| f.measurement.hip_estimated_on_hull)
-        .count();
     eprintln!(
-        "{name:28} sock visibility {:.2}, sock tracks {}, underwear split in {split} frames, hip on hull in {on_hull}",
-        run.sock_visibility, run.sock_tracks
+        "{line} {fps:.0} fps | sock tracks {} visibility {:.2}",
+        run.sock_tracks, run.sock_visibility
     );
     out.try_into().expect("three scores")
 }
@@ -133,17 +161,23 @@ fn single_leg_plain_background() {
         far_leg: false,
         ..Scene::default()
     };
-    check_case("single leg, plain", &scene, false, [2.0, 2.0, 2.0]);
+    check_case("single leg, plain", &scene, false, None);
+}
+
+#[test]
+fn single_leg_synthetic_curves() {
+    let scene = Scene {
+        far_leg: false,
+        ..Scene::default()
+    };
+    let name = "single leg, synthetic curves";
+    let scores = run_scenario(name, &scene, Kinematics::Synthetic, false, 40);
+    check(name, &scores, None);
 }
 
 #[test]
 fn other_leg_overlapping() {
-    check_case(
-        "both legs, plain",
-        &Scene::default(),
-        false,
-        [2.0, 4.0, 6.5],
-    );
+    check_case("both legs, plain", &Scene::default(), false, None);
 }
 
 #[test]
@@ -152,7 +186,12 @@ fn arm_occluding_the_underwear() {
         arm: true,
         ..Scene::default()
     };
-    check_case("both legs + arm, plain", &scene, false, [2.5, 4.0, 6.5]);
+    check_case(
+        "both legs + arm, plain",
+        &scene,
+        false,
+        Some([(2.0, 2.0, 0.95), (2.3, 2.0, 0.95), (2.0, 2.0, 0.95)]),
+    );
 }
 
 #[test]
@@ -162,28 +201,105 @@ fn arm_occluding_the_underwear_single_leg() {
         far_leg: false,
         ..Scene::default()
     };
-    check_case("single leg + arm, plain", &scene, false, [2.5, 2.5, 2.0]);
+    check_case("single leg + arm, plain", &scene, false, None);
 }
 
 #[test]
-fn cluttered_noisy_right_to_left() {
-    let scene = Scene {
-        arm: true,
-        cluttered: true,
-        noise_sigma: 4.0,
-        direction: WalkingDirection::RightToLeft,
-        ..Scene::default()
-    };
-    check_case("arm, clutter, noise, RTL", &scene, false, [2.5, 4.0, 6.5]);
+fn realistic_left_to_right() {
+    check_case(
+        "realistic, left to right",
+        &Scene::realistic(WalkingDirection::LeftToRight),
+        false,
+        Some([(2.0, 2.0, 0.95), (3.0, 2.0, 0.95), (2.0, 2.0, 0.95)]),
+    );
 }
 
 #[test]
-fn crouch_gait() {
+fn realistic_right_to_left() {
     let scene = Scene {
-        arm: true,
-        ..Scene::default()
+        seed: 7,
+        ..Scene::realistic(WalkingDirection::RightToLeft)
     };
-    check_case("crouch, both legs + arm", &scene, true, [4.0, 5.5, 4.5]);
+    check_case(
+        "realistic, right to left",
+        &scene,
+        false,
+        Some([(2.0, 2.0, 0.95), (3.5, 2.0, 0.95), (3.0, 2.0, 0.95)]),
+    );
+}
+
+#[test]
+fn crouch_gait_realistic() {
+    check_case(
+        "crouch, realistic, left to right",
+        &Scene::realistic(WalkingDirection::LeftToRight),
+        true,
+        Some([(3.5, 2.0, 0.95), (5.5, 2.0, 0.9), (5.0, 2.5, 0.9)]),
+    );
+}
+
+#[test]
+fn crouch_gait_realistic_right_to_left() {
+    let scene = Scene {
+        seed: 3,
+        ..Scene::realistic(WalkingDirection::RightToLeft)
+    };
+    check_case(
+        "crouch, realistic, right to left",
+        &scene,
+        true,
+        Some([(5.0, 3.0, 0.75), (6.5, 3.0, 0.75), (5.5, 3.5, 0.75)]),
+    );
+}
+
+/// A real trial's own model angles (Plug-in Gait, right leg, first full cycle of
+/// `btkdata/PiG/PiG_Motion3_FF.c3d`) drive the walker.
+#[test]
+fn realistic_c3d_trial() {
+    use crate::compare::marker_angles::model_angle;
+    use crate::io::session::Side;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data/btkdata/PiG/PiG_Motion3_FF.c3d");
+    if !path.exists() {
+        println!("skipped: no shared data");
+        return;
+    }
+    let c3d = crate::io::c3d::C3dFile::read(&path).expect("reads");
+    let strikes: Vec<usize> = c3d
+        .events
+        .iter()
+        .filter(|e| e.label.eq_ignore_ascii_case("Foot Strike") && e.context == "Right")
+        .filter_map(|e| usize::try_from(e.frame_index).ok())
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    assert!(strikes.len() >= 2, "two right foot strikes: {strikes:?}");
+    let (a, b) = (strikes[0], strikes[1]);
+    let cycle = |angle: Angle| -> Vec<f64> {
+        let v = model_angle(&c3d, Side::Right, angle).expect("model angle");
+        v[a..b]
+            .iter()
+            .map(|x| x.expect("no gap in the cycle"))
+            .collect()
+    };
+    let curves = render::GaitCurves {
+        hip_flexion_deg: cycle(Angle::HipFlexion),
+        knee_flexion_deg: cycle(Angle::KneeFlexion),
+        ankle_dorsiflexion_deg: cycle(Angle::AnkleDorsiflexion),
+    };
+    let scene = Scene {
+        seed: 11,
+        ..Scene::realistic(WalkingDirection::LeftToRight)
+    };
+    let dims = FigureDims::default();
+    let poses = render::walk_poses_from_curves(&scene, 60, 40.0, false, &curves);
+    let name = "realistic, PiG_Motion3_FF right";
+    let scores = run_walk(name, &scene, render::render_poses(&scene, &dims, poses));
+    check(
+        name,
+        &scores,
+        Some([(17.0, 7.0, 0.6), (4.0, 2.0, 0.7), (2.5, 2.0, 0.7)]),
+    );
 }
 
 #[test]
@@ -323,19 +439,31 @@ fn a_trial_can_be_cancelled() {
     assert!(matches!(empty, Err(HybridError::FrameRange { .. })));
 }
 
-/// Per-frame diagnostics of a case (run by hand with `--ignored --nocapture`).
+/// Per-frame diagnostics of a case (run by hand with `--ignored --nocapture`):
+/// `HYBRID_CROUCH`, `HYBRID_REALISTIC`, `HYBRID_RTL` choose the scene, `HYBRID_PNG=3,17`
+/// saves those frames with the overlay to `/tmp/hyb_<n>.png`.
 #[test]
 #[ignore = "diagnostics, prints per-frame values"]
 fn diagnose_both_legs() {
-    let scene = Scene::default();
+    let dir = if std::env::var_os("HYBRID_RTL").is_some() {
+        WalkingDirection::RightToLeft
+    } else {
+        WalkingDirection::LeftToRight
+    };
+    let scene = if std::env::var_os("HYBRID_REALISTIC").is_some() {
+        Scene::realistic(dir)
+    } else {
+        Scene {
+            direction: dir,
+            arm: std::env::var_os("HYBRID_ARM").is_some(),
+            ..Scene::default()
+        }
+    };
     let dims = FigureDims::default();
-    let mut walk = render_walk(
-        &scene,
-        &dims,
-        40,
-        40.0,
-        std::env::var_os("HYBRID_CROUCH").is_some(),
-    );
+    let curves = render::GaitCurves::schwartz_free().expect("normative");
+    let crouch = std::env::var_os("HYBRID_CROUCH").is_some();
+    let poses = render::walk_poses_from_curves(&scene, 60, 40.0, crouch, &curves);
+    let mut walk = render::render_poses(&scene, &dims, poses);
     let setup = setup_for(&dims, scene.direction);
     let mut fg = StaticBackground {
         background: walk.background.clone(),
@@ -359,24 +487,115 @@ fn diagnose_both_legs() {
                 .zip(t.angle_deg(a))
                 .map(|(x, y)| (x - y).round())
         };
-        let foot = m.axes.iter().find(|a| a.segment == Segment::Foot);
+        let r = |v: Option<f64>| v.map(f64::round);
         eprintln!(
-            "{:2} err hip {:?} knee {:?} ankle {:?} | thigh {:?} shank {:?} foot {:?} vs {:.0} {:.0} {:.0} | ankle {:?} foot {:?}",
+            "{:2} err hip {:?} knee {:?} ankle {:?} | pelvis {:?} thigh {:?} shank {:?} foot {:?} vs {:.0} {:.0} {:.0} {:.0} | hip {:?} knee {:?}/{:?}/{:?} ankle {:?}",
             f.frame,
             e(Angle::HipFlexion),
             e(Angle::KneeFlexion),
             e(Angle::AnkleDorsiflexion),
-            m.thetas.thigh_deg.map(f64::round),
-            m.thetas.shank_deg.map(f64::round),
-            m.thetas.foot_deg.map(f64::round),
+            r(m.thetas.pelvis_deg),
+            r(m.thetas.thigh_deg),
+            r(m.thetas.shank_deg),
+            r(m.thetas.foot_deg),
+            t.pelvis_deg.unwrap_or(0.0),
             t.thigh_deg.unwrap_or(0.0),
             t.shank_deg.unwrap_or(0.0),
             t.foot_deg.unwrap_or(0.0),
+            m.hip.map(|p| (p.x.round(), p.y.round())),
+            m.knee_from_thigh.map(|p| (p.x.round(), p.y.round())),
+            m.knee_from_shank.map(|p| (p.x.round(), p.y.round())),
+            m.knee_from_circles.map(|p| (p.x.round(), p.y.round())),
             m.ankle.map(|p| (p.x.round(), p.y.round())),
-            foot.map(|a| ((a.from.x.round(), a.from.y.round()), (a.to.x.round(), a.to.y.round()))),
         );
     }
+    let wanted: Vec<usize> = std::env::var("HYBRID_PNG")
+        .unwrap_or_default()
+        .split(',')
+        .filter_map(|v| v.trim().parse().ok())
+        .collect();
     let mut source = walk.source;
-    let frame = source.frame(7).expect("frame");
-    frame.rgb.save("/tmp/hyb_frame7.png").expect("save");
+    for n in wanted {
+        let frame = source.frame(n).expect("frame");
+        let mask = foreground_from_background(&frame.rgb, &walk.background, 30);
+        mask.save(format!("/tmp/hyb_fg_{n}.png")).expect("save");
+        let gray0 = frame.gray();
+        let thr = ops::otsu_threshold_masked(&gray0, &mask).unwrap_or(255);
+        let mut garm = GrayImage::from_fn(gray0.width(), gray0.height(), |x, y| {
+            image::Luma([
+                if mask.get_pixel(x, y)[0] != 0 && gray0.get_pixel(x, y)[0] > thr {
+                    255
+                } else {
+                    0
+                },
+            ])
+        });
+        let near = near_silhouette(&gray0, &mask, &mut garm, 30);
+        near.save(format!("/tmp/hyb_near_{n}.png")).expect("save");
+        let mut hist = [0u64; 256];
+        for ((g, m), w) in gray0.as_raw().iter().zip(mask.as_raw()).zip(garm.as_raw()) {
+            if *m != 0 && *w == 0 {
+                hist[usize::from(*g)] += 1;
+            }
+        }
+        eprintln!("frame {n} skin hist 50..130: {:?}", &hist[50..130]);
+        let mut whist = [0u64; 256];
+        for (g, w) in gray0.as_raw().iter().zip(garm.as_raw()) {
+            if *w != 0 {
+                whist[usize::from(*g)] += 1;
+            }
+        }
+        eprintln!(
+            "frame {n} threshold {thr} white hist 150..256: {:?}",
+            &whist[150..256]
+        );
+        let gray = frame.gray();
+        let one = measure_hybrid_frame(&gray, &mask, &setup, &HybridParams::default(), None)
+            .expect("frame");
+        let mut img: RgbImage = (*frame.rgb).clone();
+        for (p, g) in img.pixels_mut().zip(one.overlay.garments.as_raw()) {
+            if *g != 0 {
+                p.0 = [p.0[0] / 2 + 60, p.0[1] / 2 + 60, 255];
+            }
+        }
+        for [x, y] in &one.overlay.skeleton_px {
+            img.put_pixel(*x, *y, image::Rgb([255, 0, 0]));
+        }
+        let m = &run.frames[n].measurement;
+        for axis in &m.axes {
+            for k in 0..=100 {
+                let t = f64::from(k) / 100.0;
+                let x = axis.from.x + t * (axis.to.x - axis.from.x);
+                let y = axis.from.y + t * (axis.to.y - axis.from.y);
+                if x >= 0.0 && y >= 0.0 && (x as u32) < img.width() && (y as u32) < img.height() {
+                    img.put_pixel(x as u32, y as u32, image::Rgb([0, 255, 0]));
+                }
+            }
+        }
+        for p in [
+            m.hip,
+            m.knee_from_thigh,
+            m.knee_from_shank,
+            m.knee_from_circles,
+            m.ankle,
+        ]
+        .into_iter()
+        .flatten()
+        {
+            for d in -2i64..=2 {
+                for (x, y) in [(p.x as i64 + d, p.y as i64), (p.x as i64, p.y as i64 + d)] {
+                    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
+                        img.put_pixel(x as u32, y as u32, image::Rgb([255, 255, 0]));
+                    }
+                }
+            }
+        }
+        let big = image::imageops::resize(
+            &img,
+            img.width() * 2,
+            img.height() * 2,
+            image::imageops::FilterType::Nearest,
+        );
+        big.save(format!("/tmp/hyb_{n}.png")).expect("save");
+    }
 }
