@@ -38,7 +38,10 @@ fn median(v: &mut [f64]) -> f64 {
 
 fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1);
-    let path = PathBuf::from(args.next().ok_or("usage: peer_compare SESSION [--repeats N]")?);
+    let path = PathBuf::from(
+        args.next()
+            .ok_or("usage: peer_compare SESSION [--repeats N]")?,
+    );
     let mut repeats = 3usize;
     while let Some(a) = args.next() {
         if a == "--repeats" {
@@ -81,9 +84,12 @@ fn run() -> Result<(), String> {
     let (w, h) = grays[0].dimensions();
     let mut mog_ms = Vec::new();
     for _ in 0..repeats {
-        let mut model = MogModel::new_gray(w, h, MogParams::default()).map_err(|e| e.to_string())?;
+        let mut model =
+            MogModel::new_gray(w, h, MogParams::default()).map_err(|e| e.to_string())?;
         let mut mask = GrayImage::new(w, h);
-        model.apply_gray(&grays[*frames.start()], &mut mask).map_err(|e| e.to_string())?;
+        model
+            .apply_gray(&grays[*frames.start()], &mut mask)
+            .map_err(|e| e.to_string())?;
         let mut per = Vec::new();
         for g in &grays[frames.start() + 1..=*frames.end()] {
             let t0 = Instant::now();
