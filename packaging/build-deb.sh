@@ -14,7 +14,7 @@ if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 
 start=$(date +%s)
 # Release build of the binary (GUI included), stripped, packed with the desktop entry and icons.
-cargo deb --locked
+cargo deb --locked --strip
 target_dir=$(cargo metadata --format-version 1 --no-deps | sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')
 deb=$(ls -t "$target_dir"/debian/sagitta_*.deb | head -n 1)
 echo "built $deb ($(du -h "$deb" | cut -f1)) in $(( $(date +%s) - start )) s" >&2

@@ -153,6 +153,11 @@ fn run_writes_metrics_reference_events_and_summary() {
     assert!(o.status.success(), "{}", stderr(&o));
     let bytes = std::fs::read(&pdf).expect("pdf");
     assert!(bytes.starts_with(b"%PDF"));
+    // SAGITTA_TEST_KEEP=DIR keeps the report for a look (pdftoppm).
+    if let Ok(keep) = std::env::var("SAGITTA_TEST_KEEP") {
+        std::fs::create_dir_all(&keep).expect("mkdir");
+        std::fs::copy(&pdf, Path::new(&keep).join("compare_report.pdf")).expect("keep");
+    }
 }
 
 #[test]
