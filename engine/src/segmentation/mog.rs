@@ -298,7 +298,11 @@ impl MogModel {
                     for (xi, &v) in x.iter_mut().zip(value) {
                         *xi = f32::from(v);
                     }
-                    let foreground = update_pixel::<C>(&p, &x, w, var, mu);
+                    let foreground = match k {
+                        3 => update_pixel_k::<C, 3>(&p, &x, w, var, mu),
+                        5 => update_pixel_k::<C, 5>(&p, &x, w, var, mu),
+                        _ => update_pixel::<C>(&p, &x, w, var, mu),
+                    };
                     *out = if foreground { FOREGROUND } else { BACKGROUND };
                 }
             });
@@ -326,6 +330,84 @@ impl PixelParams {
             initial_weight: params.initial_weight,
         }
     }
+}
+
+/// [`update_pixel`] for a fixed number of Gaussians `K` (unrolled by the compiler), the same
+/// arithmetic except that the ordering compares `w² / σ²` (no square roots) and the weights
+/// are renormalised only when a Gaussian was replaced (after a match they still sum to 1).
+fn update_pixel_k<const C: usize, const K: usize>(
+    p: &PixelParams,
+    x: &[f32; C],
+    w: &mut [f32],
+    var: &mut [f32],
+    mu: &mut [f32],
+) -> bool {
+    if w.len() != K || var.len() != K {
+        return update_pixel::<C>(p, x, w, var, mu);
+    }
+    let (Some(w), Some(var)) = (w.first_chunk_mut::<K>(), var.first_chunk_mut::<K>()) else {
+        return false;
+    };
+    let mut matched = K;
+    let mut cumulative = 0.0;
+    let mut foreground = true;
+    for i in 0..K {
+        if w[i] <= 0.0 {
+            break;
+        }
+        let mut d2 = 0.0;
+        for c in 0..C {
+            let d = x[c] - mu[i * C + c];
+            d2 += d * d;
+        }
+        if d2 < p.match_sq * var[i] {
+            matched = i;
+            foreground = cumulative >= p.ratio;
+            break;
+        }
+        cumulative += w[i];
+    }
+    for wi in w.iter_mut() {
+        *wi *= 1.0 - p.alpha;
+    }
+    if matched < K {
+        let i = matched;
+        w[i] += p.alpha;
+        let rho = (p.alpha / w[i]).min(1.0);
+        let mut d2 = 0.0;
+        for c in 0..C {
+            let m = &mut mu[i * C + c];
+            *m += rho * (x[c] - *m);
+            let d = x[c] - *m;
+            d2 += d * d;
+        }
+        var[i] = ((1.0 - rho) * var[i] + rho * d2 / C as f32).max(p.min_var);
+    } else {
+        let last = K - 1;
+        w[last] = p.initial_weight;
+        var[last] = p.initial_var;
+        mu[last * C..(last + 1) * C].copy_from_slice(x);
+        let total: f32 = w.iter().sum();
+        if total > 0.0 {
+            let inv = 1.0 / total;
+            for wi in w.iter_mut() {
+                *wi *= inv;
+            }
+        }
+    }
+    // Insertion sort by w / sigma, descending: w_j / s_j > w_i / s_i  <=>  w_j² v_i > w_i² v_j.
+    for i in 1..K {
+        let mut j = i;
+        while j > 0 && w[j] * w[j] * var[j - 1] > w[j - 1] * w[j - 1] * var[j] {
+            w.swap(j, j - 1);
+            var.swap(j, j - 1);
+            for c in 0..C {
+                mu.swap(j * C + c, (j - 1) * C + c);
+            }
+            j -= 1;
+        }
+    }
+    foreground
 }
 
 /// One pixel's classification and update; returns whether it is foreground.
