@@ -26,6 +26,8 @@ pub mod render;
 
 use std::sync::Arc;
 
+use rayon::prelude::*;
+
 use image::{GrayImage, Luma, RgbImage};
 
 use crate::geometry::{
@@ -724,6 +726,7 @@ fn measure_leg(
     let sock_cut = cut_edge(analysis, &sock, params.cut_edge_reach_px);
     let mut ankle_hits = touching_points(&sock_cut, &analysis.skeleton, params.link_px);
     overlay.intersections.extend(ankle_hits.iter().copied());
+    overlay.ankle_hits = ankle_hits.len();
     // Without a hint the highest: the cuff is the top of the sock.
     match ankle_hint {
         Some(h) => ankle_hits.sort_by(|a, b| dist(*a, h).total_cmp(&dist(*b, h))),
@@ -998,6 +1001,8 @@ fn hull_top_edge(hull: &GrayImage, trim: f64) -> Vec<(u32, u32)> {
 #[derive(Default)]
 struct LegOverlay {
     foot_prior: Option<FootPrior>,
+    /// Number of places where the sock's cut edge meets the skeleton.
+    ankle_hits: usize,
     underwear: Option<GrayImage>,
     sock: Option<GrayImage>,
     intersections: Vec<ImagePoint>,
@@ -1381,92 +1386,49 @@ pub fn measure_hybrid_trial(
     let step_px = params.max_sock_step_fraction * (setup.m1_px() + setup.m2_px());
     let mut tracks: Vec<SockTrack> = Vec::new();
     let mut times = Vec::with_capacity(n);
-    for (pos, index) in (first..end).enumerate() {
-        let frame = source.frame(index).map_err(|source| HybridError::Video {
-            frame: index,
-            source,
-        })?;
-        times.push((index, frame.time_s));
-        let mask = foreground.foreground(&frame)?;
-        let gray = frame.gray();
-        let analysis = analyse_frame(&gray, &mask, setup, params)?;
-        // Live tracks and sock blobs are paired nearest first, one to one; a track left
-        // over (two socks merged into one blob) shares the nearest blob.
-        let mut pairs: Vec<(f64, usize, u32)> = Vec::new();
-        for (ti, t) in tracks.iter().enumerate() {
-            let gap = pos - t.last_pos;
-            if gap > MAX_SOCK_GAP_FRAMES {
-                continue;
-            }
-            for &l in &analysis.socks {
-                let d = bbox_distance(
-                    &analysis.labels.blobs[l as usize - 1],
-                    analysis.to_crop(t.last_ankle),
-                );
-                if d <= step_px * gap as f64 {
-                    pairs.push((d, ti, l));
-                }
-            }
-        }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut claims: Vec<(usize, u32)> = Vec::new();
-        for &(_, ti, l) in &pairs {
-            if !claims.iter().any(|c| c.0 == ti || c.1 == l) {
-                claims.push((ti, l));
-            }
-        }
-        for &(_, ti, l) in &pairs {
-            if !claims.iter().any(|c| c.0 == ti) {
-                claims.push((ti, l));
-            }
-        }
-        let unclaimed: Vec<u32> = analysis
-            .socks
-            .iter()
-            .copied()
-            .filter(|l| !claims.iter().any(|c| c.1 == *l))
-            .collect();
-        for (ti, label) in claims.clone() {
-            let hint = Some(analysis.to_crop(tracks[ti].last_ankle));
-            let own = claims.iter().filter(|c| c.1 == label).count() == 1;
-            let prior = if own { None } else { tracks[ti].foot_prior };
-            let (mut m, leg) = measure_leg(&analysis, label, hint, prior, setup, params);
-            analysis.shift_out(&mut m);
-            let grey = sock_grey(&analysis, label);
-            let t = &mut tracks[ti];
-            if let Some(a) = m.ankle {
-                t.last_ankle = a;
-                t.last_pos = pos;
-            }
-            t.foot_prior = leg.foot_prior.or(t.foot_prior);
-            if own {
-                t.grey_sum += grey;
-                t.own_frames += 1;
-            }
-            t.frames[pos] = Some(m);
-        }
-        for label in unclaimed {
-            let (mut m, leg) = measure_leg(&analysis, label, None, None, setup, params);
-            analysis.shift_out(&mut m);
-            let Some(a) = m.ankle else { continue };
-            let mut frames = vec![None; n];
-            frames[pos] = Some(m);
-            tracks.push(SockTrack {
-                last_pos: pos,
-                last_ankle: a,
-                frames,
-                grey_sum: sock_grey(&analysis, label),
-                own_frames: 1,
-                foot_prior: leg.foot_prior,
+    // Frames are read and segmented here, in order, one batch ahead, while the pool
+    // analyses the batch before (garments, far leg, skeleton, and each sock measured as if
+    // it were the only one); then the socks are followed in order, and a sock is measured
+    // again only where the track's hint or foot could change its result.
+    let mut next = read_batch(
+        source,
+        foreground,
+        first..end.min(first + TRIAL_BATCH_FRAMES),
+    )?;
+    let mut pos = 0usize;
+    while !next.is_empty() {
+        let batch = std::mem::take(&mut next);
+        let batch_end = first + pos + batch.len();
+        let mut prepared: Vec<Result<PreparedFrame, HybridError>> = Vec::new();
+        let mut read: Result<Vec<ReadFrame>, HybridError> = Ok(Vec::new());
+        rayon::in_place_scope(|scope| {
+            let prepared = &mut prepared;
+            scope.spawn(move |_| {
+                *prepared = batch
+                    .into_par_iter()
+                    .map(|f| prepare_frame(f, setup, params))
+                    .collect();
             });
-        }
-        if on_progress(Progress {
-            done: pos as u64 + 1,
-            total: Some(n as u64),
-        })
-        .is_break()
-        {
-            return Err(HybridError::Cancelled);
+            read = read_batch(
+                source,
+                foreground,
+                batch_end..end.min(batch_end + TRIAL_BATCH_FRAMES),
+            );
+        });
+        next = read?;
+        for frame in prepared {
+            let frame = frame?;
+            times.push((frame.index, frame.time_s));
+            track_frame(&frame, pos, n, step_px, &mut tracks, setup, params);
+            pos += 1;
+            if on_progress(Progress {
+                done: pos as u64,
+                total: Some(n as u64),
+            })
+            .is_break()
+            {
+                return Err(HybridError::Cancelled);
+            }
         }
     }
     let tie = n / 10;
@@ -1502,6 +1464,169 @@ pub fn measure_hybrid_trial(
         sock_visibility: visible as f64 / n as f64,
         sock_tracks: track_count,
     })
+}
+
+/// Frames read ahead and analysed together in [`measure_hybrid_trial`].
+pub const TRIAL_BATCH_FRAMES: usize = 8;
+
+/// A frame as read: index, time, grey picture, foreground.
+type ReadFrame = (usize, f64, GrayImage, GrayImage);
+
+fn read_batch(
+    source: &mut dyn FrameSource,
+    foreground: &mut dyn ForegroundModel,
+    indices: std::ops::Range<usize>,
+) -> Result<Vec<ReadFrame>, HybridError> {
+    indices
+        .map(|index| {
+            let frame = source.frame(index).map_err(|source| HybridError::Video {
+                frame: index,
+                source,
+            })?;
+            let mask = foreground.foreground(&frame)?;
+            Ok((index, frame.time_s, frame.gray(), mask))
+        })
+        .collect()
+}
+
+/// One sock measured as if it were the only one (no hint, no foot prior).
+struct SockResult {
+    label: u32,
+    measurement: HybridMeasurement,
+    foot_prior: Option<FootPrior>,
+    ankle_hits: usize,
+    grey: f64,
+}
+
+/// A frame analysed, with every sock candidate measured alone.
+struct PreparedFrame {
+    index: usize,
+    time_s: f64,
+    analysis: FrameAnalysis,
+    socks: Vec<SockResult>,
+}
+
+fn prepare_frame(
+    (index, time_s, gray, mask): ReadFrame,
+    setup: &HybridSetup,
+    params: &HybridParams,
+) -> Result<PreparedFrame, HybridError> {
+    let analysis = analyse_frame(&gray, &mask, setup, params)?;
+    let socks = analysis
+        .socks
+        .iter()
+        .map(|&label| {
+            let (mut m, leg) = measure_leg(&analysis, label, None, None, setup, params);
+            analysis.shift_out(&mut m);
+            SockResult {
+                label,
+                measurement: m,
+                foot_prior: leg.foot_prior,
+                ankle_hits: leg.ankle_hits,
+                grey: sock_grey(&analysis, label),
+            }
+        })
+        .collect();
+    Ok(PreparedFrame {
+        index,
+        time_s,
+        analysis,
+        socks,
+    })
+}
+
+/// Pairs a frame's socks with the live tracks and records their measurements at `pos`.
+fn track_frame(
+    frame: &PreparedFrame,
+    pos: usize,
+    n: usize,
+    step_px: f64,
+    tracks: &mut Vec<SockTrack>,
+    setup: &HybridSetup,
+    params: &HybridParams,
+) {
+    let analysis = &frame.analysis;
+    // Live tracks and sock blobs are paired nearest first, one to one; a track left
+    // over (two socks merged into one blob) shares the nearest blob.
+    let mut pairs: Vec<(f64, usize, u32)> = Vec::new();
+    for (ti, t) in tracks.iter().enumerate() {
+        let gap = pos - t.last_pos;
+        if gap > MAX_SOCK_GAP_FRAMES {
+            continue;
+        }
+        for &l in &analysis.socks {
+            let d = bbox_distance(
+                &analysis.labels.blobs[l as usize - 1],
+                analysis.to_crop(t.last_ankle),
+            );
+            if d <= step_px * gap as f64 {
+                pairs.push((d, ti, l));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut claims: Vec<(usize, u32)> = Vec::new();
+    for &(_, ti, l) in &pairs {
+        if !claims.iter().any(|c| c.0 == ti || c.1 == l) {
+            claims.push((ti, l));
+        }
+    }
+    for &(_, ti, l) in &pairs {
+        if !claims.iter().any(|c| c.0 == ti) {
+            claims.push((ti, l));
+        }
+    }
+    let unclaimed: Vec<u32> = analysis
+        .socks
+        .iter()
+        .copied()
+        .filter(|l| !claims.iter().any(|c| c.1 == *l))
+        .collect();
+    for (ti, label) in claims.clone() {
+        let own = claims.iter().filter(|c| c.1 == label).count() == 1;
+        let Some(spec) = frame.socks.iter().find(|s| s.label == label) else {
+            continue;
+        };
+        let (m, foot_prior) = if own && spec.ankle_hits <= 1 {
+            // Alone in its blob, with at most one ankle: the hint cannot change it.
+            (spec.measurement.clone(), spec.foot_prior)
+        } else {
+            let hint = Some(analysis.to_crop(tracks[ti].last_ankle));
+            let prior = if own { None } else { tracks[ti].foot_prior };
+            let (mut m, leg) = measure_leg(analysis, label, hint, prior, setup, params);
+            analysis.shift_out(&mut m);
+            (m, leg.foot_prior)
+        };
+        let grey = spec.grey;
+        let t = &mut tracks[ti];
+        if let Some(a) = m.ankle {
+            t.last_ankle = a;
+            t.last_pos = pos;
+        }
+        t.foot_prior = foot_prior.or(t.foot_prior);
+        if own {
+            t.grey_sum += grey;
+            t.own_frames += 1;
+        }
+        t.frames[pos] = Some(m);
+    }
+    for label in unclaimed {
+        let Some(spec) = frame.socks.iter().find(|s| s.label == label) else {
+            continue;
+        };
+        let m = spec.measurement.clone();
+        let Some(a) = m.ankle else { continue };
+        let mut frames = vec![None; n];
+        frames[pos] = Some(m);
+        tracks.push(SockTrack {
+            last_pos: pos,
+            last_ankle: a,
+            frames,
+            grey_sum: spec.grey,
+            own_frames: 1,
+            foot_prior: spec.foot_prior,
+        });
+    }
 }
 
 /// Frames on either side of a frame that its segment angles are checked against.

@@ -231,30 +231,41 @@ pub fn label_components(mask: &GrayImage) -> Labels {
 /// Zhang–Suen thinning of a mask to a one-pixel-wide, 8-connected skeleton (0/255).
 ///
 /// Pixels on the image border are treated as having "off" neighbours outside the image.
+/// Only border pixels can be deleted (a pixel with eight "on" neighbours never is), so each
+/// sub-iteration visits the current border only: the pixels next to one deleted before.
 pub fn zhang_suen_thin(mask: &GrayImage) -> GrayImage {
     let (w, h) = mask.dimensions();
     // A padded copy so that every pixel has 8 neighbours.
     let (pw, ph) = (w as usize + 2, h as usize + 2);
     let mut grid = vec![0u8; pw * ph];
-    let mut alive = Vec::new();
     for (i, &v) in mask.as_raw().iter().enumerate() {
         if v != 0 {
             let (x, y) = (i % w as usize + 1, i / w as usize + 1);
             grid[y * pw + x] = 1;
-            alive.push(y * pw + x);
         }
     }
-    let offsets: Vec<isize> = NEIGHBOURS_8
-        .iter()
-        .map(|&(dx, dy)| dy as isize * pw as isize + dx as isize)
-        .collect();
+    let offsets: [isize; 8] = std::array::from_fn(|k| {
+        NEIGHBOURS_8[k].1 as isize * pw as isize + NEIGHBOURS_8[k].0 as isize
+    });
+    let neighbours = |grid: &[u8], i: usize| -> [u8; 8] {
+        std::array::from_fn(|k| grid[(i as isize + offsets[k]) as usize])
+    };
+    // The border: "on" pixels with an "off" 8-neighbour.
+    let mut queued = vec![false; pw * ph];
+    let mut border: Vec<usize> = Vec::new();
+    for i in 0..pw * ph {
+        if grid[i] != 0 && neighbours(&grid, i).contains(&0) {
+            border.push(i);
+            queued[i] = true;
+        }
+    }
     let mut to_delete = Vec::new();
     loop {
         let mut changed = false;
         for step in 0..2 {
             to_delete.clear();
-            for &i in &alive {
-                let p: [u8; 8] = std::array::from_fn(|k| grid[(i as isize + offsets[k]) as usize]);
+            for &i in &border {
+                let p = neighbours(&grid, i);
                 let b: u8 = p.iter().sum();
                 if !(2..=6).contains(&b) {
                     continue;
@@ -273,12 +284,27 @@ pub fn zhang_suen_thin(mask: &GrayImage) -> GrayImage {
                     to_delete.push(i);
                 }
             }
+            if to_delete.is_empty() {
+                continue;
+            }
+            changed = true;
             for &i in &to_delete {
                 grid[i] = 0;
             }
-            if !to_delete.is_empty() {
-                changed = true;
-                alive.retain(|&i| grid[i] != 0);
+            // The border now: what is left of it, and the "on" neighbours of deleted pixels.
+            border.retain(|&i| {
+                let alive = grid[i] != 0;
+                queued[i] = alive;
+                alive
+            });
+            for &i in &to_delete {
+                for &o in &offsets {
+                    let j = (i as isize + o) as usize;
+                    if grid[j] != 0 && !queued[j] {
+                        queued[j] = true;
+                        border.push(j);
+                    }
+                }
             }
         }
         if !changed {
@@ -286,9 +312,12 @@ pub fn zhang_suen_thin(mask: &GrayImage) -> GrayImage {
         }
     }
     let mut out = GrayImage::new(w, h);
-    for &i in &alive {
-        let (x, y) = ((i % pw) - 1, (i / pw) - 1);
-        out.put_pixel(x as u32, y as u32, Luma([ON]));
+    for y in 1..ph - 1 {
+        for x in 1..pw - 1 {
+            if grid[y * pw + x] != 0 {
+                out.put_pixel((x - 1) as u32, (y - 1) as u32, Luma([ON]));
+            }
+        }
     }
     out
 }

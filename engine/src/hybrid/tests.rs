@@ -599,3 +599,64 @@ fn diagnose_both_legs() {
         big.save(format!("/tmp/hyb_{n}.png")).expect("save");
     }
 }
+
+/// Time per stage at 640x480 (run by hand with `--ignored --nocapture`).
+#[test]
+#[ignore = "timing, prints ms per stage"]
+fn time_stages_640x480() {
+    let scene = Scene {
+        width: 640,
+        height: 480,
+        ground_y_px: 460.0,
+        ..Scene::realistic(WalkingDirection::LeftToRight)
+    };
+    let dims = FigureDims::default().scaled(4.0 / 3.0);
+    let curves = render::GaitCurves::schwartz_free().expect("normative");
+    let poses = render::walk_poses_from_curves(&scene, 20, 40.0, false, &curves);
+    let mut walk = render::render_poses(&scene, &dims, poses);
+    let mut setup = setup_for(&dims, scene.direction);
+    setup.mm_per_px = 3.5 * 0.75;
+    setup.m1_hip_to_condyle_mm = dims.thigh_px * setup.mm_per_px;
+    setup.m2_condyle_to_sock_mm = dims.sock_cuff_from_knee_px * setup.mm_per_px;
+    let params = HybridParams::default();
+    let mut t = [0.0f64; 6];
+    for i in 0..20 {
+        let s0 = std::time::Instant::now();
+        let frame = walk.source.frame(i).expect("frame");
+        let mask = foreground_from_background(&frame.rgb, &walk.background, 30);
+        let gray = frame.gray();
+        let s1 = std::time::Instant::now();
+        let (_, g, f) = crop_to_foreground(&gray, &mask, ROI_MARGIN_PX);
+        let thr = ops::otsu_threshold_masked(&g, &f).unwrap_or(255);
+        let mut garm = GrayImage::from_fn(g.width(), g.height(), |x, y| {
+            image::Luma(
+                [if f.get_pixel(x, y)[0] != 0 && g.get_pixel(x, y)[0] > thr {
+                    255
+                } else {
+                    0
+                }],
+            )
+        });
+        let s2 = std::time::Instant::now();
+        let near = near_silhouette(&g, &f, &mut garm, 30);
+        let s3 = std::time::Instant::now();
+        let _ = zhang_suen_thin(&near);
+        let s4 = std::time::Instant::now();
+        let a = analyse_frame(&gray, &mask, &setup, &params).expect("analysis");
+        let s5 = std::time::Instant::now();
+        for &l in &a.socks {
+            let _ = measure_leg(&a, l, None, None, &setup, &params);
+        }
+        let s6 = std::time::Instant::now();
+        for (k, (x, y)) in [(s0, s1), (s1, s2), (s2, s3), (s3, s4), (s4, s5), (s5, s6)]
+            .iter()
+            .enumerate()
+        {
+            t[k] += (*y - *x).as_secs_f64() * 1000.0 / 20.0;
+        }
+    }
+    eprintln!(
+        "ms/frame: read+fg+gray {:.2}, crop+otsu+garments {:.2}, near silhouette {:.2}, thinning {:.2}, whole analyse_frame {:.2}, measure_leg (all socks) {:.2}",
+        t[0], t[1], t[2], t[3], t[4], t[5]
+    );
+}
