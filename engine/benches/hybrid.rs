@@ -15,6 +15,7 @@ use sagitta_engine::hybrid::{
 };
 use sagitta_engine::job::ignore_progress;
 use sagitta_engine::kinematics::Angle;
+use sagitta_engine::video::FrameSource;
 
 const FRAMES: usize = 40;
 
@@ -84,12 +85,61 @@ fn hybrid(c: &mut Criterion) {
         );
     }
     eprintln!("hybrid 640x480: one untimed pass at {fps:.0} frames/s");
+    // Wall and process CPU time per frame with 1 and 2 pool threads: on a shared machine
+    // the CPU time is the steadier figure.
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("thread pool");
+        let passes = 5;
+        let (cpu0, wall0) = (process_cpu_s(), std::time::Instant::now());
+        for _ in 0..passes {
+            pool.install(|| black_box(run(&mut walk, &setup)));
+        }
+        let wall = wall0.elapsed().as_secs_f64();
+        let frames = (passes * FRAMES) as f64;
+        match (cpu0, process_cpu_s()) {
+            (Some(a), Some(b)) => eprintln!(
+                "hybrid 640x480, {threads} pool thread(s): {:.2} ms wall, {:.2} ms CPU per frame ({:.0} frames/s wall)",
+                1000.0 * wall / frames,
+                1000.0 * (b - a) / frames,
+                frames / wall
+            ),
+            _ => eprintln!(
+                "hybrid 640x480, {threads} pool thread(s): {:.2} ms wall per frame",
+                1000.0 * wall / frames
+            ),
+        }
+    }
+    // The same frames as PNG files, for the peer's OpenCV pipeline (peer_bench.py DIR).
+    if let Some(dir) = std::env::var_os("SAGITTA_HYBRID_FRAMES_DIR") {
+        let dir = std::path::PathBuf::from(dir);
+        std::fs::create_dir_all(&dir).expect("frames folder");
+        for i in 0..FRAMES {
+            let frame = walk.source.frame(i).expect("frame");
+            frame
+                .rgb
+                .save(dir.join(format!("frame_{i:04}.png")))
+                .expect("png");
+        }
+    }
     let mut group = c.benchmark_group("hybrid_640x480");
     group.sample_size(10);
     group.bench_function("measure_hybrid_trial_40_frames", |b| {
         b.iter(|| black_box(run(&mut walk, &setup)));
     });
     group.finish();
+}
+
+/// User + system CPU time of this process, seconds (Linux `/proc/self/stat`, 100 ticks/s).
+fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let after = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
 }
 
 fn main() {

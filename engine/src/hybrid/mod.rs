@@ -5,6 +5,9 @@
 //! Per frame ([`measure_hybrid_frame`]), from the grey picture and a foreground mask:
 //! 1. garments: foreground pixels brighter than Otsu's threshold of the foreground's
 //!    histogram (or [`HybridParams::garment_threshold`]), labelled into 8-connected blobs;
+//!    then, where the skin (or the white) holds a second, clearly darker population (the
+//!    far leg in the near one's shade, [`ops::darker_mode_valley`]), its thick blobs are
+//!    taken out of the silhouette and the far sock out of the garments;
 //! 2. socks: the blobs near the lowest garment pixel; the sock of the leg in focus is picked
 //!    over the trial by its visibility ([`measure_hybrid_trial`]), or by a hint;
 //! 3. underwear: the blobs around the height the sock and M1 + M2 predict, merged by their
@@ -17,7 +20,13 @@
 //!    where a circle of radius M2 about the ankle meets the skeleton, to the ankle; pelvis:
 //!    a line fitted to the underwear's upper edge; foot: a line fitted to the rear part of the
 //!    sock's lower edge;
-//! 6. the spec's angles from [`SegmentThetas::angle_deg`].
+//! 6. the spec's angles from [`SegmentThetas::angle_deg`]; over a trial, a segment angle
+//!    that jumps away from its neighbours in time ([`OUTLIER_MAX_DEVIATION_DEG`]) is left
+//!    empty, like anything that could not be measured: no number is ever filled in.
+//!
+//! All of it works on the foreground's bounding box. [`measure_hybrid_trial`] reads and
+//! segments frames in order, one batch ahead, on the calling thread while rayon's pool
+//! analyses the batch before; only the following of the socks is sequential.
 //!
 //! [`render`] draws synthetic side-view walkers with known angles, for tests and demos.
 
@@ -801,7 +810,11 @@ fn measure_leg(
                         };
                     }
                     let t = theta_of(d, dir);
-                    pelvis_theta = Some(t);
+                    // A pelvis tilted further than any gait tilts it is not the underwear's
+                    // edge: not measured.
+                    if t.abs() <= MAX_PELVIS_TILT_DEG {
+                        pelvis_theta = Some(t);
+                    }
                     let half = 0.5
                         * upper
                             .iter()
@@ -975,6 +988,9 @@ fn measure_leg(
     m.quality = quality;
     (m, overlay)
 }
+
+/// Largest |theta(pelvis)| accepted, degrees: more is a wrong edge, reported as not measured.
+pub const MAX_PELVIS_TILT_DEG: f64 = 35.0;
 
 /// Share of the underwear hull's width left out at each end of its top edge (the corners).
 const PELVIS_END_TRIM_FRACTION: f64 = 0.1;

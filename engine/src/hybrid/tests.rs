@@ -252,17 +252,15 @@ fn crouch_gait_realistic_right_to_left() {
     );
 }
 
-/// A real trial's own model angles (Plug-in Gait, right leg, first full cycle of
-/// `btkdata/PiG/PiG_Motion3_FF.c3d`) drive the walker.
-#[test]
-fn realistic_c3d_trial() {
+/// The right leg's model angles over the first full cycle of
+/// `btkdata/PiG/PiG_Motion3_FF.c3d`; `None` without the shared data.
+fn pig_curves() -> Option<render::GaitCurves> {
     use crate::compare::marker_angles::model_angle;
     use crate::io::session::Side;
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../shared/data/btkdata/PiG/PiG_Motion3_FF.c3d");
     if !path.exists() {
-        println!("skipped: no shared data");
-        return;
+        return None;
     }
     let c3d = crate::io::c3d::C3dFile::read(&path).expect("reads");
     let strikes: Vec<usize> = c3d
@@ -282,10 +280,20 @@ fn realistic_c3d_trial() {
             .map(|x| x.expect("no gap in the cycle"))
             .collect()
     };
-    let curves = render::GaitCurves {
+    Some(render::GaitCurves {
         hip_flexion_deg: cycle(Angle::HipFlexion),
         knee_flexion_deg: cycle(Angle::KneeFlexion),
         ankle_dorsiflexion_deg: cycle(Angle::AnkleDorsiflexion),
+    })
+}
+
+/// A real trial's own model angles (Plug-in Gait, right leg, first full cycle of
+/// `btkdata/PiG/PiG_Motion3_FF.c3d`) drive the walker.
+#[test]
+fn realistic_c3d_trial() {
+    let Some(curves) = pig_curves() else {
+        println!("skipped: no shared data");
+        return;
     };
     let scene = Scene {
         seed: 11,
@@ -450,8 +458,15 @@ fn diagnose_both_legs() {
     } else {
         WalkingDirection::LeftToRight
     };
+    let seed = std::env::var("HYBRID_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
     let scene = if std::env::var_os("HYBRID_REALISTIC").is_some() {
-        Scene::realistic(dir)
+        Scene {
+            seed,
+            ..Scene::realistic(dir)
+        }
     } else {
         Scene {
             direction: dir,
@@ -460,7 +475,10 @@ fn diagnose_both_legs() {
         }
     };
     let dims = FigureDims::default();
-    let curves = render::GaitCurves::schwartz_free().expect("normative");
+    let curves = match pig_curves() {
+        Some(c) if std::env::var_os("HYBRID_C3D").is_some() => c,
+        _ => render::GaitCurves::schwartz_free().expect("normative"),
+    };
     let crouch = std::env::var_os("HYBRID_CROUCH").is_some();
     let poses = render::walk_poses_from_curves(&scene, 60, 40.0, crouch, &curves);
     let mut walk = render::render_poses(&scene, &dims, poses);
