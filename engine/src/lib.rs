@@ -13,6 +13,7 @@
 
 pub mod calibration;
 pub mod compare;
+pub mod edit;
 pub mod geometry;
 pub mod hybrid;
 pub mod io;

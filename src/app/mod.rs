@@ -1,12 +1,32 @@
-//! The desktop application (eframe).
+//! The desktop application (eframe): the clinician's whole job, from session to curves.
 //!
-//! This first window opens a session (drop a `*.sagitta.json` on it, or give its path) and
-//! shows its subject, its trials and what validation says about them. The full clinician's
-//! workflow (reference frame, tracking, review, curves) is the subject of issue 4.
+//! - [`state`]: what the application holds (session, results, undo history, view state).
+//! - [`commands`]: [`commands::AppCommand`] and [`commands::apply`], the one path by which
+//!   state changes; undo and redo restore snapshots of the edited state.
+//! - [`jobs`]: tracking runs on a named thread with progress and cancel; the worker wakes the
+//!   UI through a closure, so the engine never sees egui.
+//! - [`frames`]: the frames shown are read on their own thread.
+//! - `screens`: session, reference frame, tracking, review, curves; `widgets`: the frame
+//!   view (zoom, pan, magnifier), overlays and the review timeline.
+
+pub mod commands;
+pub mod frames;
+pub mod jobs;
+pub mod prefs;
+pub mod screens;
+pub mod state;
+pub mod widgets;
 
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
-use sagitta_engine::io::session::Session;
+use commands::{apply, poll_jobs, AppCommand, AUTOSAVE_S};
+use frames::FrameReader;
+use jobs::{Jobs, Waker};
+use prefs::{Prefs, PREFS_KEY};
+use state::{AppState, Screen};
+use widgets::frame_view::{FrameView, Grab, ViewTransform};
 
 /// Opens the main window and runs until it is closed.
 ///
@@ -16,87 +36,276 @@ pub fn run() -> anyhow::Result<()> {
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("Sagitta")
-            .with_inner_size([960.0, 640.0])
+            .with_inner_size([1280.0, 800.0])
+            .with_min_inner_size([900.0, 600.0])
             .with_drag_and_drop(true),
         ..Default::default()
     };
     eframe::run_native(
         "Sagitta",
         options,
-        Box::new(|_cc| Ok(Box::new(SagittaApp::default()))),
+        Box::new(|cc| {
+            let prefs: Prefs = cc
+                .storage
+                .and_then(|s| eframe::get_value(s, PREFS_KEY))
+                .unwrap_or_default();
+            let ctx = cc.egui_ctx.clone();
+            let waker: Waker = Arc::new(move || ctx.request_repaint());
+            let mut app = SagittaApp::new(prefs, waker);
+            app.frame_log = std::env::var_os("SAGITTA_FRAME_TIMES").map(PathBuf::from);
+            // Scripted runs (screenshots, frame-time measurements) open a session at start.
+            if let Some(path) = std::env::var_os("SAGITTA_SESSION") {
+                app.push(AppCommand::OpenSession(PathBuf::from(path)));
+            }
+            Ok(Box::new(app))
+        }),
     )
     .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
-/// The application state.
+/// What the frame views show and how: not part of the edited state.
 #[derive(Default)]
+pub struct ViewState {
+    /// The selected trial's video.
+    pub reader: Option<FrameReader>,
+    /// The frame on screen: its index, pixel size and texture.
+    pub texture: Option<(usize, [usize; 2], egui::TextureHandle)>,
+    /// Zoom and pan of the frame view.
+    pub frame_view: FrameView,
+    /// What the pointer holds on the frame view.
+    pub grab: Option<Grab>,
+    /// Where the last frame view drew the image (tests click through it).
+    pub last_transform: Option<ViewTransform>,
+    /// Curves against the gait cycle instead of time.
+    pub curves_by_cycle: bool,
+    /// When the tracking screen last followed the job's frame.
+    pub followed_at: Option<Instant>,
+    /// Error of the last video open, shown on the frame views.
+    pub video_error: Option<String>,
+}
+
+/// The application: state, jobs, view and preferences.
 pub struct SagittaApp {
-    path_text: String,
-    session: Option<(PathBuf, Session)>,
-    error: Option<String>,
+    /// The edited state.
+    pub state: AppState,
+    /// Background jobs.
+    pub jobs: Jobs,
+    /// Frame view, textures, video reader.
+    pub view: ViewState,
+    /// Preferences (persisted by eframe).
+    pub prefs: Prefs,
+    /// Wakes the UI from worker threads.
+    pub waker: Waker,
+    /// Commands pushed while drawing, applied after the frame.
+    pub pending: Vec<AppCommand>,
+    /// Intervals between frames while a tracking job runs, seconds.
+    pub frame_times: Vec<f32>,
+    /// Time spent building each frame's UI while a job runs, seconds.
+    pub ui_times: Vec<f32>,
+    last_frame_at: Option<Instant>,
+    /// Where to append frame-time summaries (`SAGITTA_FRAME_TIMES`); also repaints
+    /// continuously while a job runs so the frame rate, not the job, sets the interval.
+    pub frame_log: Option<PathBuf>,
 }
 
 impl SagittaApp {
-    fn open(&mut self, path: PathBuf) {
-        match Session::load(&path) {
-            Ok(session) => {
-                self.path_text = path.display().to_string();
-                self.session = Some((path, session));
-                self.error = None;
-            }
-            Err(e) => self.error = Some(e.to_string()),
+    /// The application with these preferences; offers the autosave of a recent session
+    /// when it is newer than the session (a crash or an unsaved exit).
+    pub fn new(prefs: Prefs, waker: Waker) -> Self {
+        let mut state = AppState {
+            recent: prefs.recent.clone(),
+            screen: Screen::Session,
+            ..AppState::default()
+        };
+        state.recovery = state
+            .recent
+            .iter()
+            .find_map(|p| commands::newer_autosave(p));
+        Self {
+            state,
+            jobs: Jobs::default(),
+            view: ViewState::default(),
+            prefs,
+            waker,
+            pending: Vec::new(),
+            frame_times: Vec::new(),
+            ui_times: Vec::new(),
+            last_frame_at: None,
+            frame_log: None,
         }
     }
 
-    fn session_ui(ui: &mut egui::Ui, path: &std::path::Path, session: &Session) {
-        ui.heading(path.display().to_string());
-        if let Some(subject) = &session.subject {
-            ui.label(format!(
-                "Subject {}{}",
-                subject.id.as_deref().unwrap_or("(no ID)"),
-                subject
-                    .age_years
-                    .map(|a| format!(", {a} years"))
-                    .unwrap_or_default()
-            ));
+    /// Queues a command, applied at the end of the frame.
+    pub fn push(&mut self, command: AppCommand) {
+        self.pending.push(command);
+    }
+
+    /// Applies the queued commands now.
+    pub fn apply_pending(&mut self) {
+        for command in std::mem::take(&mut self.pending) {
+            apply(self, command);
         }
-        ui.separator();
-        egui::Grid::new("trials").striped(true).show(ui, |ui| {
-            for header in [
-                "Trial",
-                "Protocol",
-                "Side",
-                "Direction",
-                "Reference frame",
-                "Video",
-            ] {
-                ui.strong(header);
+        self.prefs.recent = self.state.recent.clone();
+        self.prefs.screen = self.state.screen;
+    }
+
+    /// Work that is not drawing: jobs, frames, autosave. Called before each [`Self::ui`].
+    pub fn logic(&mut self, ctx: &egui::Context) {
+        self.apply_pending();
+        let was_running = self.jobs.tracking.is_some();
+        poll_jobs(self);
+        if was_running && self.jobs.tracking.is_none() {
+            self.log_frame_times();
+        }
+        self.sync_reader(ctx);
+        if self.state.last_autosave.elapsed() >= Duration::from_secs(AUTOSAVE_S) {
+            apply(self, AppCommand::Autosave);
+        }
+        ctx.request_repaint_after(Duration::from_secs(AUTOSAVE_S));
+        if self.jobs.tracking.is_some() {
+            let now = Instant::now();
+            if let Some(last) = self.last_frame_at {
+                self.frame_times.push((now - last).as_secs_f32());
             }
-            ui.end_row();
-            for t in &session.trials {
-                ui.label(&t.name);
-                ui.label(t.protocol.as_str());
-                ui.label(t.side.as_str());
-                ui.label(t.direction.as_str());
-                ui.label(t.reference_frame.to_string());
-                ui.label(t.video.display().to_string());
-                ui.end_row();
+            self.last_frame_at = Some(now);
+            if self.frame_log.is_some() {
+                ctx.request_repaint();
             }
-        });
-        ui.separator();
-        let problems = session.validate();
-        if problems.is_empty() {
-            ui.label("The session is valid");
         } else {
-            for p in problems {
-                ui.colored_label(ui.visuals().error_fg_color, p.to_string());
+            self.last_frame_at = None;
+        }
+    }
+
+    /// Opens the selected trial's video when it changed, asks for the current frame, uploads
+    /// frames that arrived.
+    fn sync_reader(&mut self, ctx: &egui::Context) {
+        let wanted = self
+            .state
+            .session()
+            .zip(self.state.selected_trial())
+            .map(|(s, t)| (s.resolve(&t.video), t.fps));
+        let Some((path, fps)) = wanted else {
+            self.view.reader = None;
+            self.view.texture = None;
+            return;
+        };
+        let fps_key = |f: Option<f64>| f.map(f64::to_bits);
+        let reopen = self
+            .view
+            .reader
+            .as_ref()
+            .is_none_or(|r| r.path != path || fps_key(r.fps) != fps_key(fps));
+        if reopen {
+            self.view.texture = None;
+            self.view.reader = match FrameReader::open(path, fps, self.waker.clone()) {
+                Ok(r) => Some(r),
+                Err(e) => {
+                    self.view.video_error = Some(e.to_string());
+                    None
+                }
+            };
+        }
+        let Some(reader) = &mut self.view.reader else {
+            return;
+        };
+        let new_frame = reader.poll();
+        self.view.video_error = match &reader.info {
+            Some(Err(e)) => Some(e.clone()),
+            _ => reader.frame_error.clone(),
+        };
+        if let Some(count) = reader.frame_count() {
+            if count > 0 && self.state.frame >= count {
+                self.state.frame = count - 1;
+            }
+            reader.request(self.state.frame);
+        }
+        if new_frame {
+            if let Some((index, rgb)) = &reader.frame {
+                let size = [rgb.width() as usize, rgb.height() as usize];
+                let image = egui::ColorImage::from_rgb(size, rgb.as_raw());
+                let options = egui::TextureOptions {
+                    magnification: egui::TextureFilter::Nearest,
+                    minification: egui::TextureFilter::Linear,
+                    ..Default::default()
+                };
+                match &mut self.view.texture {
+                    Some((i, s, handle)) => {
+                        handle.set(image, options);
+                        *i = *index;
+                        *s = size;
+                    }
+                    None => {
+                        let handle = ctx.load_texture("sagitta-frame", image, options);
+                        self.view.texture = Some((*index, size, handle));
+                    }
+                }
             }
         }
     }
-}
 
-impl eframe::App for SagittaApp {
-    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+    /// Frame count of the selected trial's video, once open.
+    pub fn frame_count(&self) -> Option<usize> {
+        self.view.reader.as_ref().and_then(FrameReader::frame_count)
+    }
+
+    fn log_frame_times(&mut self) {
+        if self.frame_times.is_empty() {
+            return;
+        }
+        let summary = |v: &mut Vec<f32>| {
+            v.sort_by(f32::total_cmp);
+            let median = v[v.len() / 2] * 1000.0;
+            let worst = v.last().copied().unwrap_or(0.0) * 1000.0;
+            (median, worst, v.len())
+        };
+        let (median, worst, n) = summary(&mut self.frame_times);
+        let (ui_median, ui_worst, _) = if self.ui_times.is_empty() {
+            (0.0, 0.0, 0)
+        } else {
+            summary(&mut self.ui_times)
+        };
+        let line = format!(
+            "frame interval while tracking: median {median:.1} ms, worst {worst:.1} ms over {n} frames; UI build median {ui_median:.2} ms, worst {ui_worst:.2} ms"
+        );
+        if let Some(path) = &self.frame_log {
+            use std::io::Write as _;
+            if let Ok(mut f) = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+            {
+                let _ = writeln!(f, "{line}");
+            }
+        }
+        self.frame_times.clear();
+        self.ui_times.clear();
+    }
+
+    /// Draws the whole window and applies what the user did.
+    pub fn ui(&mut self, ui: &mut egui::Ui) {
+        let started = Instant::now();
+        self.handle_dropped_files(ui);
+        screens::top_bar_ui(self, ui);
+        screens::messages_ui(self, ui);
+        if self.state.doc.is_some() {
+            screens::trials_panel_ui(self, ui);
+        }
+        egui::CentralPanel::default().show(ui, |ui| match self.state.screen {
+            Screen::Session => screens::session::ui(self, ui),
+            Screen::Reference => screens::reference::ui(self, ui),
+            Screen::Tracking => screens::tracking::ui(self, ui),
+            Screen::Review => screens::review::ui(self, ui),
+            Screen::Curves => screens::curves::ui(self, ui),
+        });
+        screens::recovery_ui(self, ui);
+        self.shortcuts(ui);
+        self.apply_pending();
+        if self.jobs.tracking.is_some() {
+            self.ui_times.push(started.elapsed().as_secs_f32());
+        }
+    }
+
+    fn handle_dropped_files(&mut self, ui: &egui::Ui) {
         let dropped: Vec<PathBuf> = ui.input(|i| {
             i.raw
                 .dropped_files
@@ -104,35 +313,94 @@ impl eframe::App for SagittaApp {
                 .map(|f| f.path().to_path_buf())
                 .collect()
         });
-        if let Some(path) = dropped.into_iter().next() {
-            self.open(path);
+        for path in dropped {
+            let is_session = path
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().ends_with(".json"));
+            if is_session {
+                self.push(AppCommand::OpenSession(path));
+            } else {
+                if self.state.doc.is_none() {
+                    self.push(AppCommand::NewSession);
+                }
+                self.push(AppCommand::AddTrial(path));
+            }
         }
-        egui::Panel::top("open").show(ui, |ui| {
-            ui.horizontal(|ui| {
-                ui.label("Session file");
-                let edit = ui.add(
-                    egui::TextEdit::singleline(&mut self.path_text)
-                        .hint_text("path to a .sagitta.json, or drop one here")
-                        .desired_width(500.0),
-                );
-                let enter = edit.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
-                if ui.button("Open").clicked() || enter {
-                    self.open(PathBuf::from(self.path_text.trim()));
+    }
+
+    fn shortcuts(&mut self, ui: &mut egui::Ui) {
+        use egui::{Key, Modifiers};
+        let typing = ui.ctx().egui_wants_keyboard_input();
+        let trial = self.state.trial;
+        let mut commands = Vec::new();
+        ui.input_mut(|i| {
+            if i.consume_key(Modifiers::COMMAND | Modifiers::SHIFT, Key::Z) {
+                commands.push(AppCommand::Redo);
+            }
+            if i.consume_key(Modifiers::COMMAND, Key::Z) {
+                commands.push(AppCommand::Undo);
+            }
+            if i.consume_key(Modifiers::COMMAND, Key::S) {
+                commands.push(AppCommand::SaveSession);
+            }
+            if i.consume_key(Modifiers::COMMAND, Key::T) {
+                if let Some(t) = trial {
+                    commands.push(AppCommand::StartTracking(vec![t]));
+                }
+            }
+            let tabs = [Key::Num1, Key::Num2, Key::Num3, Key::Num4, Key::Num5];
+            for (key, screen) in tabs.into_iter().zip(Screen::ALL) {
+                if i.consume_key(Modifiers::COMMAND, key)
+                    && (screen == Screen::Session || trial.is_some())
+                {
+                    commands.push(AppCommand::SetScreen(screen));
+                }
+            }
+        });
+        if typing {
+            self.pending.extend(commands);
+            return;
+        }
+        let count = self.frame_count().unwrap_or(0);
+        if count > 0 && self.state.screen != Screen::Session {
+            let frame = self.state.frame;
+            let target = ui.input(|i| {
+                let step = if i.modifiers.shift { 10 } else { 1 };
+                if i.key_pressed(Key::ArrowRight) {
+                    Some((frame + step).min(count - 1))
+                } else if i.key_pressed(Key::ArrowLeft) {
+                    Some(frame.saturating_sub(step))
+                } else if i.key_pressed(Key::Home) {
+                    Some(0)
+                } else if i.key_pressed(Key::End) {
+                    Some(count - 1)
+                } else {
+                    None
                 }
             });
-        });
-        egui::CentralPanel::default().show(ui, |ui| {
-            if let Some(error) = &self.error {
-                ui.colored_label(ui.visuals().error_fg_color, error);
-                ui.separator();
+            if let Some(t) = target {
+                commands.push(AppCommand::SetFrame(t));
             }
-            match &self.session {
-                Some((path, session)) => Self::session_ui(ui, path, session),
-                None => {
-                    ui.heading("Sagitta");
-                    ui.label("Open a session to see its trials. Tracking runs from the command line for now: sagitta run SESSION --out DIR");
-                }
-            }
-        });
+        }
+        self.pending.extend(commands);
+    }
+}
+
+impl eframe::App for SagittaApp {
+    fn logic(&mut self, ctx: &egui::Context, _frame: &mut eframe::Frame) {
+        SagittaApp::logic(self, ctx);
+    }
+
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        SagittaApp::ui(self, ui);
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        eframe::set_value(storage, PREFS_KEY, &self.prefs);
+    }
+
+    fn on_exit(&mut self, _gl: Option<&eframe::glow::Context>) {
+        // Unsaved changes go to the side file, offered again at the next start.
+        apply(self, AppCommand::Autosave);
     }
 }

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Screenshots of the real window under Xvfb, and the frame times while a trial is tracked.
+# Needs xvfb, imagemagick (import) and xdotool. Usage:
+#   docs/screenshots/take.sh target/debug/sagitta SESSION.sagitta.json [OUT_DIR]
+# SESSION should have one trial with its landmarks and patches placed. The frame times (median
+# and worst interval between frames while the job runs) are appended to $OUT_DIR/frame-times.txt.
+set -euo pipefail
+bin=$(realpath "$1")
+session=$(realpath "$2")
+out=$(realpath -m "${3:-docs/screenshots}")
+mkdir -p "$out"
+work=$(mktemp -d)
+Xvfb :99 -screen 0 1280x800x24 >/dev/null 2>&1 &
+xvfb=$!
+trap 'kill $app $xvfb 2>/dev/null || true; rm -rf "$work"' EXIT
+sleep 1
+export DISPLAY=:99 XDG_RUNTIME_DIR="$work" XDG_DATA_HOME="$work" HOME="$work"
+SAGITTA_SESSION="$session" SAGITTA_FRAME_TIMES="$out/frame-times.txt" "$bin" &
+app=$!
+sleep 5
+shot() { import -display :99 -window root "$out/$1.png"; }
+key() { xdotool key --clearmodifiers "$1"; sleep "${2:-1.5}"; }
+shot 02-session
+key ctrl+2 3; shot 03-reference
+key ctrl+3; key ctrl+t 4; shot 05-tracking
+# Wait for the job's frame-time line (written when the job ends).
+lines=$(wc -l < "$out/frame-times.txt" 2>/dev/null || echo 0)
+for _ in $(seq 1 600); do
+  now=$(wc -l < "$out/frame-times.txt" 2>/dev/null || echo 0)
+  [ "$now" -gt "$lines" ] && break
+  sleep 1
+done
+sleep 1; shot 06-tracking-done
+key ctrl+4 3; shot 07-review
+key ctrl+5 3; shot 08-curves
+tail -1 "$out/frame-times.txt"

@@ -1,0 +1,334 @@
+//! Background jobs: named threads that report progress over a channel and can be cancelled.
+//!
+//! The worker never sees egui: it calls a waker closure (the app passes one that requests a
+//! repaint) after each event it sends. Cancel is an atomic flag the engine's progress
+//! callback checks; dropping the handle also stops the worker, since its next send fails.
+
+use std::ops::ControlFlow;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use sagitta_engine::edit::retrack_from;
+use sagitta_engine::io::session::{Session, Trial};
+use sagitta_engine::job::Progress;
+use sagitta_engine::kinematics::Protocol;
+use sagitta_engine::pipeline;
+use sagitta_engine::tracking::{
+    track_trial, AngleValue, FrameTracking, TrackError, TrackerParams, TrackingRun,
+};
+
+use super::state::{Correction, TrialResult};
+
+/// Wakes the UI from a worker thread.
+pub type Waker = Arc<dyn Fn() + Send + Sync>;
+
+/// What a job sends back.
+pub enum JobEvent<T> {
+    /// Work done on one item (a trial).
+    Progress {
+        /// The item, e.g. the trial's name.
+        item: String,
+        /// Frames done and in all.
+        progress: Progress,
+    },
+    /// One item finished.
+    Item {
+        /// The item.
+        item: String,
+        /// Its result or what stopped it.
+        result: Result<T, String>,
+    },
+    /// The job ended (after its last item, or cancelled).
+    Finished,
+}
+
+/// Progress of the item a job is on, with its rate.
+#[derive(Clone, Debug)]
+pub struct ItemProgress {
+    /// The item.
+    pub item: String,
+    /// Frames done and in all.
+    pub progress: Progress,
+    /// When the item started.
+    pub started: Instant,
+}
+
+impl ItemProgress {
+    /// Frames per second so far.
+    pub fn frames_per_s(&self) -> f64 {
+        let s = self.started.elapsed().as_secs_f64();
+        if s > 0.0 {
+            self.progress.done as f64 / s
+        } else {
+            0.0
+        }
+    }
+
+    /// Estimated time left, when the rate and the total are known.
+    pub fn time_left(&self) -> Option<Duration> {
+        let total = self.progress.total?;
+        let rate = self.frames_per_s();
+        (rate > 0.0).then(|| {
+            Duration::from_secs_f64(total.saturating_sub(self.progress.done) as f64 / rate)
+        })
+    }
+}
+
+/// A running job.
+pub struct JobHandle<T> {
+    /// The job's name (also its thread's).
+    pub name: String,
+    rx: Receiver<JobEvent<T>>,
+    cancel: Arc<AtomicBool>,
+    /// The item being worked on.
+    pub current: Option<ItemProgress>,
+    /// Items still to come, in order.
+    pub queued: Vec<String>,
+}
+
+impl<T: Send + 'static> JobHandle<T> {
+    /// Starts `work` on a thread named `name`. `work` gets a sender that wakes the UI.
+    ///
+    /// # Errors
+    /// The thread could not be spawned.
+    pub fn spawn(
+        name: &str,
+        items: Vec<String>,
+        waker: Waker,
+        work: impl FnOnce(JobSender<T>) + Send + 'static,
+    ) -> std::io::Result<Self> {
+        let (tx, rx) = mpsc::channel();
+        let cancel = Arc::new(AtomicBool::new(false));
+        let sender = JobSender {
+            tx,
+            waker,
+            cancel: Arc::clone(&cancel),
+        };
+        std::thread::Builder::new()
+            .name(name.to_owned())
+            .spawn(move || work(sender))?;
+        Ok(Self {
+            name: name.to_owned(),
+            rx,
+            cancel,
+            current: None,
+            queued: items,
+        })
+    }
+
+    /// Asks the job to stop; it ends at its next progress report.
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::Relaxed);
+    }
+
+    /// True once cancel was asked.
+    pub fn is_cancelling(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed)
+    }
+
+    /// Events received since the last call, in order. Progress updates `current` here.
+    pub fn poll(&mut self) -> Vec<JobEvent<T>> {
+        let mut out = Vec::new();
+        while let Ok(event) = self.rx.try_recv() {
+            if let JobEvent::Progress { item, progress } = &event {
+                match &mut self.current {
+                    Some(c) if &c.item == item => c.progress = *progress,
+                    _ => {
+                        self.queued.retain(|q| q != item);
+                        self.current = Some(ItemProgress {
+                            item: item.clone(),
+                            progress: *progress,
+                            started: Instant::now(),
+                        });
+                    }
+                }
+            }
+            out.push(event);
+        }
+        out
+    }
+}
+
+/// The worker's end of a job.
+pub struct JobSender<T> {
+    tx: Sender<JobEvent<T>>,
+    waker: Waker,
+    cancel: Arc<AtomicBool>,
+}
+
+impl<T> JobSender<T> {
+    /// Sends an event and wakes the UI; `Break` when the UI is gone or cancel was asked.
+    pub fn send(&self, event: JobEvent<T>) -> ControlFlow<()> {
+        let sent = self.tx.send(event).is_ok();
+        (self.waker)();
+        if sent && !self.cancel.load(Ordering::Relaxed) {
+            ControlFlow::Continue(())
+        } else {
+            ControlFlow::Break(())
+        }
+    }
+
+    /// A progress callback for the engine reporting on `item`.
+    pub fn progress_fn<'a>(
+        &'a self,
+        item: &'a str,
+    ) -> impl FnMut(Progress) -> ControlFlow<()> + 'a {
+        move |progress| {
+            self.send(JobEvent::Progress {
+                item: item.to_owned(),
+                progress,
+            })
+        }
+    }
+
+    /// True once cancel was asked.
+    pub fn cancelled(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed)
+    }
+}
+
+/// Tracks one trial of `session` as `sagitta run` does, keeping the whole run (segment poses
+/// included) for review.
+///
+/// # Errors
+/// What stops the trial, as one line naming it.
+pub fn track_one(
+    session: &Session,
+    trial: &Trial,
+    params: &TrackerParams,
+    on_progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
+) -> Result<TrialResult, String> {
+    let mut source = pipeline::open_trial_video(session, trial).map_err(|e| e.to_string())?;
+    let frames =
+        pipeline::frames_to_process(trial, source.info().frame_count).map_err(|e| e.to_string())?;
+    let (setup, patches_suggested) = pipeline::tracking_setup(trial, &frames);
+    if trial.protocol == Protocol::Hybrid {
+        let run =
+            pipeline::measure_trial(source.as_mut(), session, trial, frames, params, on_progress)
+                .map_err(|e| e.to_string())?;
+        let frames = run
+            .angles
+            .iter()
+            .map(|a| FrameTracking {
+                frame: a.frame,
+                time_s: a.time_s,
+                angles: trial
+                    .protocol
+                    .angles()
+                    .iter()
+                    .zip(&a.angles_deg)
+                    .map(|(&angle, &value_deg)| AngleValue { angle, value_deg })
+                    .collect(),
+                quality: a.quality,
+                patches: Vec::new(),
+                segments: Vec::new(),
+            })
+            .collect();
+        return Ok(TrialResult {
+            setup,
+            run: TrackingRun {
+                protocol: trial.protocol,
+                frames,
+                report: run.report,
+            },
+            patches_suggested: false,
+        });
+    }
+    let run = track_trial(source.as_mut(), &setup, params, on_progress).map_err(|e| match e {
+        TrackError::Cancelled => format!("trial {:?}: cancelled", trial.name),
+        e => format!("trial {:?}: {e}", trial.name),
+    })?;
+    Ok(TrialResult {
+        setup,
+        run,
+        patches_suggested,
+    })
+}
+
+/// Re-tracks a result from `frame` with `corrections`.
+///
+/// # Errors
+/// What stops it, as one line naming the trial.
+pub fn retrack_one(
+    session: &Session,
+    trial: &Trial,
+    result: &TrialResult,
+    frame: usize,
+    corrections: &[Correction],
+    params: &TrackerParams,
+    on_progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
+) -> Result<TrialResult, String> {
+    let mut source = pipeline::open_trial_video(session, trial).map_err(|e| e.to_string())?;
+    let corrections: Vec<_> = corrections.iter().map(|c| (c.patch, c.pose)).collect();
+    let run = retrack_from(
+        source.as_mut(),
+        &result.setup,
+        &result.run,
+        frame,
+        &corrections,
+        params,
+        on_progress,
+    )
+    .map_err(|e| format!("trial {:?}: {e}", trial.name))?;
+    Ok(TrialResult {
+        run,
+        ..result.clone()
+    })
+}
+
+/// What the tracking job works on: trial name and, for a re-track, the edit.
+pub struct TrackingItem {
+    /// The trial.
+    pub trial: Trial,
+    /// Re-track from this result, frame and corrections instead of tracking afresh.
+    pub retrack: Option<(Arc<TrialResult>, usize, Vec<Correction>)>,
+}
+
+/// Starts the tracking job on `items`, one after the other.
+///
+/// # Errors
+/// The thread could not be spawned.
+pub fn spawn_tracking(
+    session: Session,
+    items: Vec<TrackingItem>,
+    waker: Waker,
+) -> std::io::Result<JobHandle<TrialResult>> {
+    let names = items.iter().map(|i| i.trial.name.clone()).collect();
+    JobHandle::spawn("sagitta-tracking", names, waker, move |tx| {
+        let params = TrackerParams::default();
+        for item in items {
+            if tx.cancelled() {
+                break;
+            }
+            let name = item.trial.name.clone();
+            let result = {
+                let mut progress = tx.progress_fn(&name);
+                match &item.retrack {
+                    None => track_one(&session, &item.trial, &params, &mut progress),
+                    Some((result, frame, corrections)) => retrack_one(
+                        &session,
+                        &item.trial,
+                        result,
+                        *frame,
+                        corrections,
+                        &params,
+                        &mut progress,
+                    ),
+                }
+            };
+            if tx.send(JobEvent::Item { item: name, result }).is_break() && !tx.cancelled() {
+                return;
+            }
+        }
+        let _ = tx.send(JobEvent::Finished);
+    })
+}
+
+/// The named jobs the application may run; one of each at a time.
+#[derive(Default)]
+pub struct Jobs {
+    /// Tracking or re-tracking.
+    pub tracking: Option<JobHandle<TrialResult>>,
+}

@@ -1,0 +1,307 @@
+//! The review screen: the tracked frame with its patches (active solid, inactive dashed) and
+//! axes, a timeline of each segment's confidence with flagged frames, jumps to the next
+//! flagged frame, and corrections: drag a patch, then "Re-track from here".
+
+use sagitta_engine::geometry::ImagePoint;
+use sagitta_engine::tracking::Pose;
+
+use super::{frame_nav_ui, frame_view_ui, magnifier_ui};
+use crate::app::commands::AppCommand;
+use crate::app::state::{flags, Correction, Flag, TrialResult};
+use crate::app::widgets::frame_view::{Grab, ViewTransform};
+use crate::app::widgets::overlay::{self, PatchHit, PatchLook};
+use crate::app::widgets::timeline::timeline_ui;
+use crate::app::SagittaApp;
+
+/// The patches of `frame` as drawn: tracked poses with the pending corrections applied.
+pub fn shown_patches(
+    result: &TrialResult,
+    frame: usize,
+    corrections: &[Correction],
+) -> Vec<(usize, Pose, bool, bool)> {
+    let Some(f) = result.frame(frame) else {
+        return Vec::new();
+    };
+    f.patches
+        .iter()
+        .map(|p| match corrections.iter().find(|c| c.patch == p.patch) {
+            Some(c) => (p.patch, c.pose, true, true),
+            None => (p.patch, p.pose, p.active, false),
+        })
+        .collect()
+}
+
+/// The next (or previous) flagged frame from `frame`.
+pub fn next_flagged(flags: &[(usize, Vec<Flag>)], frame: usize, forward: bool) -> Option<usize> {
+    let flagged = flags.iter().filter(|(_, f)| !f.is_empty()).map(|(n, _)| *n);
+    if forward {
+        flagged.filter(|&n| n > frame).min()
+    } else {
+        flagged.filter(|&n| n < frame).max()
+    }
+}
+
+/// Draws the screen.
+pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
+    let (Some(index), Some(trial)) = (app.state.trial, app.state.selected_trial().cloned()) else {
+        ui.label("Select a trial on the left");
+        return;
+    };
+    let Some(result) = app.state.selected_result().cloned() else {
+        ui.label("This trial is not tracked yet: run it on the Tracking screen");
+        if ui.button("Go to Tracking").clicked() {
+            app.push(AppCommand::SetScreen(crate::app::state::Screen::Tracking));
+        }
+        return;
+    };
+    let all_flags = flags(&result);
+    let frame = app.state.frame;
+    let corrections = app.state.pending_corrections().to_vec();
+    let any_corrections = app.state.corrections.get(&trial.name).cloned();
+    let running = app.jobs.tracking.is_some();
+    egui::Panel::bottom("review_timeline").show(ui, |ui| {
+        ui.add_space(4.0);
+        if let Some(f) = timeline_ui(ui, &result, &all_flags, frame) {
+            app.push(AppCommand::SetFrame(f));
+        }
+        ui.add_space(4.0);
+    });
+    egui::Panel::right("review_tools")
+        .resizable(true)
+        .default_size(280.0)
+        .show(ui, |ui| {
+            ui.heading(format!("Frame {frame}"));
+            let count = all_flags.iter().filter(|(_, f)| !f.is_empty()).count();
+            ui.label(format!("{count} flagged frames of {}", all_flags.len()));
+            ui.horizontal(|ui| {
+                if ui.button("< Previous flagged").clicked() {
+                    if let Some(f) = next_flagged(&all_flags, frame, false) {
+                        app.push(AppCommand::SetFrame(f));
+                    }
+                }
+                if ui.button("Next flagged >").clicked() {
+                    if let Some(f) = next_flagged(&all_flags, frame, true) {
+                        app.push(AppCommand::SetFrame(f));
+                    }
+                }
+            });
+            if let Some((_, fl)) = all_flags.iter().find(|(n, _)| *n == frame) {
+                if fl.is_empty() {
+                    ui.label("Not flagged");
+                } else {
+                    let text: Vec<&str> = fl.iter().map(|f| f.label()).collect();
+                    ui.colored_label(ui.visuals().warn_fg_color, format!("Flagged: {}", text.join(", ")));
+                }
+            }
+            if let Some(f) = result.frame(frame) {
+                ui.separator();
+                egui::Grid::new("angles_here").num_columns(2).show(ui, |ui| {
+                    for a in &f.angles {
+                        ui.label(a.angle.column());
+                        ui.label(a.value_deg.map_or("—".to_owned(), |v| format!("{v:.1}°")));
+                        ui.end_row();
+                    }
+                    ui.label("quality");
+                    ui.label(format!("{:.2}", f.quality));
+                    ui.end_row();
+                });
+                ui.separator();
+                egui::Grid::new("patches_here").num_columns(3).striped(true).show(ui, |ui| {
+                    for p in &f.patches {
+                        ui.colored_label(
+                            overlay::segment_color(p.segment),
+                            format!("{} {}", p.segment.as_str(), p.role.as_str()),
+                        );
+                        ui.label(format!("{:.2}", p.score));
+                        ui.label(if p.active { "active" } else { "inactive" });
+                        ui.end_row();
+                    }
+                });
+            }
+            ui.separator();
+            ui.weak("Drag a patch (or its round handle) to correct this frame, then re-track");
+            match &any_corrections {
+                Some((at, c)) if *at != frame => {
+                    ui.label(format!("{} correction(s) wait on frame {at}", c.len()));
+                    if ui.button(format!("Go to frame {at}")).clicked() {
+                        app.push(AppCommand::SetFrame(*at));
+                    }
+                }
+                _ => {}
+            }
+            ui.horizontal(|ui| {
+                let ok = !corrections.is_empty() && !running;
+                if ui
+                    .add_enabled(ok, egui::Button::new("Re-track from here"))
+                    .on_hover_text("Track again from this frame away from the reference frame, keeping the frames before it")
+                    .clicked()
+                {
+                    app.push(AppCommand::RetrackFromHere(index));
+                }
+                if ui
+                    .add_enabled(any_corrections.is_some(), egui::Button::new("Discard corrections"))
+                    .clicked()
+                {
+                    app.push(AppCommand::DiscardCorrections(index));
+                }
+            });
+            if let Some(job) = &app.jobs.tracking {
+                if let Some(c) = &job.current {
+                    let total = c.progress.total.unwrap_or(1).max(1);
+                    ui.add(egui::ProgressBar::new(c.progress.done as f32 / total as f32).text("re-tracking"));
+                }
+            }
+        });
+    egui::CentralPanel::default().show(ui, |ui| {
+        frame_nav_ui(app, ui);
+        let (response, t) = frame_view_ui(app, ui, None);
+        let painter = ui.painter_at(t.clip);
+        draw_tracked(&painter, &t, &result, frame, &corrections);
+        interact(app, ui, &response, &t, index, &result, frame, &corrections);
+        magnifier_ui(app, ui, &response, &t);
+    });
+}
+
+fn draw_tracked(
+    painter: &egui::Painter,
+    t: &ViewTransform,
+    result: &TrialResult,
+    frame: usize,
+    corrections: &[Correction],
+) {
+    let Some(f) = result.frame(frame) else {
+        return;
+    };
+    for s in &f.segments {
+        let Some(tr) = s.image_from_reference else {
+            continue;
+        };
+        for a in result
+            .setup
+            .protocol
+            .axes()
+            .iter()
+            .filter(|a| a.segment == s.segment)
+        {
+            if let (Some(p), Some(q)) = (
+                result.setup.landmarks.get(a.from),
+                result.setup.landmarks.get(a.to),
+            ) {
+                overlay::axis(painter, t, tr.apply(*p), tr.apply(*q), s.segment);
+            }
+        }
+    }
+    for (patch, pose, active, corrected) in shown_patches(result, frame, corrections) {
+        let Some(spec) = result.setup.patches.get(patch) else {
+            continue;
+        };
+        let score = f
+            .patches
+            .iter()
+            .find(|p| p.patch == patch)
+            .map_or(0.0, |p| p.score);
+        let look = if corrected {
+            PatchLook::Corrected
+        } else if active {
+            PatchLook::Active
+        } else {
+            PatchLook::Inactive
+        };
+        let text = if corrected {
+            format!(
+                "{} {} (corrected)",
+                spec.segment.as_str(),
+                spec.role.as_str()
+            )
+        } else {
+            format!(
+                "{} {} {score:.2}",
+                spec.segment.as_str(),
+                spec.role.as_str()
+            )
+        };
+        overlay::patch(painter, t, pose, spec.size_px, spec.segment, &text, look);
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn interact(
+    app: &mut SagittaApp,
+    ui: &egui::Ui,
+    response: &egui::Response,
+    t: &ViewTransform,
+    index: usize,
+    result: &TrialResult,
+    frame: usize,
+    corrections: &[Correction],
+) {
+    let pointer = response.interact_pointer_pos();
+    let shown = shown_patches(result, frame, corrections);
+    if response.drag_started_by(egui::PointerButton::Primary) {
+        let start = ui.input(|i| i.pointer.press_origin()).or(pointer);
+        app.view.grab = Some(Grab::Pan);
+        if let Some(p) = start {
+            for (patch, pose, _, _) in shown.iter().rev() {
+                let Some(spec) = result.setup.patches.get(*patch) else {
+                    continue;
+                };
+                match overlay::hit_patch(t, *pose, spec.size_px, p, true) {
+                    Some(PatchHit::Rotate) => {
+                        app.view.grab = Some(Grab::TrackedRotate(*patch));
+                        break;
+                    }
+                    Some(PatchHit::Body | PatchHit::Corner) => {
+                        let q = t.image(p);
+                        app.view.grab = Some(Grab::Tracked {
+                            patch: *patch,
+                            offset: [q.x - pose.center.x, q.y - pose.center.y],
+                        });
+                        break;
+                    }
+                    None => {}
+                }
+            }
+        }
+    }
+    if response.dragged_by(egui::PointerButton::Primary) {
+        if let Some(p) = pointer {
+            let at = t.image(p);
+            let current = |patch: usize| shown.iter().find(|s| s.0 == patch).map(|s| s.1);
+            match app.view.grab.clone() {
+                Some(Grab::Tracked { patch, offset }) => {
+                    if let Some(pose) = current(patch) {
+                        app.push(AppCommand::CorrectPatch {
+                            trial: index,
+                            correction: Correction {
+                                patch,
+                                pose: Pose {
+                                    center: ImagePoint::new(at.x - offset[0], at.y - offset[1]),
+                                    angle_deg: pose.angle_deg,
+                                },
+                            },
+                        });
+                    }
+                }
+                Some(Grab::TrackedRotate(patch)) => {
+                    if let Some(pose) = current(patch) {
+                        app.push(AppCommand::CorrectPatch {
+                            trial: index,
+                            correction: Correction {
+                                patch,
+                                pose: Pose {
+                                    center: pose.center,
+                                    angle_deg: overlay::angle_towards(pose.center, at),
+                                },
+                            },
+                        });
+                    }
+                }
+                _ => app.view.frame_view.pan_by(response.drag_delta()),
+            }
+        }
+    }
+    if response.drag_stopped() {
+        app.view.grab = None;
+        app.push(AppCommand::SealUndo);
+    }
+}

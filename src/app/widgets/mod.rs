@@ -1,0 +1,5 @@
+//! Widgets shared by the screens.
+
+pub mod frame_view;
+pub mod overlay;
+pub mod timeline;

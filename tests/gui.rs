@@ -1,0 +1,513 @@
+//! The desktop application driven through egui_kittest, without a renderer: a session built
+//! here from a synthetic image folder (a textured thigh, fixed, over a textured shank turning
+//! 2° per frame about the knee, so the knee angle of frame n is 2n degrees), landmarks
+//! clicked on the frame view, tracking in the background job, curves, a patch corrected and
+//! re-tracked, undo and redo, save, reload, autosave recovery and bad input.
+#![cfg(feature = "gui")]
+
+#[allow(dead_code, unused_imports)]
+#[path = "../src/app/mod.rs"]
+mod app;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use egui::accesskit::Role;
+use egui::{Event, Key, Modifiers, PointerButton, Pos2, Vec2};
+use egui_kittest::kittest::Queryable as _;
+use egui_kittest::Harness;
+use image::{Rgb, RgbImage};
+use sagitta_engine::geometry::{ImagePoint, WalkingDirection};
+use sagitta_engine::io::session::{Session, Side, Trial};
+use sagitta_engine::kinematics::{Angle, Protocol};
+
+use app::commands::AppCommand;
+use app::prefs::Prefs;
+use app::state::{autosave_path, Screen};
+use app::SagittaApp;
+
+const FRAMES: usize = 12;
+const KNEE_DEG_PER_FRAME: f64 = 2.0;
+const HINGE: (f64, f64) = (100.0, 80.0);
+const LANDMARKS: [(&str, f64, f64); 4] = [
+    ("GT", 100.0, 12.0),
+    ("LE", 100.0, 72.0),
+    ("HF", 100.0, 88.0),
+    ("LM", 100.0, 150.0),
+];
+
+/// A smooth random texture: Gaussian blobs from a fixed seed.
+struct Texture(Vec<(f64, f64, f64, f64)>);
+
+impl Texture {
+    fn new(seed: u64, count: usize) -> Self {
+        let mut s = seed;
+        let mut unit = move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        Self(
+            (0..count)
+                .map(|_| {
+                    (
+                        unit() * 220.0 - 10.0,
+                        unit() * 190.0 - 10.0,
+                        2.5 + unit() * 3.5,
+                        (unit() - 0.5) * 180.0,
+                    )
+                })
+                .collect(),
+        )
+    }
+
+    fn at(&self, x: f64, y: f64) -> u8 {
+        let mut v = 120.0;
+        for &(bx, by, r, a) in &self.0 {
+            let d2 = (x - bx).powi(2) + (y - by).powi(2);
+            if d2 < 16.0 * r * r {
+                v += a * (-d2 / (2.0 * r * r)).exp();
+            }
+        }
+        v.clamp(0.0, 255.0) as u8
+    }
+}
+
+/// Writes the clip: frame n has the shank turned by 2n degrees (clockwise on screen, the
+/// ankle moving backwards for a walker going left to right: knee flexion).
+fn write_clip(dir: &Path) {
+    std::fs::create_dir_all(dir).expect("mkdir");
+    let thigh = Texture::new(11, 900);
+    let shank = Texture::new(23, 900);
+    for n in 0..FRAMES {
+        let (s, c) = (KNEE_DEG_PER_FRAME * n as f64).to_radians().sin_cos();
+        RgbImage::from_fn(200, 170, |x, y| {
+            let (x, y) = (f64::from(x), f64::from(y));
+            let v = if y < HINGE.1 {
+                thigh.at(x, y)
+            } else {
+                let (dx, dy) = (x - HINGE.0, y - HINGE.1);
+                shank.at(HINGE.0 + c * dx + s * dy, HINGE.1 - s * dx + c * dy)
+            };
+            Rgb([v, v, v])
+        })
+        .save(dir.join(format!("f{n}.png")))
+        .expect("png");
+    }
+}
+
+/// A session with one knee trial on the clip, no landmarks yet.
+fn write_session(dir: &Path) -> PathBuf {
+    write_clip(&dir.join("clip"));
+    let mut session = Session::new(dir);
+    session.trials.push(Trial {
+        name: "walk1".into(),
+        video: "clip".into(),
+        fps: Some(25.0),
+        protocol: Protocol::Knee,
+        side: Side::Right,
+        direction: WalkingDirection::LeftToRight,
+        reference_frame: 0,
+        frame_range: None,
+        landmarks: Default::default(),
+        patches: Vec::new(),
+        events: None,
+        reference: None,
+        extra: Default::default(),
+    });
+    let path = dir.join("test.sagitta.json");
+    session.save(&path).expect("save session");
+    path
+}
+
+fn new_app(prefs: Prefs) -> SagittaApp {
+    SagittaApp::new(prefs, Arc::new(|| {}))
+}
+
+fn harness(app: SagittaApp) -> Harness<'static, SagittaApp> {
+    Harness::builder()
+        .with_size(Vec2::new(1280.0, 800.0))
+        .with_max_steps(1000)
+        .build_ui_state(
+            |ui, app: &mut SagittaApp| {
+                app.logic(ui.ctx());
+                app.ui(ui);
+            },
+            app,
+        )
+}
+
+/// Steps until `done` holds (background threads work meanwhile).
+fn wait_for(h: &mut Harness<'_, SagittaApp>, what: &str, done: impl Fn(&SagittaApp) -> bool) {
+    let start = Instant::now();
+    while !done(h.state()) {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "timed out waiting for {what}"
+        );
+        h.step();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    h.step();
+}
+
+/// A file dropped on the window, as the windowing layer hands it over.
+#[derive(Debug)]
+struct DroppedPath(PathBuf);
+
+impl egui::DroppedFile for DroppedPath {
+    fn path(&self) -> &Path {
+        &self.0
+    }
+
+    fn bytes(&self) -> Result<Vec<u8>, String> {
+        std::fs::read(&self.0).map_err(|e| e.to_string())
+    }
+}
+
+fn drop_file(h: &mut Harness<'_, SagittaApp>, path: &Path) {
+    h.input_mut()
+        .dropped_files
+        .push(Arc::new(DroppedPath(path.to_path_buf())));
+    h.step();
+    h.step();
+}
+
+fn screen_of(h: &Harness<'_, SagittaApp>, p: ImagePoint) -> Pos2 {
+    h.state()
+        .view
+        .last_transform
+        .expect("a frame view was drawn")
+        .screen(p)
+}
+
+fn click_at(h: &mut Harness<'_, SagittaApp>, pos: Pos2) {
+    h.hover_at(pos);
+    h.step();
+    h.drag_at(pos);
+    h.step();
+    h.event(Event::PointerButton {
+        pos,
+        button: PointerButton::Primary,
+        pressed: false,
+        modifiers: Modifiers::NONE,
+    });
+    h.step();
+    h.step();
+}
+
+fn drag(h: &mut Harness<'_, SagittaApp>, from: Pos2, to: Pos2) {
+    h.hover_at(from);
+    h.step();
+    h.drag_at(from);
+    h.step();
+    for k in 1..=6 {
+        h.hover_at(from + (to - from) * (k as f32 / 6.0));
+        h.step();
+    }
+    h.drop_at(to);
+    h.step();
+    h.step();
+}
+
+fn tab(h: &mut Harness<'_, SagittaApp>, label: &str) {
+    h.get_by_label(label).click();
+    h.step();
+    h.step();
+}
+
+fn knee_deg(app: &SagittaApp, frame: usize) -> f64 {
+    let r = app.state.selected_result().expect("tracked");
+    r.frame(frame)
+        .and_then(|f| {
+            f.angles
+                .iter()
+                .find(|a| a.angle == Angle::KneeFlexion)?
+                .value_deg
+        })
+        .expect("knee angle measured")
+}
+
+/// Opens the session by dropping it on the window, places the landmarks by clicking, and
+/// accepts the suggested patches.
+fn open_and_place(h: &mut Harness<'_, SagittaApp>, session: &Path) {
+    drop_file(h, session);
+    assert!(
+        h.state().state.doc.is_some(),
+        "{:?}",
+        h.state().state.messages
+    );
+    tab(h, "Reference frame");
+    assert_eq!(h.state().state.screen, Screen::Reference);
+    wait_for(h, "the reference frame", |a| a.view.texture.is_some());
+    // Guided order: each click places the next missing landmark.
+    assert!(h
+        .query_by_label("Click the greater trochanter (GT)")
+        .is_some());
+    for (_, x, y) in LANDMARKS {
+        let pos = screen_of(h, ImagePoint::new(x, y));
+        click_at(h, pos);
+    }
+    let trial = h.state().state.selected_trial().expect("trial").clone();
+    for (name, x, y) in LANDMARKS {
+        let p = trial
+            .landmarks
+            .get(name)
+            .unwrap_or_else(|| panic!("{name} placed"));
+        assert!(
+            (p.x - x).abs() < 0.05 && (p.y - y).abs() < 0.05,
+            "{name} at {p:?}, clicked at ({x}, {y})"
+        );
+    }
+    h.get_by_label("Suggest patches").click();
+    h.step();
+    h.step();
+    let trial = h.state().state.selected_trial().expect("trial");
+    assert!(
+        trial.patches.len() >= 2,
+        "front and rear patches per segment: {:?}",
+        trial.patches
+    );
+}
+
+fn track(h: &mut Harness<'_, SagittaApp>) {
+    tab(h, "Tracking");
+    h.get_by_label("Track walk1").click();
+    h.step();
+    assert!(
+        h.state().jobs.tracking.is_some(),
+        "{:?}",
+        h.state().state.messages
+    );
+    // A second start while the job runs is refused, not run twice.
+    h.state_mut().push(AppCommand::StartTracking(vec![0]));
+    h.step();
+    let last = h.state().state.messages.last().expect("a message");
+    assert!(last.text.contains("already running"), "{last:?}");
+    wait_for(h, "the tracking job", |a| a.jobs.tracking.is_none());
+    assert!(
+        h.state().state.selected_result().is_some(),
+        "{:?}",
+        h.state().state.messages
+    );
+}
+
+#[test]
+fn landmarks_tracking_curves_correction_undo_save_reload() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let session_path = write_session(dir.path());
+    let mut h = harness(new_app(Prefs::default()));
+    h.step();
+    open_and_place(&mut h, &session_path);
+
+    // Dragging a landmark moves it; undo puts it back in one step.
+    let le = ImagePoint::new(100.0, 72.0);
+    let from = screen_of(&h, le);
+    let scale = h.state().view.last_transform.expect("view").scale;
+    drag(&mut h, from, from + Vec2::new(8.0 * scale, 0.0));
+    let moved = h.state().state.selected_trial().expect("trial").landmarks["LE"];
+    assert!((moved.x - 108.0).abs() < 0.3, "LE dragged to {moved:?}");
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    h.step();
+    let back = h.state().state.selected_trial().expect("trial").landmarks["LE"];
+    assert!((back.x - 100.0).abs() < 0.05, "undo put LE back: {back:?}");
+
+    track(&mut h);
+    for f in 0..FRAMES {
+        let k = knee_deg(h.state(), f);
+        let expected = KNEE_DEG_PER_FRAME * f as f64;
+        assert!(
+            (k - expected).abs() < 0.5,
+            "frame {f}: knee {k}, expected {expected}"
+        );
+    }
+
+    // Curves: the plotted data is the knee angle against time.
+    tab(&mut h, "Curves");
+    let result = h.state().state.selected_result().expect("result").clone();
+    let curves = app::screens::curves::curves(&result, None);
+    assert_eq!(curves.len(), 1);
+    assert_eq!(curves[0].points.len(), FRAMES);
+    let (t, v, f) = curves[0].points[10];
+    assert_eq!(f, 10);
+    assert!(
+        (t - 0.4).abs() < 1e-9 && (v - 20.0).abs() < 0.5,
+        "({t}, {v})"
+    );
+
+    // Review: step to frame 5 with the keyboard, drag the shank patch 6 px to the right.
+    tab(&mut h, "Review");
+    for _ in 0..5 {
+        h.key_press(Key::ArrowRight);
+        h.step();
+    }
+    assert_eq!(h.state().state.frame, 5);
+    wait_for(&mut h, "frame 5", |a| {
+        a.view.texture.as_ref().is_some_and(|t| t.0 == 5)
+    });
+    let before = h.state().state.selected_result().expect("result").clone();
+    let shank = before
+        .frame(5)
+        .expect("frame 5")
+        .patches
+        .iter()
+        .rev()
+        .find(|p| p.segment == sagitta_engine::kinematics::Segment::Shank)
+        .copied()
+        .expect("a shank patch");
+    let from = screen_of(&h, shank.pose.center);
+    let scale = h.state().view.last_transform.expect("view").scale;
+    drag(&mut h, from, from + Vec2::new(6.0 * scale, 0.0));
+    let pending = h.state().state.pending_corrections().to_vec();
+    assert_eq!(pending.len(), 1, "one correction pending");
+    assert_eq!(pending[0].patch, shank.patch, "the patch dragged");
+    assert!((pending[0].pose.center.x - (shank.pose.center.x + 6.0)).abs() < 0.3);
+    h.get_by_label("Re-track from here").click();
+    h.step();
+    wait_for(&mut h, "the re-track", |a| a.jobs.tracking.is_none());
+    let after = h.state().state.selected_result().expect("result").clone();
+    assert_ne!(*after, *before, "the run changed");
+    for f in 0..5 {
+        assert_eq!(after.frame(f), before.frame(f), "frame {f} kept");
+    }
+    let moved = after.frame(5).expect("frame 5").patches[shank.patch]
+        .pose
+        .center;
+    assert!(
+        (moved.x - pending[0].pose.center.x).abs() < 1e-6,
+        "frame 5 starts at the correction"
+    );
+    // The shank is rigid: the shifted patch still follows it, so the motion after the
+    // corrected frame is measured right (2 degrees a frame), whatever offset the shift gave.
+    let (k5, k11) = (knee_deg(h.state(), 5), knee_deg(h.state(), 11));
+    assert!(
+        (k11 - k5 - 12.0).abs() < 0.5,
+        "frames 5 to 11 after the re-track: {k5} -> {k11}"
+    );
+
+    // Undo: the run before the re-track; redo: the re-tracked run.
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    assert_eq!(
+        **h.state().state.selected_result().expect("result"),
+        *before
+    );
+    h.key_press_modifiers(Modifiers::COMMAND | Modifiers::SHIFT, Key::Z);
+    h.step();
+    assert_eq!(**h.state().state.selected_result().expect("result"), *after);
+
+    // Save (Ctrl+S) and reload in a fresh application.
+    h.key_press_modifiers(Modifiers::COMMAND, Key::S);
+    h.step();
+    assert!(!h.state().state.doc.as_ref().expect("doc").dirty);
+    let saved = Session::load(&session_path).expect("saved session loads");
+    assert_eq!(saved.trials[0].landmarks.len(), 4);
+    assert!(!saved.trials[0].patches.is_empty());
+    assert!(!autosave_path(&session_path).exists());
+    drop(h);
+    let mut h = harness(new_app(Prefs::default()));
+    h.step();
+    drop_file(&mut h, &session_path);
+    let reloaded = h.state().state.session().expect("session").clone();
+    assert_eq!(reloaded.trials, saved.trials);
+}
+
+#[test]
+fn autosave_is_offered_after_a_crash_and_recovered() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let session_path = write_session(dir.path());
+    let mut h = harness(new_app(Prefs::default()));
+    h.step();
+    drop_file(&mut h, &session_path);
+    // Type a pseudonym into the subject's ID field.
+    h.get_by_role_and_label(Role::TextInput, "ID or pseudonym")
+        .click();
+    h.step();
+    h.get_by_role_and_label(Role::TextInput, "ID or pseudonym")
+        .type_text("P-017");
+    h.step();
+    h.step();
+    let id = h
+        .state()
+        .state
+        .session()
+        .and_then(|s| s.subject.clone())
+        .and_then(|s| s.id);
+    assert_eq!(id.as_deref(), Some("P-017"));
+    // The 30 s timer, run now; then the application "crashes" (is dropped unsaved).
+    h.state_mut().push(AppCommand::Autosave);
+    h.step();
+    let side = autosave_path(&session_path);
+    assert!(side.exists(), "autosave written to {}", side.display());
+    let recent = h.state().state.recent.clone();
+    drop(h);
+    assert_eq!(
+        Session::load(&session_path).expect("session").subject,
+        None,
+        "the session file itself is untouched"
+    );
+
+    // Next start: the recovery question, from the recent sessions in the preferences.
+    let mut h = harness(new_app(Prefs {
+        recent,
+        ..Prefs::default()
+    }));
+    h.step();
+    assert!(h.state().state.recovery.is_some(), "recovery offered");
+    h.get_by_label("Recover").click();
+    h.step();
+    h.step();
+    let doc = h.state().state.doc.as_ref().expect("doc");
+    assert!(doc.dirty, "recovered changes are unsaved");
+    assert_eq!(
+        doc.session.subject.as_ref().and_then(|s| s.id.as_deref()),
+        Some("P-017")
+    );
+    let canonical = session_path.canonicalize().expect("canonical");
+    assert_eq!(doc.path.as_deref(), Some(canonical.as_path()));
+}
+
+#[test]
+fn a_broken_session_or_video_leaves_the_open_session_untouched() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let session_path = write_session(dir.path());
+    let mut h = harness(new_app(Prefs::default()));
+    h.step();
+    drop_file(&mut h, &session_path);
+    let before = h.state().state.session().expect("session").clone();
+    let broken = dir.path().join("broken.sagitta.json");
+    std::fs::write(
+        &broken,
+        "{ \"format\": \"sagitta-session\", \"version\": 1, \"trials\": [ {",
+    )
+    .expect("write");
+    drop_file(&mut h, &broken);
+    assert_eq!(h.state().state.session(), Some(&before));
+    let last = h.state().state.messages.last().expect("a message");
+    assert!(
+        last.is_error && last.text.contains("Cannot open the session"),
+        "{last:?}"
+    );
+    // A file that is not a video: refused with a message, no trial added.
+    let not_video = dir.path().join("notes.mp4");
+    std::fs::write(&not_video, "not a video").expect("write");
+    drop_file(&mut h, &not_video);
+    assert_eq!(h.state().state.session(), Some(&before));
+    let last = h.state().state.messages.last().expect("a message");
+    assert!(
+        last.is_error && last.text.contains("Cannot add the trial"),
+        "{last:?}"
+    );
+    // Tracking a trial without its landmarks is refused with the validation's reason.
+    tab(&mut h, "Tracking");
+    h.state_mut().push(AppCommand::StartTracking(vec![0]));
+    h.step();
+    let last = h.state().state.messages.last().expect("a message");
+    assert!(
+        last.is_error && last.text.contains("Cannot track"),
+        "no landmarks yet: {last:?}"
+    );
+}
