@@ -340,6 +340,12 @@ fn landmarks_tracking_curves_correction_undo_save_reload() {
 
     // Review: step to frame 5 with the keyboard, drag the shank patch 6 px to the right.
     tab(&mut h, "Review");
+    h.key_press(Key::End);
+    h.step();
+    assert_eq!(h.state().state.frame, FRAMES - 1);
+    h.key_press(Key::Home);
+    h.step();
+    assert_eq!(h.state().state.frame, 0);
     for _ in 0..5 {
         h.key_press(Key::ArrowRight);
         h.step();

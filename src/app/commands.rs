@@ -760,8 +760,8 @@ fn start_tracking(app: &mut SagittaApp, trials: &[usize], retrack: bool) {
     }
     match spawn_tracking(doc.session.clone(), items, app.waker.clone()) {
         Ok(job) => {
+            app.log_idle_frame_times();
             app.jobs.tracking = Some(job);
-            app.frame_times.clear();
         }
         Err(e) => s.error(format!("Cannot start the tracking thread: {e}")),
     }

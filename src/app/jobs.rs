@@ -297,6 +297,23 @@ pub fn spawn_tracking(
 ) -> std::io::Result<JobHandle<TrialResult>> {
     let names = items.iter().map(|i| i.trial.name.clone()).collect();
     JobHandle::spawn("sagitta-tracking", names, waker, move |tx| {
+        // The engine's per-patch parallelism runs in a pool one core smaller than the
+        // machine, so the window keeps a core to draw on.
+        let threads =
+            std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1).max(1));
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("sagitta-tracking-{i}"))
+            .build();
+        match pool {
+            Ok(pool) => pool.install(|| run_items(&session, items, &tx)),
+            Err(_) => run_items(&session, items, &tx),
+        }
+    })
+}
+
+fn run_items(session: &Session, items: Vec<TrackingItem>, tx: &JobSender<TrialResult>) {
+    {
         let params = TrackerParams::default();
         for item in items {
             if tx.cancelled() {
@@ -306,9 +323,9 @@ pub fn spawn_tracking(
             let result = {
                 let mut progress = tx.progress_fn(&name);
                 match &item.retrack {
-                    None => track_one(&session, &item.trial, &params, &mut progress),
+                    None => track_one(session, &item.trial, &params, &mut progress),
                     Some((result, frame, corrections)) => retrack_one(
-                        &session,
+                        session,
                         &item.trial,
                         result,
                         *frame,
@@ -323,7 +340,7 @@ pub fn spawn_tracking(
             }
         }
         let _ = tx.send(JobEvent::Finished);
-    })
+    }
 }
 
 /// The named jobs the application may run; one of each at a time.

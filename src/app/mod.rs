@@ -70,8 +70,8 @@ pub struct ViewState {
     pub reader: Option<FrameReader>,
     /// The frame on screen: its index, pixel size and texture.
     pub texture: Option<(usize, [usize; 2], egui::TextureHandle)>,
-    /// Zoom and pan of the frame view.
-    pub frame_view: FrameView,
+    /// Zoom and pan of the frame view, one per screen.
+    pub frame_views: [FrameView; 5],
     /// What the pointer holds on the frame view.
     pub grab: Option<Grab>,
     /// Where the last frame view drew the image (tests click through it).
@@ -162,7 +162,8 @@ impl SagittaApp {
             apply(self, AppCommand::Autosave);
         }
         ctx.request_repaint_after(Duration::from_secs(AUTOSAVE_S));
-        if self.jobs.tracking.is_some() {
+        // Frame intervals: while a job runs, and (when logging) also idle, as a baseline.
+        if self.jobs.tracking.is_some() || self.frame_log.is_some() {
             let now = Instant::now();
             if let Some(last) = self.last_frame_at {
                 self.frame_times.push((now - last).as_secs_f32());
@@ -243,12 +244,26 @@ impl SagittaApp {
         }
     }
 
+    /// Zoom and pan of the current screen's frame view.
+    pub fn frame_view_mut(&mut self) -> &mut FrameView {
+        &mut self.view.frame_views[self.state.screen as usize]
+    }
+
     /// Frame count of the selected trial's video, once open.
     pub fn frame_count(&self) -> Option<usize> {
         self.view.reader.as_ref().and_then(FrameReader::frame_count)
     }
 
+    /// Logs the idle frame intervals so far (before a job starts), when logging.
+    pub fn log_idle_frame_times(&mut self) {
+        self.log_times("idle (no job)");
+    }
+
     fn log_frame_times(&mut self) {
+        self.log_times("while tracking");
+    }
+
+    fn log_times(&mut self, what: &str) {
         if self.frame_times.is_empty() {
             return;
         }
@@ -265,7 +280,7 @@ impl SagittaApp {
             summary(&mut self.ui_times)
         };
         let line = format!(
-            "frame interval while tracking: median {median:.1} ms, worst {worst:.1} ms over {n} frames; UI build median {ui_median:.2} ms, worst {ui_worst:.2} ms"
+            "frame interval {what}: median {median:.1} ms, worst {worst:.1} ms over {n} frames; UI build median {ui_median:.2} ms, worst {ui_worst:.2} ms"
         );
         if let Some(path) = &self.frame_log {
             use std::io::Write as _;
@@ -300,7 +315,7 @@ impl SagittaApp {
         screens::recovery_ui(self, ui);
         self.shortcuts(ui);
         self.apply_pending();
-        if self.jobs.tracking.is_some() {
+        if self.jobs.tracking.is_some() || self.frame_log.is_some() {
             self.ui_times.push(started.elapsed().as_secs_f32());
         }
     }

@@ -180,6 +180,6 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
     ));
     let (response, _) = frame_view_ui(app, ui, None);
     if response.dragged() {
-        app.view.frame_view.pan_by(response.drag_delta());
+        app.frame_view_mut().pan_by(response.drag_delta());
     }
 }

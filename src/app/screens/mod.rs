@@ -270,7 +270,8 @@ pub fn frame_view_ui(
         (None, None) => Some("Loading the frame…".to_owned()),
         _ => None,
     };
-    let (response, transform) = app.view.frame_view.show(
+    let screen = app.state.screen as usize;
+    let (response, transform) = app.view.frame_views[screen].show(
         ui,
         texture.as_ref().map(|(t, s)| (t, *s)),
         message.as_deref(),

@@ -55,15 +55,17 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
         }
         let (response, t) = frame_view_ui(app, ui, None);
         let painter = ui.painter_at(t.clip);
+        let mut labels = overlay::Labels::default();
         // Axes, then patches, then landmarks on top.
         for a in trial.protocol.axes() {
             if let (Some(p), Some(q)) = (trial.landmarks.get(a.from), trial.landmarks.get(a.to)) {
-                overlay::axis(&painter, &t, *p, *q, a.segment);
+                overlay::axis(&painter, &mut labels, &t, *p, *q, a.segment);
             }
         }
         for p in &trial.patches {
             overlay::patch(
                 &painter,
+                &mut labels,
                 &t,
                 pose(p.center, p.angle_deg),
                 p.size,
@@ -81,12 +83,19 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
             _ => None,
         };
         for (name, p) in &trial.landmarks {
-            overlay::landmark(&painter, &t, *p, name, hot.as_deref() == Some(name));
+            overlay::landmark(
+                &painter,
+                &mut labels,
+                &t,
+                *p,
+                name,
+                hot.as_deref() == Some(name),
+            );
         }
         if on_reference {
             interact(app, ui, &response, &t, index, &trial);
         } else if response.dragged_by(egui::PointerButton::Primary) {
-            app.view.frame_view.pan_by(response.drag_delta());
+            app.frame_view_mut().pan_by(response.drag_delta());
         }
         magnifier_ui(app, ui, &response, &t);
     });
@@ -111,7 +120,7 @@ fn interact(
         if let Some(p) = pointer {
             let at = t.image(p);
             match app.view.grab.clone() {
-                Some(Grab::Pan) | None => app.view.frame_view.pan_by(response.drag_delta()),
+                Some(Grab::Pan) | None => app.frame_view_mut().pan_by(response.drag_delta()),
                 Some(Grab::Landmark(name)) => app.push(AppCommand::SetLandmark {
                     trial: index,
                     name,
@@ -339,6 +348,7 @@ fn tools_ui(app: &mut SagittaApp, ui: &mut egui::Ui, index: usize, trial: &Trial
                         egui::DragValue::new(&mut p.angle_deg)
                             .range(-180.0..=180.0)
                             .speed(0.5)
+                            .max_decimals(1)
                             .suffix("°"),
                     )
                     .changed();

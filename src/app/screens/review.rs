@@ -93,11 +93,22 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                     ui.colored_label(ui.visuals().warn_fg_color, format!("Flagged: {}", text.join(", ")));
                 }
             }
+            if result.frame(frame).is_none() {
+                if let (Some(a), Some(b)) = (result.run.frames.first(), result.run.frames.last()) {
+                    ui.colored_label(
+                        ui.visuals().warn_fg_color,
+                        format!("Frame {frame} was not tracked (frames {} to {})", a.frame, b.frame),
+                    );
+                    if ui.button(format!("Go to frame {}", result.setup.reference_frame)).clicked() {
+                        app.push(AppCommand::SetFrame(result.setup.reference_frame));
+                    }
+                }
+            }
             if let Some(f) = result.frame(frame) {
                 ui.separator();
                 egui::Grid::new("angles_here").num_columns(2).show(ui, |ui| {
                     for a in &f.angles {
-                        ui.label(a.angle.column());
+                        ui.label(crate::app::screens::curves::angle_title(a.angle));
                         ui.label(a.value_deg.map_or("—".to_owned(), |v| format!("{v:.1}°")));
                         ui.end_row();
                     }
@@ -172,6 +183,7 @@ fn draw_tracked(
     let Some(f) = result.frame(frame) else {
         return;
     };
+    let mut labels = overlay::Labels::default();
     for s in &f.segments {
         let Some(tr) = s.image_from_reference else {
             continue;
@@ -187,7 +199,14 @@ fn draw_tracked(
                 result.setup.landmarks.get(a.from),
                 result.setup.landmarks.get(a.to),
             ) {
-                overlay::axis(painter, t, tr.apply(*p), tr.apply(*q), s.segment);
+                overlay::axis(
+                    painter,
+                    &mut labels,
+                    t,
+                    tr.apply(*p),
+                    tr.apply(*q),
+                    s.segment,
+                );
             }
         }
     }
@@ -220,7 +239,16 @@ fn draw_tracked(
                 spec.role.as_str()
             )
         };
-        overlay::patch(painter, t, pose, spec.size_px, spec.segment, &text, look);
+        overlay::patch(
+            painter,
+            &mut labels,
+            t,
+            pose,
+            spec.size_px,
+            spec.segment,
+            &text,
+            look,
+        );
     }
 }
 
@@ -296,7 +324,7 @@ fn interact(
                         });
                     }
                 }
-                _ => app.view.frame_view.pan_by(response.drag_delta()),
+                _ => app.frame_view_mut().pan_by(response.drag_delta()),
             }
         }
     }

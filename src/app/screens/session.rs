@@ -14,7 +14,7 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
         start_ui(app, ui);
         return;
     }
-    egui::ScrollArea::vertical().show(ui, |ui| {
+    egui::ScrollArea::both().show(ui, |ui| {
         subject_ui(app, ui);
         ui.add_space(8.0);
         trials_ui(app, ui);
@@ -233,6 +233,7 @@ fn trials_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 "Walking",
                 "Frames/s",
                 "Ref. frame",
+                "Frames processed",
                 "Video",
                 "",
             ] {
@@ -243,7 +244,7 @@ fn trials_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 let mut edit = |e| commands.push(AppCommand::EditTrial { trial: i, edit: e });
                 let mut name = t.name.clone();
                 if ui
-                    .add(egui::TextEdit::singleline(&mut name).desired_width(110.0))
+                    .add_sized([130.0, 20.0], egui::TextEdit::singleline(&mut name))
                     .changed()
                 {
                     edit(TrialEdit::Name(name));
@@ -286,7 +287,17 @@ fn trials_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                     edit(TrialEdit::Direction(direction));
                 }
                 let mut fps = t.fps.unwrap_or(0.0);
-                if ui
+                if t.fps.is_none() {
+                    if ui
+                        .small_button("from the video")
+                        .on_hover_text(
+                            "The video's own timestamps give the frame times; click to set a rate",
+                        )
+                        .clicked()
+                    {
+                        edit(TrialEdit::Fps(Some(25.0)));
+                    }
+                } else if ui
                     .add(
                         egui::DragValue::new(&mut fps)
                             .range(0.0..=1000.0)
@@ -316,7 +327,11 @@ fn trials_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                         }
                     }
                 });
-                ui.label(t.video.display().to_string());
+                let file = t.video.file_name().map_or_else(
+                    || t.video.display().to_string(),
+                    |n| n.to_string_lossy().into_owned(),
+                );
+                ui.label(file).on_hover_text(t.video.display().to_string());
                 if ui.small_button("Remove").clicked() {
                     commands.push(AppCommand::RemoveTrial(i));
                 }

@@ -24,17 +24,48 @@ pub fn segment_color(segment: Segment) -> Color32 {
     }
 }
 
-/// Text with a dark halo, readable on any frame.
-pub fn label(painter: &Painter, at: Pos2, text: &str, color: Color32) {
-    let font = egui::FontId::proportional(13.0);
-    let galley = painter.layout_no_wrap(text.to_owned(), font, color);
-    let rect = egui::Rect::from_min_size(at, galley.size()).expand(2.0);
-    painter.rect_filled(rect, 3.0, Color32::from_black_alpha(170));
-    painter.galley(at, galley, color);
+/// Places overlay labels so they do not cover each other: each label takes the first free
+/// spot among a few around its anchor.
+#[derive(Default)]
+pub struct Labels {
+    taken: Vec<egui::Rect>,
+}
+
+impl Labels {
+    /// Text on a dark background near `anchor`, readable on any frame, not over another label.
+    pub fn add(&mut self, painter: &Painter, anchor: Pos2, text: &str, color: Color32) {
+        let font = egui::FontId::proportional(13.0);
+        let galley = painter.layout_no_wrap(text.to_owned(), font, color);
+        let size = galley.size();
+        let candidates = [
+            Vec2::new(10.0, -size.y - 4.0),
+            Vec2::new(10.0, 4.0),
+            Vec2::new(-size.x - 10.0, -size.y - 4.0),
+            Vec2::new(-size.x - 10.0, 4.0),
+            Vec2::new(10.0, -2.0 * size.y - 8.0),
+            Vec2::new(-size.x - 10.0, 2.0 * size.y + 8.0),
+        ];
+        let rect_at = |d: Vec2| egui::Rect::from_min_size(anchor + d, size).expand(2.0);
+        let rect = candidates
+            .iter()
+            .map(|&d| rect_at(d))
+            .find(|r| !self.taken.iter().any(|t| t.intersects(*r)))
+            .unwrap_or_else(|| rect_at(candidates[0]));
+        self.taken.push(rect);
+        painter.rect_filled(rect, 3.0, Color32::from_black_alpha(170));
+        painter.galley(rect.min + Vec2::splat(2.0), galley, color);
+    }
 }
 
 /// A landmark: a ring with a cross and its name.
-pub fn landmark(painter: &Painter, t: &ViewTransform, p: ImagePoint, name: &str, hot: bool) {
+pub fn landmark(
+    painter: &Painter,
+    labels: &mut Labels,
+    t: &ViewTransform,
+    p: ImagePoint,
+    name: &str,
+    hot: bool,
+) {
     let c = t.screen(p);
     let color = if hot {
         Color32::from_rgb(255, 255, 0)
@@ -51,12 +82,13 @@ pub fn landmark(painter: &Painter, t: &ViewTransform, p: ImagePoint, name: &str,
         [c - Vec2::Y * 3.0, c + Vec2::Y * 3.0],
         Stroke::new(1.0, color),
     );
-    label(painter, c + Vec2::new(8.0, -20.0), name, color);
+    labels.add(painter, c, name, color);
 }
 
 /// A segment axis from `from` to `to` with an arrow head and the segment's name.
 pub fn axis(
     painter: &Painter,
+    labels: &mut Labels,
     t: &ViewTransform,
     from: ImagePoint,
     to: ImagePoint,
@@ -73,12 +105,7 @@ pub fn axis(
         let head = vec![b, b - u * 10.0 + n * 5.0, b - u * 10.0 - n * 5.0];
         painter.add(Shape::convex_polygon(head, color, Stroke::NONE));
     }
-    label(
-        painter,
-        a + d / 2.0 + Vec2::new(6.0, 0.0),
-        segment.as_str(),
-        color,
-    );
+    labels.add(painter, a + d / 2.0, segment.as_str(), color);
 }
 
 /// The four corners of a patch on screen, in order.
@@ -109,8 +136,10 @@ pub enum PatchLook {
 }
 
 /// A patch as a rotated rectangle with its role, and handles when editable.
+#[allow(clippy::too_many_arguments)]
 pub fn patch(
     painter: &Painter,
+    labels: &mut Labels,
     t: &ViewTransform,
     pose: Pose,
     size: [u32; 2],
@@ -157,7 +186,7 @@ pub fn patch(
             color,
         );
     }
-    label(painter, corners[0] + Vec2::new(0.0, -18.0), text, color);
+    labels.add(painter, corners[0], text, color);
 }
 
 /// What part of a patch a screen point is on.
