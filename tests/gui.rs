@@ -517,3 +517,51 @@ fn a_broken_session_or_video_leaves_the_open_session_untouched() {
         "no landmarks yet: {last:?}"
     );
 }
+
+#[test]
+fn curves_against_the_gait_cycle_run_from_heel_strike_to_heel_strike() {
+    use sagitta_engine::tracking::{
+        AngleValue, FrameTracking, TrackingReport, TrackingRun, TrialSetup,
+    };
+    // Knee angle = frame number; heel strikes at 10 and 30: cycle 1 spans frames 10..=30.
+    let frames = (0..40)
+        .map(|f| FrameTracking {
+            frame: f,
+            time_s: f as f64 / 25.0,
+            angles: vec![AngleValue {
+                angle: Angle::KneeFlexion,
+                value_deg: Some(f as f64),
+            }],
+            quality: 1.0,
+            patches: Vec::new(),
+            segments: Vec::new(),
+        })
+        .collect();
+    let result = app::state::TrialResult {
+        setup: TrialSetup {
+            protocol: Protocol::Knee,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: 0,
+            frame_range: (0, 39),
+            landmarks: Default::default(),
+            patches: Vec::new(),
+        },
+        run: TrackingRun {
+            protocol: Protocol::Knee,
+            frames,
+            report: TrackingReport::default(),
+        },
+        patches_suggested: false,
+    };
+    let curves = app::screens::curves::curves(&result, Some(&[10, 30]));
+    assert_eq!(curves.len(), 1);
+    let points = &curves[0].points;
+    assert_eq!(points.len(), 21);
+    assert_eq!(points[0], (0.0, 10.0, 10));
+    assert_eq!(points[10], (50.0, 20.0, 20));
+    assert_eq!(points[20], (100.0, 30.0, 30));
+    // Against time: every frame, x in seconds.
+    let by_time = app::screens::curves::curves(&result, None);
+    assert_eq!(by_time[0].points.len(), 40);
+    assert_eq!(by_time[0].points[25], (1.0, 25.0, 25));
+}
