@@ -205,6 +205,8 @@ fn trials_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
         return;
     };
     let trials = session.trials.clone();
+    let selected = app.state.trial;
+    let selected_count = app.frame_count();
     let mut commands = Vec::new();
     ui.horizontal(|ui| {
         ui.heading("Trials");
@@ -315,7 +317,11 @@ fn trials_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 ui.horizontal(|ui| {
                     let mut whole = t.frame_range.is_none();
                     if ui.checkbox(&mut whole, "all").changed() {
-                        let last = t.reference_frame.max(1) * 2;
+                        // The whole video when it is open, else up to the reference frame.
+                        let last = match (selected == Some(i), selected_count) {
+                            (true, Some(n)) if n > 0 => n - 1,
+                            _ => t.reference_frame,
+                        };
                         edit(TrialEdit::FrameRange((!whole).then_some([0, last])));
                     }
                     if let Some([mut a, mut b]) = t.frame_range {
