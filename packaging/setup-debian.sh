@@ -2,7 +2,8 @@
 # Installs the Debian packages Sagitta needs to build, run and test:
 # the FFmpeg libraries and their headers (video input), clang for bindgen, the ffmpeg
 # command-line tool (the tests encode videos with it), and the X11/EGL/xkbcommon libraries
-# the window opens with. Safe to run again. Uses sudo when not run as root.
+# the window opens with, and zenity for the file dialogs where there is no desktop portal.
+# Safe to run again. Uses sudo when not run as root.
 set -euo pipefail
 
 packages=(
@@ -11,6 +12,7 @@ packages=(
   libavfilter-dev libavdevice-dev
   ffmpeg
   libx11-dev libxkbcommon-x11-0 libgl1 libegl1 libfontconfig1-dev
+  zenity
 )
 
 missing=()
