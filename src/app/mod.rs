@@ -56,6 +56,9 @@ pub fn run() -> anyhow::Result<()> {
             // Scripted runs (screenshots, frame-time measurements) open a session at start.
             if let Some(path) = std::env::var_os("SAGITTA_SESSION") {
                 app.push(AppCommand::OpenSession(PathBuf::from(path)));
+            } else if app.state.recent.is_empty() && commands::demo_path().is_some() {
+                // The very first start: the bundled demo, so there is something to look at.
+                app.push(AppCommand::OpenDemo);
             }
             Ok(Box::new(app))
         }),
