@@ -30,10 +30,11 @@ key ctrl+2 3; shot 03-reference-fit
 # Positions below are for the 1280x800 window and the demo session's subject.
 click 1036 306                      # Suggest patches
 zoom_in 795 560; xdotool mousemove 760 600; sleep 1; shot 04-reference-patches
-key ctrl+3; key ctrl+t 4; shot 05-tracking
-# Wait for the job's frame-time line (written when the job ends).
+# The frame-time log gets a line when the job ends: count its lines before starting it.
 lines=$(wc -l < "$out/frame-times.txt" 2>/dev/null || echo 0)
-for _ in $(seq 1 600); do
+key ctrl+3; key ctrl+t 4; shot 05-tracking
+# Wait for the job's frame-time line.
+for _ in $(seq 1 120); do
   now=$(wc -l < "$out/frame-times.txt" 2>/dev/null || echo 0)
   [ "$now" -gt "$lines" ] && break
   sleep 1
