@@ -405,6 +405,13 @@ fn landmarks_tracking_curves_correction_undo_save_reload() {
     h.step();
     assert_eq!(**h.state().state.selected_result().expect("result"), *after);
 
+    // The clinical report of what was tracked (the "Export report…" button's command).
+    let pdf = session_path.with_file_name("report.pdf");
+    h.state_mut().push(AppCommand::ExportReport(pdf.clone()));
+    h.step();
+    let bytes = std::fs::read(&pdf).expect("the report was written");
+    assert!(bytes.starts_with(b"%PDF"), "not a PDF");
+
     // Save (Ctrl+S) and reload in a fresh application.
     h.key_press_modifiers(Modifiers::COMMAND, Key::S);
     h.step();

@@ -19,7 +19,7 @@ use sagitta_engine::tracking::suggest_patches;
 use sagitta_engine::video;
 
 use super::jobs::{spawn_tracking, JobEvent, TrackingItem};
-use super::state::{autosave_path, Correction, Doc, Recovery, Screen, Snapshot};
+use super::state::{autosave_path, AppState, Correction, Doc, Recovery, Screen, Snapshot};
 use super::SagittaApp;
 
 /// Edits within this many seconds with the same key are one undo step.
@@ -125,6 +125,8 @@ pub enum AppCommand {
     RetrackFromHere(usize),
     /// Write every tracked trial's `angles.csv` and `tracking.csv` under this folder.
     SaveResults(PathBuf),
+    /// Write the clinical report (PDF) of the tracked trials to this file.
+    ExportReport(PathBuf),
     /// Ends the current run of coalesced edits (a drag was released).
     SealUndo,
     /// Undo the last edit.
@@ -357,6 +359,7 @@ pub fn apply(app: &mut SagittaApp, command: AppCommand) {
         }
         AppCommand::RetrackFromHere(trial) => start_tracking(app, &[trial], true),
         AppCommand::SaveResults(dir) => save_results(app, &dir),
+        AppCommand::ExportReport(pdf) => export_report(app, &pdf),
         AppCommand::SealUndo => {
             if let Some(last) = s.undo.last_mut() {
                 last.1 = None;
@@ -767,9 +770,9 @@ fn start_tracking(app: &mut SagittaApp, trials: &[usize], retrack: bool) {
     }
 }
 
-fn save_results(app: &mut SagittaApp, dir: &Path) {
-    let s = &mut app.state;
-    let Some(session) = s.session() else { return };
+/// Writes each tracked trial's `angles.csv` and `tracking.csv` under `dir`: the trials
+/// written, and the first failure.
+fn write_results(s: &AppState, session: &Session, dir: &Path) -> (Vec<String>, Option<String>) {
     let mut written = Vec::new();
     let mut failed = None;
     for t in &session.trials {
@@ -821,6 +824,15 @@ fn save_results(app: &mut SagittaApp, dir: &Path) {
             }
         }
     }
+    (written, failed)
+}
+
+fn save_results(app: &mut SagittaApp, dir: &Path) {
+    let s = &mut app.state;
+    let Some(session) = s.session().cloned() else {
+        return;
+    };
+    let (written, failed) = write_results(s, &session, dir);
     if let Some(e) = failed {
         s.error(e);
     } else if written.is_empty() {
@@ -831,6 +843,45 @@ fn save_results(app: &mut SagittaApp, dir: &Path) {
             written.join(", "),
             dir.display()
         ));
+    }
+}
+
+/// The report of the tracked trials: their results and the session are written to a
+/// scratch folder, read back as `sagitta report` reads them, and laid out into `pdf`.
+fn export_report(app: &mut SagittaApp, pdf: &Path) {
+    let s = &mut app.state;
+    let Some(session) = s.session().cloned() else {
+        return;
+    };
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let scratch =
+        std::env::temp_dir().join(format!("sagitta-report-{}-{stamp}", std::process::id()));
+    let outcome = (|| -> Result<(), String> {
+        std::fs::create_dir_all(&scratch).map_err(|e| format!("{e}: {}", scratch.display()))?;
+        let (written, failed) = write_results(s, &session, &scratch);
+        if let Some(e) = failed {
+            return Err(e);
+        }
+        if written.is_empty() {
+            return Err("No results to report: track a trial first".into());
+        }
+        let session_path = scratch.join("session.sagitta.json");
+        session.save(&session_path).map_err(|e| e.to_string())?;
+        let input = sagitta_engine::report::load_report_input(&session_path, &scratch)
+            .map_err(|e| e.to_string())?;
+        sagitta_engine::report::write_report(
+            &input,
+            &sagitta_engine::report::ReportOptions::default(),
+            pdf,
+        )
+        .map_err(|e| format!("{e}: {}", pdf.display()))
+    })();
+    let _ = std::fs::remove_dir_all(&scratch);
+    match outcome {
+        Ok(()) => s.info(format!("Wrote the report {}", pdf.display())),
+        Err(e) => s.error(format!("Cannot write the report: {e}")),
     }
 }
 

@@ -75,6 +75,19 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 app.pending.push(AppCommand::SaveResults(dir));
             }
         }
+        if ui
+            .add_enabled(any_results && !running, egui::Button::new("Export report…"))
+            .on_hover_text("The clinical PDF of the tracked trials, as `sagitta report` writes it")
+            .clicked()
+        {
+            if let Some(pdf) = rfd::FileDialog::new()
+                .add_filter("PDF", &["pdf"])
+                .set_file_name("report.pdf")
+                .save_file()
+            {
+                app.pending.push(AppCommand::ExportReport(pdf));
+            }
+        }
     });
     if let Some(job) = &app.jobs.tracking {
         ui.weak(format!("Job {} running; the window stays usable", job.name));
