@@ -572,3 +572,37 @@ fn curves_against_the_gait_cycle_run_from_heel_strike_to_heel_strike() {
     assert_eq!(by_time[0].points.len(), 40);
     assert_eq!(by_time[0].points[25], (1.0, 25.0, 25));
 }
+
+#[test]
+fn the_demo_is_tracked_and_compared_with_its_reference_on_the_curves_screen() {
+    let mut h = harness(new_app(Prefs::default()));
+    h.state_mut().push(AppCommand::OpenDemo);
+    h.step();
+    assert!(
+        h.state().state.session().is_some(),
+        "{:?}",
+        h.state().state.messages
+    );
+    tab(&mut h, "Tracking");
+    h.get_by_label("Track demo_walk").click();
+    h.step();
+    wait_for(&mut h, "the demo's tracking job", |a| {
+        a.jobs.tracking.is_none()
+    });
+    tab(&mut h, "Curves");
+    h.step();
+    let (_, comparison) = h.state().view.comparison.clone().expect("a comparison");
+    let comparison = comparison.expect("the reference compares");
+    assert_eq!(comparison.metrics.angles.len(), 3);
+    for (angle, m) in &comparison.metrics.angles {
+        eprintln!(
+            "demo in the GUI, {angle}: delta {:.3}°, rmsd {:.3}°, n {}",
+            m.delta_deg, m.rmsd_deg, m.n
+        );
+        assert!(
+            m.rmsd_deg <= 1.0 && m.delta_deg <= 1.0 && m.n >= 55,
+            "{angle}: {m:?}"
+        );
+    }
+    assert!(h.get_by_label("RMSD (°)").rect().width() > 0.0);
+}

@@ -81,6 +81,12 @@ pub struct ViewState {
     pub last_transform: Option<ViewTransform>,
     /// Curves against the gait cycle instead of time.
     pub curves_by_cycle: bool,
+    /// The comparison of the shown result with its trial's marker-based reference, keyed by
+    /// the result's address (recomputed when the result changes).
+    pub comparison: Option<(
+        usize,
+        Result<sagitta_engine::compare::trial_metrics::TrialComparison, String>,
+    )>,
     /// When the tracking screen last followed the job's frame.
     pub followed_at: Option<Instant>,
     /// Error of the last video open, shown on the frame views.

@@ -1,7 +1,13 @@
 //! The curves screen: the protocol's angles against time or, when the trial has heel strikes,
 //! against % of the gait cycle; hover shows frame and value, a click jumps the video there.
 
-use egui_plot::{HoverPosition, Legend, Line, Plot, PlotPoints, VLine};
+use std::sync::Arc;
+
+use egui_plot::{HoverPosition, Legend, Line, LineStyle, Plot, PlotPoints, VLine};
+use sagitta_engine::compare::filter::ButterworthParams;
+use sagitta_engine::compare::trial_metrics::{compare_trial, load_reference, TrialComparison};
+use sagitta_engine::io::results::FrameAngles;
+use sagitta_engine::io::session::{Session, Trial};
 use sagitta_engine::kinematics::Angle;
 
 use super::frame_view_ui;
@@ -74,6 +80,57 @@ fn nearest(curves: &[Curve], x: f64, y: f64, sx: f64, sy: f64) -> Option<(usize,
         .map(|(_, f, px, py, name)| (f, px, py, name))
 }
 
+/// Compares a tracked trial with its marker-based reference as `sagitta run` does (the
+/// session's sync offset or the automatic alignment, 6 Hz zero-lag filter on both).
+///
+/// # Errors
+/// A message when the reference cannot be read or compared.
+pub fn compare_with_reference(
+    session: &Session,
+    trial: &Trial,
+    result: &TrialResult,
+) -> Result<Option<TrialComparison>, String> {
+    let Some(reference) = load_reference(session, trial).map_err(|e| e.to_string())? else {
+        return Ok(None);
+    };
+    let rows: Vec<FrameAngles> = result
+        .run
+        .frames
+        .iter()
+        .map(|f| FrameAngles {
+            frame: f.frame,
+            time_s: f.time_s,
+            angles_deg: f.angles.iter().map(|a| a.value_deg).collect(),
+            quality: f.quality,
+        })
+        .collect();
+    let fps = trial.fps.filter(|f| *f > 0.0).unwrap_or_else(|| {
+        let (a, b) = (result.run.frames.first(), result.run.frames.last());
+        match (a, b) {
+            (Some(a), Some(b)) if b.frame > a.frame && b.time_s > a.time_s => {
+                (b.frame - a.frame) as f64 / (b.time_s - a.time_s)
+            }
+            _ => 30.0,
+        }
+    });
+    let sync = trial
+        .reference
+        .as_ref()
+        .and_then(|r| r.sync.as_ref())
+        .map(|s| s.mb_time_at_frame0_s);
+    compare_trial(
+        &trial.name,
+        trial.protocol,
+        &rows,
+        fps,
+        &reference,
+        sync,
+        Some(ButterworthParams { cutoff_hz: 6.0 }),
+    )
+    .map(Some)
+    .map_err(|e| e.to_string())
+}
+
 /// Draws the screen.
 pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
     let Some(trial) = app.state.selected_trial().cloned() else {
@@ -99,6 +156,25 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
         });
     });
     let by_cycle = app.view.curves_by_cycle && heel_strikes.is_some();
+    // The marker-based comparison, computed once per result.
+    let key = Arc::as_ptr(&result) as usize;
+    if trial.reference.is_some() && app.view.comparison.as_ref().map(|c| c.0) != Some(key) {
+        let computed = match app.state.session() {
+            Some(session) => compare_with_reference(session, &trial, &result)
+                .and_then(|c| c.ok_or_else(|| "no reference".to_owned())),
+            None => Err("no session".to_owned()),
+        };
+        app.view.comparison = Some((key, computed));
+    }
+    let comparison = if trial.reference.is_some() {
+        app.view
+            .comparison
+            .as_ref()
+            .filter(|c| c.0 == key)
+            .map(|c| c.1.clone())
+    } else {
+        None
+    };
     let data = curves(
         &result,
         if by_cycle {
@@ -139,6 +215,20 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 let points: PlotPoints = c.points.iter().map(|p| [p.0, p.1]).collect();
                 plot_ui.line(Line::new(c.name.clone(), points).width(2.0));
             }
+            if let (false, Some(Ok(c))) = (by_cycle, &comparison) {
+                for (k, &angle) in result.setup.protocol.angles().iter().enumerate() {
+                    let points: PlotPoints = c
+                        .reference_rows
+                        .iter()
+                        .filter_map(|r| Some([r.time_s, r.angles_deg.get(k).copied().flatten()?]))
+                        .collect();
+                    plot_ui.line(
+                        Line::new(format!("{} · marker-based", angle_title(angle)), points)
+                            .style(LineStyle::dashed_loose())
+                            .width(1.5),
+                    );
+                }
+            }
             if let Some(x) = current_x {
                 plot_ui.vline(VLine::new("current frame", x).color(egui::Color32::WHITE));
             }
@@ -157,6 +247,38 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 app.push(AppCommand::SetFrame(f));
             }
         }
+    }
+    match &comparison {
+        Some(Ok(c)) => {
+            ui.label(format!(
+                "Against the marker-based reference (aligned: marker-based time at frame 0 = {:.3} s; 6 Hz filter on both)",
+                c.sync_offset_s
+            ));
+            egui::Grid::new("comparison_table")
+                .num_columns(5)
+                .striped(true)
+                .show(ui, |ui| {
+                    for h in ["angle", "Δ (°)", "RMSD (°)", "r", "n"] {
+                        ui.strong(h);
+                    }
+                    ui.end_row();
+                    for &angle in result.setup.protocol.angles() {
+                        let Some(m) = c.metrics.angles.get(angle.column()) else {
+                            continue;
+                        };
+                        ui.label(angle_title(angle));
+                        ui.label(format!("{:.2}", m.delta_deg));
+                        ui.label(format!("{:.2}", m.rmsd_deg));
+                        ui.label(m.r.map_or("—".into(), |r| format!("{r:.3}")));
+                        ui.label(m.n.to_string());
+                        ui.end_row();
+                    }
+                });
+        }
+        Some(Err(e)) => {
+            ui.colored_label(ui.visuals().error_fg_color, format!("No comparison: {e}"));
+        }
+        None => {}
     }
     ui.label(format!(
         "Frame {current}{}",
