@@ -22,7 +22,7 @@ fn the_demo_trial_runs_compares_and_reports() {
     assert!(o.status.success(), "run failed: {}", stderr(&o));
     let angles = std::fs::read_to_string(results.join("demo_walk/angles.csv")).expect("angles");
     let rows: Vec<&str> = angles.lines().skip(1).collect();
-    assert_eq!(rows.len(), 62, "frames 56..=117");
+    assert_eq!(rows.len(), 110, "frames 45..=154");
     assert!(
         rows.iter().all(|r| !r.contains(",,")),
         "an angle is missing"
