@@ -606,3 +606,54 @@ fn the_demo_is_tracked_and_compared_with_its_reference_on_the_curves_screen() {
     }
     assert!(h.get_by_label("RMSD (°)").rect().width() > 0.0);
 }
+
+#[test]
+fn two_trials_give_the_session_table_with_their_variability() {
+    // The demo's trial twice, with the same heel strikes: a known answer of zero variability.
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo/demo.sagitta.json");
+    let mut session = Session::load(&demo).expect("demo session");
+    let base = demo.parent().expect("demo folder").to_path_buf();
+    let mut trial = session.trials[0].clone();
+    trial.video = base.join(&trial.video);
+    if let Some(r) = trial.reference.as_mut() {
+        r.path = base.join(&r.path);
+    }
+    trial.events = Some(sagitta_engine::io::session::Events {
+        heel_strike: vec![65, 131],
+        toe_off: vec![108],
+        ..Default::default()
+    });
+    let mut second = trial.clone();
+    second.name = "demo_walk_again".into();
+    session.trials = vec![trial, second];
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("two.sagitta.json");
+    session.save(&path).expect("save");
+
+    let mut h = harness(new_app(Prefs::default()));
+    h.state_mut().push(AppCommand::OpenSession(path));
+    h.step();
+    h.state_mut().push(AppCommand::StartTracking(vec![0, 1]));
+    h.step();
+    wait_for(&mut h, "both tracking jobs", |a| {
+        a.jobs.tracking.is_none() && a.state.results.len() == 2
+    });
+    tab(&mut h, "Curves");
+    h.step();
+    let (_, rows) = h
+        .state()
+        .view
+        .session_comparisons
+        .clone()
+        .expect("the session table");
+    assert_eq!(rows.len(), 2);
+    for (name, row) in &rows {
+        let c = row.comparison.as_ref().expect("compared");
+        let knee = &c.metrics.angles["knee_flexion_deg"];
+        assert!(knee.rmsd_deg < 1.0, "{name}: {knee:?}");
+        assert!(row.curves.is_some(), "{name}: events given");
+    }
+    // Identical trials: no intra-subject variability.
+    assert!(h.get_by_label("RMSD_V / Δ_V max").rect().width() > 0.0);
+    assert!(h.get_all_by_label("0.00 / 0.00").count() >= 3);
+}

@@ -66,6 +66,18 @@ pub fn run() -> anyhow::Result<()> {
     .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
+/// One trial's line of the session's comparison table.
+#[derive(Clone, Debug)]
+pub struct TrialComparisonRow {
+    /// The comparison, or why there is none.
+    pub comparison: Result<sagitta_engine::compare::trial_metrics::TrialComparison, String>,
+    /// The trial's protocol, direction and leg, and its heel strikes (from the session).
+    pub curves: Option<sagitta_engine::compare::trial_metrics::TrialCurves>,
+}
+
+/// The session table's rows (trial name, comparison), keyed by the results' addresses.
+pub type SessionComparisons = (Vec<usize>, Vec<(String, TrialComparisonRow)>);
+
 /// What the frame views show and how: not part of the edited state.
 #[derive(Default)]
 pub struct ViewState {
@@ -87,6 +99,9 @@ pub struct ViewState {
         usize,
         Result<sagitta_engine::compare::trial_metrics::TrialComparison, String>,
     )>,
+    /// The comparisons of every tracked trial with a reference, keyed by the results'
+    /// addresses: the session table of the curves screen.
+    pub session_comparisons: Option<SessionComparisons>,
     /// When the tracking screen last followed the job's frame.
     pub followed_at: Option<Instant>,
     /// Error of the last video open, shown on the frame views.

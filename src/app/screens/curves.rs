@@ -4,8 +4,11 @@
 use std::sync::Arc;
 
 use egui_plot::{HoverPosition, Legend, Line, LineStyle, Plot, PlotPoints, VLine};
+use sagitta_engine::compare::events::LegEvents;
 use sagitta_engine::compare::filter::ButterworthParams;
-use sagitta_engine::compare::trial_metrics::{compare_trial, load_reference, TrialComparison};
+use sagitta_engine::compare::trial_metrics::{
+    compare_trial, load_reference, variability_groups, TrialComparison, TrialCurves,
+};
 use sagitta_engine::io::results::FrameAngles;
 use sagitta_engine::io::session::{Session, Trial};
 use sagitta_engine::kinematics::Angle;
@@ -13,7 +16,7 @@ use sagitta_engine::kinematics::Angle;
 use super::frame_view_ui;
 use crate::app::commands::AppCommand;
 use crate::app::state::TrialResult;
-use crate::app::SagittaApp;
+use crate::app::{SagittaApp, TrialComparisonRow};
 
 /// The angle's name with the protocol's Greek letter.
 pub fn angle_title(angle: Angle) -> &'static str {
@@ -280,6 +283,7 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
         }
         None => {}
     }
+    session_table_ui(app, ui);
     ui.label(format!(
         "Frame {current}{}",
         result
@@ -304,4 +308,132 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
     if response.dragged() {
         app.frame_view_mut().pan_by(response.drag_delta());
     }
+}
+
+/// Every tracked trial with a reference: RMSD and Δ per angle, their mean and maximum over the
+/// trials, and the intra-subject variability (RMSD_V, Δ_V max) where the trials have events.
+fn session_table_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
+    let Some(session) = app.state.session().cloned() else {
+        return;
+    };
+    let tracked: Vec<(&Trial, Arc<TrialResult>)> = session
+        .trials
+        .iter()
+        .filter(|t| t.reference.is_some())
+        .filter_map(|t| Some((t, app.state.results.get(&t.name)?.clone())))
+        .collect();
+    if tracked.len() < 2 {
+        return;
+    }
+    let keys: Vec<usize> = tracked
+        .iter()
+        .map(|(_, r)| Arc::as_ptr(r) as usize)
+        .collect();
+    if app.view.session_comparisons.as_ref().map(|c| &c.0) != Some(&keys) {
+        let rows = tracked
+            .iter()
+            .map(|(t, r)| {
+                let comparison = compare_with_reference(&session, t, r)
+                    .and_then(|c| c.ok_or_else(|| "no reference".to_owned()));
+                let curves = match (&comparison, &t.events) {
+                    (Ok(c), Some(e)) if e.heel_strike.len() >= 2 => Some(TrialCurves {
+                        name: t.name.clone(),
+                        protocol: t.protocol,
+                        direction: t.direction,
+                        side: t.side,
+                        reference_rows: c.reference_rows.clone(),
+                        events: LegEvents {
+                            heel_strike: e.heel_strike.clone(),
+                            toe_off: e.toe_off.clone(),
+                        },
+                    }),
+                    _ => None,
+                };
+                (t.name.clone(), TrialComparisonRow { comparison, curves })
+            })
+            .collect();
+        app.view.session_comparisons = Some((keys, rows));
+    }
+    let Some((_, rows)) = &app.view.session_comparisons else {
+        return;
+    };
+    let mut columns: Vec<String> = Vec::new();
+    for (_, row) in rows {
+        if let Ok(c) = &row.comparison {
+            for k in c.metrics.angles.keys() {
+                if !columns.contains(k) {
+                    columns.push(k.clone());
+                }
+            }
+        }
+    }
+    let groups = variability_groups(
+        &rows
+            .iter()
+            .filter_map(|(_, r)| r.curves.clone())
+            .collect::<Vec<_>>(),
+    );
+    ui.label("Session: every tracked trial against its reference (RMSD / Δ, degrees)");
+    egui::Grid::new("session_comparison")
+        .num_columns(columns.len() + 1)
+        .striped(true)
+        .show(ui, |ui| {
+            ui.strong("trial");
+            for c in &columns {
+                ui.strong(c.trim_end_matches("_deg").replace('_', " "));
+            }
+            ui.end_row();
+            let mut stats: Vec<Vec<(f64, f64)>> = vec![Vec::new(); columns.len()];
+            for (name, row) in rows {
+                ui.label(name);
+                match &row.comparison {
+                    Ok(c) => {
+                        for (k, col) in columns.iter().enumerate() {
+                            match c.metrics.angles.get(col) {
+                                Some(m) => {
+                                    stats[k].push((m.rmsd_deg, m.delta_deg));
+                                    ui.label(format!("{:.2} / {:.2}", m.rmsd_deg, m.delta_deg));
+                                }
+                                None => {
+                                    ui.label("—");
+                                }
+                            }
+                        }
+                    }
+                    Err(e) => {
+                        ui.colored_label(ui.visuals().error_fg_color, e);
+                    }
+                }
+                ui.end_row();
+            }
+            for (label, pick) in [("mean", false), ("max", true)] {
+                ui.strong(label);
+                for s in &stats {
+                    if s.is_empty() {
+                        ui.label("—");
+                        continue;
+                    }
+                    let (r, d) = if pick {
+                        s.iter()
+                            .fold((0.0f64, 0.0f64), |a, b| (a.0.max(b.0), a.1.max(b.1)))
+                    } else {
+                        let n = s.len() as f64;
+                        (
+                            s.iter().map(|v| v.0).sum::<f64>() / n,
+                            s.iter().map(|v| v.1).sum::<f64>() / n,
+                        )
+                    };
+                    ui.label(format!("{r:.2} / {d:.2}"));
+                }
+                ui.end_row();
+            }
+            ui.strong("RMSD_V / Δ_V max");
+            for c in &columns {
+                let v = groups.iter().find_map(|g| g.angles.get(c));
+                ui.label(v.map_or("— (needs heel strikes)".into(), |v| {
+                    format!("{:.2} / {:.2}", v.rmsd_v_max_deg, v.delta_v_max_deg)
+                }));
+            }
+            ui.end_row();
+        });
 }
