@@ -605,6 +605,34 @@ fn the_demo_is_tracked_and_compared_with_its_reference_on_the_curves_screen() {
         );
     }
     assert!(h.get_by_label("RMSD (°)").rect().width() > 0.0);
+
+    // Events marked by hand on the review screen, and undone.
+    tab(&mut h, "Review");
+    for f in [65, 131] {
+        h.state_mut().push(AppCommand::SetFrame(f));
+        h.step();
+        h.get_by_label("Heel strike here").click();
+        h.step();
+        h.step();
+    }
+    h.state_mut().push(AppCommand::SetFrame(108));
+    h.step();
+    h.get_by_label("Toe off here").click();
+    h.step();
+    h.step();
+    let events = |h: &Harness<'_, SagittaApp>| {
+        h.state().state.session().expect("session").trials[0]
+            .events
+            .clone()
+            .expect("events")
+    };
+    assert_eq!(events(&h).heel_strike, vec![65, 131]);
+    assert_eq!(events(&h).toe_off, vec![108]);
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    h.step();
+    assert!(events(&h).toe_off.is_empty(), "undo takes the toe off back");
+    assert_eq!(events(&h).heel_strike, vec![65, 131]);
 }
 
 #[test]

@@ -12,7 +12,7 @@ use std::time::{Instant, SystemTime};
 use sagitta_engine::geometry::{ImagePoint, WalkingDirection};
 use sagitta_engine::io::results::{write_angles_csv, write_tracking_csv, FrameAngles, PatchPose};
 use sagitta_engine::io::session::{
-    write_atomic, Anthropometrics, Patch, Session, Side, Subject, Trial,
+    write_atomic, Anthropometrics, Events, Patch, Session, Side, Subject, Trial,
 };
 use sagitta_engine::kinematics::Protocol;
 use sagitta_engine::tracking::suggest_patches;
@@ -46,6 +46,8 @@ pub enum TrialEdit {
     ReferenceFrame(usize),
     /// Frames to process, both ends included; `None` for the whole video.
     FrameRange(Option<[usize; 2]>),
+    /// Gait events marked by hand (heel strikes and toe offs, frame numbers).
+    Events(Option<Events>),
 }
 
 /// Everything the user (or a job) can do to the state.
@@ -667,9 +669,11 @@ fn edit_trial(app: &mut SagittaApp, trial: usize, e: TrialEdit) {
             return;
         }
     }
-    let key = format!("trial {trial} {:?}", std::mem::discriminant(&e));
+    // Typing coalesces into one undo step; each event marked by hand is a step of its own.
+    let key = (!matches!(e, TrialEdit::Events(_)))
+        .then(|| format!("trial {trial} {:?}", std::mem::discriminant(&e)));
     let mut drop_results = false;
-    edit(app, Some(key), |session| {
+    edit(app, key, |session| {
         let Some(t) = session.trials.get_mut(trial) else {
             return;
         };
@@ -690,6 +694,7 @@ fn edit_trial(app: &mut SagittaApp, trial: usize, e: TrialEdit) {
             TrialEdit::Fps(f) => t.fps = f,
             TrialEdit::ReferenceFrame(f) => t.reference_frame = f,
             TrialEdit::FrameRange(r) => t.frame_range = r,
+            TrialEdit::Events(e) => t.events = e,
         }
     });
     let s = &mut app.state;

@@ -6,7 +6,7 @@ use sagitta_engine::geometry::ImagePoint;
 use sagitta_engine::tracking::Pose;
 
 use super::{frame_nav_ui, frame_view_ui, magnifier_ui};
-use crate::app::commands::AppCommand;
+use crate::app::commands::{AppCommand, TrialEdit};
 use crate::app::state::{flags, Correction, Flag, TrialResult};
 use crate::app::widgets::frame_view::{Grab, ViewTransform};
 use crate::app::widgets::overlay::{self, PatchHit, PatchLook};
@@ -156,6 +156,8 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                     app.push(AppCommand::DiscardCorrections(index));
                 }
             });
+            ui.separator();
+            events_ui(app, ui, index, frame);
             if let Some(job) = &app.jobs.tracking {
                 if let Some(c) = &job.current {
                     let total = c.progress.total.unwrap_or(1).max(1);
@@ -331,5 +333,60 @@ fn interact(
     if response.drag_stopped() {
         app.view.grab = None;
         app.push(AppCommand::SealUndo);
+    }
+}
+
+/// Gait events marked by hand on the current frame: heel strike, toe off, clear.
+fn events_ui(app: &mut SagittaApp, ui: &mut egui::Ui, index: usize, frame: usize) {
+    let events = app
+        .state
+        .session()
+        .and_then(|s| s.trials.get(index))
+        .and_then(|t| t.events.clone())
+        .unwrap_or_default();
+    ui.label("Gait events of the leg in focus");
+    let list = |v: &[usize]| {
+        if v.is_empty() {
+            "none".to_owned()
+        } else {
+            v.iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
+    };
+    ui.weak(format!("heel strikes: {}", list(&events.heel_strike)));
+    ui.weak(format!("toe offs: {}", list(&events.toe_off)));
+    let mut edited = None;
+    ui.horizontal(|ui| {
+        if ui.button("Heel strike here").clicked() {
+            let mut e = events.clone();
+            if !e.heel_strike.contains(&frame) {
+                e.heel_strike.push(frame);
+                e.heel_strike.sort_unstable();
+            }
+            edited = Some(Some(e));
+        }
+        if ui.button("Toe off here").clicked() {
+            let mut e = events.clone();
+            if !e.toe_off.contains(&frame) {
+                e.toe_off.push(frame);
+                e.toe_off.sort_unstable();
+            }
+            edited = Some(Some(e));
+        }
+        let any = !events.heel_strike.is_empty() || !events.toe_off.is_empty();
+        if ui
+            .add_enabled(any, egui::Button::new("Clear events"))
+            .clicked()
+        {
+            edited = Some(None);
+        }
+    });
+    if let Some(e) = edited {
+        app.push(AppCommand::EditTrial {
+            trial: index,
+            edit: TrialEdit::Events(e),
+        });
     }
 }
