@@ -10,13 +10,13 @@
 //! Segment poses stay relative to the original reference frame, so the landmarks and axes of
 //! the trial keep their meaning and angles are comparable before and after N.
 
-use crate::geometry::{theta_deg, walk_from_image, ImagePoint};
+use crate::geometry::ImagePoint;
 use crate::job::{Progress, ProgressFn};
-use crate::kinematics::{Segment, SegmentThetas};
-use crate::tracking::tracker::fit_rigid;
+use crate::kinematics::Segment;
+use crate::tracking::tracker::{angles_from_segments, fit_rigid};
 use crate::tracking::{
-    track_trial, AngleValue, FrameTracking, Pose, RigidTransform, SegmentPose, TrackError,
-    TrackerParams, TrackingReport, TrackingRun, TrialSetup,
+    track_trial, FrameTracking, Pose, RigidTransform, SegmentPose, TrackError, TrackerParams,
+    TrackingReport, TrackingRun, TrialSetup,
 };
 use crate::video::FrameSource;
 
@@ -241,33 +241,7 @@ pub fn retrack_from(
                 }
             })
             .collect();
-        let mut thetas = SegmentThetas::default();
-        for axis in setup.protocol.axes() {
-            let pose = segment_poses
-                .iter()
-                .find(|s| s.segment == axis.segment)
-                .and_then(|s| s.image_from_reference);
-            let (Some(t), Some(&p), Some(&q)) = (
-                pose,
-                setup.landmarks.get(axis.from),
-                setup.landmarks.get(axis.to),
-            ) else {
-                continue;
-            };
-            let v = t.apply(p).to(t.apply(q));
-            if v.length_px() > 0.0 {
-                thetas.set(axis.segment, theta_deg(walk_from_image(v, setup.direction)));
-            }
-        }
-        let angles = setup
-            .protocol
-            .angles()
-            .iter()
-            .map(|&angle| AngleValue {
-                angle,
-                value_deg: thetas.angle_deg(angle),
-            })
-            .collect();
+        let angles = angles_from_segments(setup, &segment_poses);
         frames.push(FrameTracking {
             angles,
             segments: segment_poses,

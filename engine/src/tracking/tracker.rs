@@ -790,6 +790,38 @@ fn segment_transform(
     fit_rigid(&pairs)
 }
 
+/// The protocol's angles from the segments' poses: each axis's reference-frame landmarks
+/// carried by its segment's pose, then the spec's formulas; `None` where a segment has no pose.
+pub fn angles_from_segments(setup: &TrialSetup, segment_poses: &[SegmentPose]) -> Vec<AngleValue> {
+    let mut thetas = SegmentThetas::default();
+    for axis in setup.protocol.axes() {
+        let pose = segment_poses
+            .iter()
+            .find(|s| s.segment == axis.segment)
+            .and_then(|s| s.image_from_reference);
+        let (Some(t), Some(&from), Some(&to)) = (
+            pose,
+            setup.landmarks.get(axis.from),
+            setup.landmarks.get(axis.to),
+        ) else {
+            continue;
+        };
+        let v = t.apply(from).to(t.apply(to));
+        if v.length_px() > 0.0 {
+            thetas.set(axis.segment, theta_deg(walk_from_image(v, setup.direction)));
+        }
+    }
+    setup
+        .protocol
+        .angles()
+        .iter()
+        .map(|&angle| AngleValue {
+            angle,
+            value_deg: thetas.angle_deg(angle),
+        })
+        .collect()
+}
+
 /// Segment poses, angles and quality of one frame from its patch matches.
 fn measure_frame(
     setup: &TrialSetup,
@@ -819,33 +851,7 @@ fn measure_frame(
             image_from_reference: segment_transform(setup, matches, segment),
         })
         .collect();
-    let mut thetas = SegmentThetas::default();
-    for axis in setup.protocol.axes() {
-        let pose = segment_poses
-            .iter()
-            .find(|s| s.segment == axis.segment)
-            .and_then(|s| s.image_from_reference);
-        let (Some(t), Some(&from), Some(&to)) = (
-            pose,
-            setup.landmarks.get(axis.from),
-            setup.landmarks.get(axis.to),
-        ) else {
-            continue;
-        };
-        let v = t.apply(from).to(t.apply(to));
-        if v.length_px() > 0.0 {
-            thetas.set(axis.segment, theta_deg(walk_from_image(v, setup.direction)));
-        }
-    }
-    let angles = setup
-        .protocol
-        .angles()
-        .iter()
-        .map(|&angle| AngleValue {
-            angle,
-            value_deg: thetas.angle_deg(angle),
-        })
-        .collect();
+    let angles = angles_from_segments(setup, &segment_poses);
     let quality = segments
         .iter()
         .map(|&segment| {
