@@ -29,6 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use super::events::{zeni_events, LegEvents, ZeniParams};
 use super::filter::{filtfilt_gaps, ButterworthParams};
+use super::metrics::range_of;
 use crate::geometry::{ImagePoint, WalkingDirection};
 use crate::io::results::PatchPose;
 use crate::kinematics::{Protocol, Segment};
@@ -410,21 +411,6 @@ fn landmark_scale_px(tracks: &BTreeMap<&'static str, Vec<Option<ImagePoint>>>) -
         }
     }
     best
-}
-
-/// Range (max − min) of the present values, 0 when none.
-fn range_of(values: &[Option<f64>]) -> f64 {
-    let (lo, hi) = values
-        .iter()
-        .flatten()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-            (lo.min(*v), hi.max(*v))
-        });
-    if hi >= lo {
-        hi - lo
-    } else {
-        0.0
-    }
 }
 
 /// Which events a trial's time normalisation uses.

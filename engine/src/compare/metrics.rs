@@ -255,6 +255,21 @@ impl TrialMetrics {
     }
 }
 
+/// Range (max − min) of the present values, 0 when none.
+pub(crate) fn range_of(values: &[Option<f64>]) -> f64 {
+    let (lo, hi) = values
+        .iter()
+        .flatten()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(*v), hi.max(*v))
+        });
+    if hi >= lo {
+        hi - lo
+    } else {
+        0.0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

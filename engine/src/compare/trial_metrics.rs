@@ -27,7 +27,7 @@ use super::marker_angles::{
     marker_angles, AngleSource, Candidates, MarkerAngleParams, MarkerMap, MarkerPreset,
 };
 use super::metrics::{
-    normalised_phases, variability, FilterInfo, SyncMethod, TrialMetrics, Variability,
+    normalised_phases, range_of, variability, FilterInfo, SyncMethod, TrialMetrics, Variability,
     NORMALISED_POINTS,
 };
 use super::sync::SyncParams;
@@ -287,21 +287,6 @@ fn curve_by_frame(rows: &[FrameAngles], index: usize) -> Vec<Option<f64>> {
         out[r.frame] = r.angles_deg.get(index).copied().flatten();
     }
     out
-}
-
-/// Range (max − min) of the present values.
-fn range_of(values: &[Option<f64>]) -> f64 {
-    let (lo, hi) = values
-        .iter()
-        .flatten()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-            (lo.min(*v), hi.max(*v))
-        });
-    if hi >= lo {
-        hi - lo
-    } else {
-        0.0
-    }
 }
 
 /// Automatic alignment over every offset that leaves the default minimum overlap (20
