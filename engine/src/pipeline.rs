@@ -25,7 +25,8 @@ use crate::kinematics::Protocol;
 use crate::segmentation::{background_from_source, MogModel};
 use crate::tracking::suggest::fit_patches_to_mask;
 use crate::tracking::{
-    suggest_patches, track_trial, PatchSpec, TrackError, TrackerParams, TrackingReport, TrialSetup,
+    suggest_patches, track_trial, FrameTracking, PatchSpec, TrackError, TrackerParams,
+    TrackingReport, TrialSetup,
 };
 use crate::video::{self, FrameSource, VideoError};
 
@@ -218,32 +219,46 @@ pub fn measure_trial(
             source,
         },
     })?;
-    let mut out = TrialRun {
+    Ok(TrialRun {
+        angles: angle_rows(&run.frames),
+        patches: patch_rows(&run.frames),
         patch_specs: setup.patches,
         patches_suggested,
         report: run.report,
-        ..TrialRun::default()
-    };
-    for f in run.frames {
-        out.angles.push(FrameAngles {
+    })
+}
+
+/// The rows of `angles.csv` for tracked frames.
+pub fn angle_rows(frames: &[FrameTracking]) -> Vec<FrameAngles> {
+    frames
+        .iter()
+        .map(|f| FrameAngles {
             frame: f.frame,
             time_s: f.time_s,
             angles_deg: f.angles.iter().map(|a| a.value_deg).collect(),
             quality: f.quality,
-        });
-        out.patches.extend(f.patches.iter().map(|p| PatchPose {
-            frame: f.frame,
-            patch: p.patch,
-            segment: p.segment,
-            role: p.role,
-            x: p.pose.center.x,
-            y: p.pose.center.y,
-            angle_deg: p.pose.angle_deg,
-            score: p.score,
-            active: p.active,
-        }));
-    }
-    Ok(out)
+        })
+        .collect()
+}
+
+/// The rows of `tracking.csv` for tracked frames: every patch of every frame.
+pub fn patch_rows(frames: &[FrameTracking]) -> Vec<PatchPose> {
+    frames
+        .iter()
+        .flat_map(|f| {
+            f.patches.iter().map(move |p| PatchPose {
+                frame: f.frame,
+                patch: p.patch,
+                segment: p.segment,
+                role: p.role,
+                x: p.pose.center.x,
+                y: p.pose.center.y,
+                angle_deg: p.pose.angle_deg,
+                score: p.score,
+                active: p.active,
+            })
+        })
+        .collect()
 }
 
 /// Frames sampled over the clip for the background that suggested patches are fitted to.

@@ -10,11 +10,12 @@ use std::sync::Arc;
 use std::time::{Instant, SystemTime};
 
 use sagitta_engine::geometry::{ImagePoint, WalkingDirection};
-use sagitta_engine::io::results::{write_angles_csv, write_tracking_csv, FrameAngles, PatchPose};
+use sagitta_engine::io::results::{write_angles_csv, write_tracking_csv};
 use sagitta_engine::io::session::{
     write_atomic, Anthropometrics, Events, Patch, Session, Side, Subject, Trial,
 };
 use sagitta_engine::kinematics::Protocol;
+use sagitta_engine::pipeline;
 use sagitta_engine::tracking::suggest_patches;
 use sagitta_engine::video;
 
@@ -785,35 +786,8 @@ fn write_results(s: &AppState, session: &Session, dir: &Path) -> (Vec<String>, O
             continue;
         };
         let trial_dir = dir.join(&t.name);
-        let angles: Vec<FrameAngles> = result
-            .run
-            .frames
-            .iter()
-            .map(|f| FrameAngles {
-                frame: f.frame,
-                time_s: f.time_s,
-                angles_deg: f.angles.iter().map(|a| a.value_deg).collect(),
-                quality: f.quality,
-            })
-            .collect();
-        let patches: Vec<PatchPose> = result
-            .run
-            .frames
-            .iter()
-            .flat_map(|f| {
-                f.patches.iter().map(move |p| PatchPose {
-                    frame: f.frame,
-                    patch: p.patch,
-                    segment: p.segment,
-                    role: p.role,
-                    x: p.pose.center.x,
-                    y: p.pose.center.y,
-                    angle_deg: p.pose.angle_deg,
-                    score: p.score,
-                    active: p.active,
-                })
-            })
-            .collect();
+        let angles = pipeline::angle_rows(&result.run.frames);
+        let patches = pipeline::patch_rows(&result.run.frames);
         let outcome = std::fs::create_dir_all(&trial_dir)
             .and_then(|()| write_angles_csv(&trial_dir.join("angles.csv"), t.protocol, &angles))
             .and_then(|()| write_tracking_csv(&trial_dir.join("tracking.csv"), &patches));

@@ -9,9 +9,9 @@ use sagitta_engine::compare::filter::ButterworthParams;
 use sagitta_engine::compare::trial_metrics::{
     compare_trial, load_reference, variability_groups, TrialComparison, TrialCurves,
 };
-use sagitta_engine::io::results::FrameAngles;
 use sagitta_engine::io::session::{Session, Trial};
 use sagitta_engine::kinematics::Angle;
+use sagitta_engine::pipeline::angle_rows;
 
 use super::frame_view_ui;
 use crate::app::commands::AppCommand;
@@ -96,17 +96,7 @@ pub fn compare_with_reference(
     let Some(reference) = load_reference(session, trial).map_err(|e| e.to_string())? else {
         return Ok(None);
     };
-    let rows: Vec<FrameAngles> = result
-        .run
-        .frames
-        .iter()
-        .map(|f| FrameAngles {
-            frame: f.frame,
-            time_s: f.time_s,
-            angles_deg: f.angles.iter().map(|a| a.value_deg).collect(),
-            quality: f.quality,
-        })
-        .collect();
+    let rows = angle_rows(&result.run.frames);
     let fps = trial.fps.filter(|f| *f > 0.0).unwrap_or_else(|| {
         let (a, b) = (result.run.frames.first(), result.run.frames.last());
         match (a, b) {
