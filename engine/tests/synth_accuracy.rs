@@ -41,6 +41,9 @@ fn run(trial: &SynthTrial, with_patches: bool) -> Vec<AngleScore> {
     if let Ok(v) = std::env::var("SYNTH_ROT") {
         params.search.rotation_range_deg = v.parse().expect("degrees");
     }
+    if std::env::var_os("SYNTH_NO_CELLS").is_some() {
+        params.cell_check = None;
+    }
     if std::env::var_os("SYNTH_REFERENCE").is_some() {
         params.template_policy = sagitta_engine::tracking::TemplatePolicy::Reference;
     }
@@ -78,6 +81,7 @@ fn run(trial: &SynthTrial, with_patches: bool) -> Vec<AngleScore> {
                 .iter()
                 .filter(|p| p.frame == f.frame)
                 .map(|p| format!("{}{:.2}", if p.active { '+' } else { '-' }, p.score))
+                .chain(std::iter::once(format!("{:.2}", f.quality)))
                 .collect();
             eprintln!(
                 "{:>3} err {} | {}",

@@ -19,6 +19,7 @@
 //! matched on its subject pixels only, from the reference frame's MoG mask.
 
 pub mod ncc;
+pub mod occlusion;
 pub mod search;
 pub mod suggest;
 pub mod tracker;

@@ -31,6 +31,7 @@ use crate::segmentation::{background_from_source, MogModel, MogParams};
 use crate::video::FrameSource;
 
 use super::ncc::Template;
+use super::occlusion::{cell_index, cell_scores, CellCheck};
 use super::search::{
     lk_refine, sample_patch, search_patch, Match, Pose, SearchParams, SearchScratch,
 };
@@ -113,7 +114,31 @@ pub struct TrackerParams {
     /// A patch whose corners lie farther than this from where the segment's best patch puts
     /// them is inactive (it matched an occluder or the other leg), pixels.
     pub max_residual_px: f64,
+    /// Partial occlusion ([`super::occlusion`]): the patch's cells that no longer correlate
+    /// with its template are covered (an arm, the other leg, another segment); the patch is
+    /// refined again on its other cells, does not update its template, and is inactive when
+    /// more than [`TrackerParams::max_covered_fraction`] of its judged cells are covered.
+    /// `None` turns the check off.
+    pub cell_check: Option<CellCheck>,
+    /// See [`TrackerParams::cell_check`].
+    pub max_covered_fraction: f64,
+    /// The kinematic chain: when two segments carry their shared joint's landmark (`GT`,
+    /// `LE`, `LM`, `VM`) farther apart than this fraction of the longer segment's axis
+    /// (at least [`MIN_JOINT_GAP_PX`]), the segment that moved farther from its prediction is
+    /// searched again hinged at the other's joint; if that does not close the gap and the gap
+    /// is over twice the tolerance, the segment is left without a pose. `None` (the default)
+    /// turns the check off: it is experimental. On the rendered trials the gaps of a correct
+    /// track stay under 1 px, so it never acts there; with the arm over the pelvis and thigh
+    /// it closed some gaps but left most frames without a thigh pose (coverage 19 %).
+    pub max_joint_gap_fraction: Option<f64>,
 }
+
+/// A joint gap this many times the tolerance that hinged re-matching cannot close leaves
+/// the segment without a pose; a smaller one leaves the measured pose.
+const GROSS_JOINT_GAP: f64 = 2.0;
+
+/// The smallest joint gap [`TrackerParams::max_joint_gap_fraction`] acts on, pixels.
+pub const MIN_JOINT_GAP_PX: f64 = 6.0;
 
 impl Default for TrackerParams {
     /// Search ±16 px and ±10° ([`SearchParams::default`]), widened up to ±128 px when the
@@ -140,6 +165,9 @@ impl Default for TrackerParams {
             },
             velocity_gain: 1.0,
             max_residual_px: 3.0,
+            cell_check: Some(CellCheck::default()),
+            max_covered_fraction: 0.5,
+            max_joint_gap_fraction: None,
         }
     }
 }
@@ -434,7 +462,7 @@ pub fn track_trial(
                 .collect();
             // Patches are independent within a frame: one per core, each with its own buffers,
             // results in patch order (the output does not depend on the thread count).
-            let outcomes: Vec<Result<(Match, Option<Template>), TrackError>> = states
+            let outcomes: Vec<Result<Matched, TrackError>> = states
                 .par_iter()
                 .zip(scratches.par_iter_mut())
                 .zip(predictions.par_iter())
@@ -445,11 +473,30 @@ pub fn track_trial(
             let mut matches = Vec::with_capacity(states.len());
             let mut next_templates = Vec::with_capacity(states.len());
             for outcome in outcomes {
-                let (m, next) = outcome?;
-                matches.push((m, m.score >= params.min_score));
-                next_templates.push(next);
+                let Matched {
+                    found: m,
+                    next,
+                    covered_fraction,
+                } = outcome?;
+                let active =
+                    m.score >= params.min_score && covered_fraction <= params.max_covered_fraction;
+                matches.push((m, active));
+                next_templates.push(if covered_fraction > 0.0 { None } else { next });
             }
             reject_inconsistent(setup, &mut matches, params.max_residual_px);
+            if let Some(fraction) = params.max_joint_gap_fraction {
+                repair_joints(
+                    &gray,
+                    setup,
+                    &states,
+                    &mut scratches,
+                    &history,
+                    params,
+                    fraction,
+                    &mut matches,
+                    &mut next_templates,
+                )?;
+            }
             for ((state, (m, active)), next) in states.iter_mut().zip(&matches).zip(next_templates)
             {
                 if *active {
@@ -591,9 +638,137 @@ fn predict(reference: Pose, history: Option<&SegmentHistory>, params: &TrackerPa
     }
 }
 
-/// Matches one patch in the frame with the template policy. Returns the match and, when
-/// the policy wants one, the next template (applied only if the patch stays active).
+/// One patch matched in one frame.
+struct Matched {
+    /// Where it was found.
+    found: Match,
+    /// The next template, when the policy wants one (applied only if the patch stays active
+    /// and nothing covers it).
+    next: Option<Template>,
+    /// The fraction of its judged cells that something covers (0 without the cell check).
+    covered_fraction: f64,
+}
+
+/// Matches one patch in the frame with the template policy, then looks for cells of it that
+/// something covers ([`TrackerParams::cell_check`]).
 fn match_patch(
+    frame: &FloatImage,
+    state: &PatchState,
+    predicted: Pose,
+    params: &TrackerParams,
+    scratch: &mut SearchScratch,
+) -> Result<Matched, TrackError> {
+    let (found, next) = match_with_policy(frame, state, predicted, params, scratch)?;
+    // Off the frame the sampling replicates the border: whatever it scores, it is not seen.
+    let c = found.pose.center;
+    if !(c.x >= 0.0
+        && c.y >= 0.0
+        && c.x <= f64::from(frame.width()) - 1.0
+        && c.y <= f64::from(frame.height()) - 1.0)
+    {
+        return Ok(Matched {
+            found,
+            next: None,
+            covered_fraction: 1.0,
+        });
+    }
+    let Some(check) = params.cell_check.as_ref() else {
+        return Ok(Matched {
+            found,
+            next,
+            covered_fraction: 0.0,
+        });
+    };
+    let (found, covered_fraction) = uncovered_match(frame, state, found, check, params, scratch);
+    Ok(Matched {
+        found,
+        next,
+        covered_fraction,
+    })
+}
+
+/// The cells of the patch at `found` that correlate with neither its reference nor its
+/// current template are covered; when some are (and not all), the pose is refined again on
+/// the other cells only. Returns the match and the covered fraction of the judged cells.
+fn uncovered_match(
+    frame: &FloatImage,
+    state: &PatchState,
+    found: Match,
+    check: &CellCheck,
+    params: &TrackerParams,
+    scratch: &mut SearchScratch,
+) -> (Match, f64) {
+    let (w, h) = (
+        state.reference_template.width(),
+        state.reference_template.height(),
+    );
+    let mut sample = FloatImage::new(w as u32, h as u32);
+    sample_patch(frame, found.pose, w as u32, h as u32, &mut sample);
+    let against_reference = cell_scores(
+        state.reference_template.zero_mean(),
+        sample.as_raw(),
+        w,
+        h,
+        check,
+    );
+    let against_current = state
+        .current_template
+        .as_ref()
+        .map(|t| cell_scores(t.zero_mean(), sample.as_raw(), w, h, check));
+    let covered: Vec<Option<bool>> = against_reference
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let low = |s: Option<f64>| s.is_some_and(|s| s < check.min_cell_score);
+            let c = against_current.as_ref().map(|c| c[i]);
+            match (r, c) {
+                (None, None | Some(None)) => None,
+                (Some(_), Some(Some(_))) => Some(low(*r) && low(c.flatten())),
+                (Some(_), _) => Some(low(*r)),
+                (None, Some(c)) => Some(low(c)),
+            }
+        })
+        .collect();
+    let judged = covered.iter().flatten().count();
+    let n_covered = covered.iter().flatten().filter(|&&c| c).count();
+    if n_covered == 0 || judged == 0 {
+        return (found, 0.0);
+    }
+    let fraction = n_covered as f64 / judged as f64;
+    if n_covered == judged {
+        return (found, fraction);
+    }
+    // Refine on the uncovered cells (and, with masking, the subject's pixels).
+    let keep: Vec<bool> = (0..w * h)
+        .map(|i| {
+            let cell = cell_index(i % w, i / w, w, h, check);
+            covered[cell] != Some(true) && state.keep.as_ref().is_none_or(|k| k[i])
+        })
+        .collect();
+    let mut reference = FloatImage::new(w as u32, h as u32);
+    for (d, &z) in reference
+        .as_mut()
+        .iter_mut()
+        .zip(state.reference_template.zero_mean())
+    {
+        *d = z + 128.0;
+    }
+    let Ok(partial) = Template::with_mask(&reference, &keep) else {
+        return (found, fraction);
+    };
+    let refined = lk_refine(
+        frame,
+        &partial,
+        found.pose,
+        params.search.refine_iterations.max(4),
+        scratch,
+    );
+    (refined, fraction)
+}
+
+/// Matches one patch in the frame with the template policy. Returns the match and, when
+/// the policy wants one, the next template.
+fn match_with_policy(
     frame: &FloatImage,
     state: &PatchState,
     predicted: Pose,
@@ -762,6 +937,188 @@ fn patch_keep(mask: &FloatImage, pose: Pose, w: u32, h: u32) -> Option<Vec<bool>
 /// A patch with less of its area on the foreground than this is matched whole: the mask
 /// there is more likely wrong than the patch misplaced.
 const MIN_KEPT_FRACTION: f64 = 0.3;
+
+/// Joints of the protocols' chains: two segments and the landmark they share (or that lies
+/// on the joint), as `(proximal, distal, landmark)`.
+const JOINTS: &[(Segment, Segment, &str)] = &[
+    (Segment::Pelvis, Segment::Thigh, "GT"),
+    (Segment::Thigh, Segment::Shank, "LE"),
+    (Segment::Shank, Segment::Foot, "LM"),
+    (Segment::Shank, Segment::Rearfoot, "LM"),
+    (Segment::Rearfoot, Segment::Forefoot, "VM"),
+];
+
+/// For each joint of the chain whose two segments have a pose: how far apart the two
+/// segments carry the joint's landmark, pixels. Rigid segments hinged near the landmark keep
+/// this small; a segment whose patches jumped to the other leg or an occluder opens it.
+pub fn joint_gaps_px(
+    setup: &TrialSetup,
+    segment_poses: &[SegmentPose],
+) -> Vec<(Segment, Segment, f64)> {
+    let pose = |s: Segment| {
+        segment_poses
+            .iter()
+            .find(|p| p.segment == s)
+            .and_then(|p| p.image_from_reference)
+    };
+    JOINTS
+        .iter()
+        .filter_map(|&(a, b, name)| {
+            let (ta, tb, &point) = (pose(a)?, pose(b)?, setup.landmarks.get(name)?);
+            Some((a, b, ta.apply(point).to(tb.apply(point)).length_px()))
+        })
+        .collect()
+}
+
+/// The segment's transform predicted from its history (constant velocity), as [`predict`]
+/// does for one patch; the identity before any motion is known.
+fn predict_transform(history: Option<&SegmentHistory>, params: &TrackerParams) -> RigidTransform {
+    let Some(h) = history else {
+        return RigidTransform::default();
+    };
+    let Some(previous) = h.previous else {
+        return h.last;
+    };
+    // The last step's motion (last ∘ previous⁻¹) applied once more, scaled by the gain:
+    // angle θ_l + δ, translation t_l + g R(δ) (t_l − t_p).
+    let g = params.velocity_gain;
+    let delta_deg = g * (h.last.angle_deg - previous.angle_deg);
+    let step = RigidTransform {
+        angle_deg: delta_deg,
+        ..RigidTransform::default()
+    }
+    .apply(ImagePoint::new(
+        h.last.tx_px - previous.tx_px,
+        h.last.ty_px - previous.ty_px,
+    ));
+    RigidTransform {
+        angle_deg: h.last.angle_deg + delta_deg,
+        tx_px: h.last.tx_px + g * step.x,
+        ty_px: h.last.ty_px + g * step.y,
+    }
+}
+
+/// Length of the segment's axis in the reference frame, pixels (`None` without one).
+fn axis_length_px(setup: &TrialSetup, segment: Segment) -> Option<f64> {
+    let axis = setup
+        .protocol
+        .axes()
+        .iter()
+        .find(|a| a.segment == segment)?;
+    let (a, b) = (
+        setup.landmarks.get(axis.from)?,
+        setup.landmarks.get(axis.to)?,
+    );
+    Some(a.to(*b).length_px())
+}
+
+/// The kinematic chain check of [`TrackerParams::max_joint_gap_fraction`], on this frame's
+/// matches: the segment of an open joint that moved farther from its prediction is matched
+/// again from the pose hinged at the other segment's joint; if its joint still gaps, its
+/// patches are made inactive (no pose, empty angles) rather than kept on the wrong leg.
+#[allow(clippy::too_many_arguments)]
+fn repair_joints(
+    frame: &FloatImage,
+    setup: &TrialSetup,
+    states: &[PatchState],
+    scratches: &mut [SearchScratch],
+    history: &BTreeMap<Segment, SegmentHistory>,
+    params: &TrackerParams,
+    fraction: f64,
+    matches: &mut [(Match, bool)],
+    next_templates: &mut [Option<Template>],
+) -> Result<(), TrackError> {
+    for &(a, b, name) in JOINTS {
+        let Some(&joint) = setup.landmarks.get(name) else {
+            continue;
+        };
+        let (Some(ta), Some(tb)) = (
+            segment_transform(setup, matches, a),
+            segment_transform(setup, matches, b),
+        ) else {
+            continue;
+        };
+        let (Some(la), Some(lb)) = (axis_length_px(setup, a), axis_length_px(setup, b)) else {
+            continue;
+        };
+        let tolerance = (fraction * la.max(lb)).max(MIN_JOINT_GAP_PX);
+        let gap = |ta: RigidTransform, tb: RigidTransform| {
+            ta.apply(joint).to(tb.apply(joint)).length_px()
+        };
+        let open_px = gap(ta, tb);
+        if open_px <= tolerance {
+            continue;
+        }
+        let moved = |s: Segment, t: RigidTransform| {
+            let p = predict_transform(history.get(&s), params);
+            p.apply(joint).to(t.apply(joint)).length_px()
+        };
+        let (wrong, right) = if moved(a, ta) >= moved(b, tb) {
+            (a, tb)
+        } else {
+            (b, ta)
+        };
+        // Hinged at the other segment's joint, turned as predicted.
+        let predicted = predict_transform(history.get(&wrong), params);
+        let rotation = RigidTransform {
+            angle_deg: predicted.angle_deg,
+            ..RigidTransform::default()
+        };
+        let target = right.apply(joint);
+        let turned = rotation.apply(joint);
+        let hinged = RigidTransform {
+            angle_deg: predicted.angle_deg,
+            tx_px: target.x - turned.x,
+            ty_px: target.y - turned.y,
+        };
+        let search = TrackerParams {
+            search: SearchParams {
+                rotation_range_deg: params.search.rotation_range_deg.max(20.0),
+                ..params.search.clone()
+            },
+            ..params.clone()
+        };
+        let indices: Vec<usize> = (0..setup.patches.len())
+            .filter(|&i| setup.patches[i].segment == wrong)
+            .collect();
+        let mut again = matches.to_vec();
+        for &i in &indices {
+            let state = &states[i];
+            let at = hinged.apply_pose(state.reference_pose);
+            let fresh = PatchState {
+                reference_pose: state.reference_pose,
+                reference_template: state.reference_template.clone(),
+                current_template: None,
+                keep: state.keep.clone(),
+                misses: 0,
+            };
+            let m = match_patch(frame, &fresh, at, &search, &mut scratches[i])?;
+            again[i] = (
+                m.found,
+                m.found.score >= params.min_score
+                    && m.covered_fraction <= params.max_covered_fraction,
+            );
+        }
+        let fixed = segment_transform(setup, &again, wrong).filter(|&t| {
+            gap(
+                if wrong == a { t } else { ta },
+                if wrong == b { t } else { tb },
+            ) <= tolerance
+        });
+        for &i in &indices {
+            if fixed.is_some() {
+                matches[i] = again[i];
+            } else if open_px > GROSS_JOINT_GAP * tolerance {
+                matches[i].1 = false;
+            } else {
+                // Not repaired, not grossly wrong: the measured pose stands.
+                continue;
+            }
+            next_templates[i] = None;
+        }
+    }
+    Ok(())
+}
 
 /// The segment's pose from its active patches (centres and corners, weighted by score²).
 fn segment_transform(
@@ -1223,6 +1580,130 @@ mod tests {
             assert!(f.patches[1].active);
         }
         assert_knee_within(&run, 0.5);
+    }
+
+    /// A patch whose corner cell is covered (by a flat occluder) is found as 1 of 6 cells
+    /// covered and refined on the other five back onto its true pose.
+    #[test]
+    fn a_partly_covered_patch_is_found_by_its_cells_and_refined_on_the_others() {
+        let frame = texture_image(21, 120, 90, 400, 150.0);
+        let truth = Pose {
+            center: ImagePoint::new(60.0, 45.0),
+            angle_deg: 0.0,
+        };
+        let (w, h) = (30u32, 20u32);
+        let mut sample = FloatImage::new(w, h);
+        sample_patch(&frame, truth, w, h, &mut sample);
+        let state = PatchState {
+            reference_pose: truth,
+            reference_template: Template::new(&sample).expect("textured"),
+            current_template: None,
+            keep: None,
+            misses: 0,
+        };
+        // Cover the patch's bottom-right cell (x 20..30, y 10..20 of the patch).
+        let mut covered = frame.clone();
+        for y in 44..58 {
+            for x in 65..78 {
+                covered.put_pixel(x, y, image::Luma([200.0]));
+            }
+        }
+        let start = Match {
+            pose: Pose {
+                center: ImagePoint::new(60.4, 44.7),
+                angle_deg: 0.0,
+            },
+            score: 0.5,
+        };
+        let params = TrackerParams::default();
+        let check = params.cell_check.expect("on by default");
+        let mut scratch = SearchScratch::default();
+        let mut seen = FloatImage::new(w, h);
+        sample_patch(&covered, start.pose, w, h, &mut seen);
+        let cells = cell_scores(
+            state.reference_template.zero_mean(),
+            seen.as_raw(),
+            w as usize,
+            h as usize,
+            &check,
+        );
+        assert!(
+            cells[..5].iter().all(|c| c.is_some_and(|s| s > 0.5))
+                && cells[5].is_some_and(|s| s < check.min_cell_score),
+            "the covered cell is the last: {cells:?}"
+        );
+        let (found, fraction) =
+            uncovered_match(&covered, &state, start, &check, &params, &mut scratch);
+        assert!(
+            (fraction - 1.0 / 6.0).abs() < 1e-9,
+            "covered fraction {fraction}"
+        );
+        // Refined on the five clear cells it lands nearer the truth than a refinement of the
+        // whole patch, which the covered cell pulls away.
+        let err = found.pose.center.to(truth.center).length_px();
+        let whole = lk_refine(
+            &covered,
+            &state.reference_template,
+            start.pose,
+            8,
+            &mut scratch,
+        );
+        let whole_err = whole.pose.center.to(truth.center).length_px();
+        assert!(
+            err < 0.25 && err < whole_err,
+            "refined {:?}, {err} px off; whole patch {whole_err} px off",
+            found.pose
+        );
+        // Uncovered, nothing is covered and the match is left as it is.
+        let (same, none) = uncovered_match(&frame, &state, start, &check, &params, &mut scratch);
+        assert_eq!(none, 0.0);
+        assert_eq!(same, start);
+    }
+
+    #[test]
+    fn joint_gaps_measure_how_far_apart_two_segments_carry_their_joint() {
+        let setup = knee_setup();
+        let le = setup.landmarks["LE"];
+        // The shank turned by 30° about the knee landmark: the joint stays shut.
+        let about = |p: ImagePoint, deg: f64| {
+            let r = RigidTransform {
+                angle_deg: deg,
+                ..RigidTransform::default()
+            };
+            let q = r.apply(p);
+            RigidTransform {
+                angle_deg: deg,
+                tx_px: p.x - q.x,
+                ty_px: p.y - q.y,
+            }
+        };
+        let poses = |shank: RigidTransform| {
+            vec![
+                SegmentPose {
+                    segment: Segment::Thigh,
+                    image_from_reference: Some(RigidTransform::default()),
+                },
+                SegmentPose {
+                    segment: Segment::Shank,
+                    image_from_reference: Some(shank),
+                },
+            ]
+        };
+        let gaps = joint_gaps_px(&setup, &poses(about(le, 30.0)));
+        assert_eq!(gaps.len(), 1);
+        assert!(gaps[0].2 < 1e-9, "{gaps:?}");
+        // Turned about a point 10 px below it: the joint opens by 2·10·sin 15°.
+        let below = ImagePoint::new(le.x, le.y + 10.0);
+        let gaps = joint_gaps_px(&setup, &poses(about(below, 30.0)));
+        let expected = 20.0 * 15f64.to_radians().sin();
+        assert!(
+            (gaps[0].2 - expected).abs() < 1e-9,
+            "{gaps:?} vs {expected}"
+        );
+        // A segment without a pose has no joint to measure.
+        let mut lost = poses(RigidTransform::default());
+        lost[1].image_from_reference = None;
+        assert!(joint_gaps_px(&setup, &lost).is_empty());
     }
 
     #[test]
