@@ -685,3 +685,302 @@ fn two_trials_give_the_session_table_with_their_variability() {
     assert!(h.get_by_label("RMSD_V / Δ_V max").rect().width() > 0.0);
     assert!(h.get_all_by_label("0.00 / 0.00").count() >= 3);
 }
+
+/// The shank's axis ends on `frame`, image pixels: HF and LM carried by its pose there.
+fn shank_axis(app: &SagittaApp, frame: usize) -> app::screens::review::ShownAxis {
+    let result = app.state.selected_result().expect("tracked");
+    let corrections = app.state.pending_corrections().to_vec();
+    app::screens::review::shown_axes(result, frame, &corrections)
+        .into_iter()
+        .find(|a| a.segment == sagitta_engine::kinematics::Segment::Shank)
+        .expect("the shank's axis")
+}
+
+/// The knee angle the review screen shows on `frame`: corrected when corrections wait.
+fn shown_knee_deg(app: &SagittaApp, frame: usize) -> f64 {
+    let result = app.state.selected_result().expect("tracked");
+    let corrections = app.state.pending_corrections().to_vec();
+    let segments = app::screens::review::shown_segments(result, frame, &corrections);
+    sagitta_engine::tracking::tracker::angles_from_segments(&result.setup, &segments)[0]
+        .value_deg
+        .expect("knee measured")
+}
+
+#[test]
+fn dragging_a_segment_axis_corrects_its_pose_re_tracks_from_it_and_undoes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let session_path = write_session(dir.path());
+    let mut h = harness(new_app(Prefs::default()));
+    h.step();
+    open_and_place(&mut h, &session_path);
+    track(&mut h);
+    tab(&mut h, "Review");
+    h.state_mut().push(AppCommand::SetFrame(5));
+    h.step();
+    wait_for(&mut h, "frame 5", |a| {
+        a.view.texture.as_ref().is_some_and(|t| t.0 == 5)
+    });
+    let before = h.state().state.selected_result().expect("result").clone();
+    let knee5 = knee_deg(h.state(), 5);
+    assert!((shown_knee_deg(h.state(), 5) - knee5).abs() < 1e-9);
+    let scale = h.state().view.last_transform.expect("view").scale;
+
+    // The thigh's axis line, a quarter of the way down (clear of its patches), dragged 5 px
+    // to the right: the thigh moves without turning, so the knee angle stays.
+    let thigh = {
+        let result = h.state().state.selected_result().expect("tracked");
+        app::screens::review::shown_axes(result, 5, &[])
+            .into_iter()
+            .find(|a| a.segment == sagitta_engine::kinematics::Segment::Thigh)
+            .expect("the thigh's axis")
+    };
+    let quarter = ImagePoint::new(
+        thigh.from.x + 0.25 * (thigh.to.x - thigh.from.x),
+        thigh.from.y + 0.25 * (thigh.to.y - thigh.from.y),
+    );
+    let from = screen_of(&h, quarter);
+    drag(&mut h, from, from + Vec2::new(5.0 * scale, 0.0));
+    let pending = h.state().state.pending_corrections().to_vec();
+    assert!(!pending.is_empty(), "the thigh's patches corrected");
+    let moved = {
+        let result = h.state().state.selected_result().expect("tracked");
+        app::screens::review::shown_axes(result, 5, &pending)
+            .into_iter()
+            .find(|a| a.segment == sagitta_engine::kinematics::Segment::Thigh)
+            .expect("the thigh's axis")
+    };
+    assert!(
+        (moved.from.x - thigh.from.x - 5.0).abs() < 0.05
+            && (moved.from.y - thigh.from.y).abs() < 0.05,
+        "translated by (5, 0): {:?} -> {:?}",
+        thigh.from,
+        moved.from
+    );
+    assert!((shown_knee_deg(h.state(), 5) - knee5).abs() < 1e-6);
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    assert!(h.state().state.pending_corrections().is_empty(), "undone");
+
+    // The shank's distal end (LM) dragged 10 px backwards, square to the axis: the shank turns
+    // about HF by atan(10 / length), which is that much more knee flexion.
+    let axis = shank_axis(h.state(), 5);
+    let (dx, dy) = (axis.to.x - axis.from.x, axis.to.y - axis.from.y);
+    let length = dx.hypot(dy);
+    let mut normal = (-dy / length, dx / length);
+    if normal.0 > 0.0 {
+        normal = (-normal.0, -normal.1);
+    }
+    let target = ImagePoint::new(axis.to.x + 10.0 * normal.0, axis.to.y + 10.0 * normal.1);
+    let (from, to) = (screen_of(&h, axis.to), screen_of(&h, target));
+    drag(&mut h, from, to);
+    let expected_deg = (10.0 / length).atan().to_degrees();
+    let corrected = shown_knee_deg(h.state(), 5);
+    assert!(
+        (corrected - knee5 - expected_deg).abs() < 0.1,
+        "knee {knee5:.2}° -> {corrected:.2}°, expected +{expected_deg:.2}°"
+    );
+    let turned = shank_axis(h.state(), 5);
+    assert!(
+        ((turned.from.x - axis.from.x).hypot(turned.from.y - axis.from.y)) < 0.05,
+        "the other end (HF) stays"
+    );
+    // LM turns towards the pointer (the axis keeps its length).
+    let towards = |p: ImagePoint| (p.y - axis.from.y).atan2(p.x - axis.from.x).to_degrees();
+    assert!(
+        (towards(turned.to) - towards(target)).abs() < 0.05,
+        "LM follows the pointer: {:?}, dragged to {target:?}",
+        turned.to
+    );
+    assert!(h
+        .query_by_label(&format!("corrected {corrected:.1}°"))
+        .is_some());
+
+    // Re-track from the corrected pose: frame 5 reads the corrected angle, earlier frames
+    // are kept, and later frames follow the shank's motion (2° a frame) from there.
+    h.get_by_label("Re-track from here").click();
+    h.step();
+    wait_for(&mut h, "the re-track", |a| a.jobs.tracking.is_none());
+    assert!(
+        (knee_deg(h.state(), 5) - corrected).abs() < 0.05,
+        "frame 5 after the re-track: {}",
+        knee_deg(h.state(), 5)
+    );
+    let after = h.state().state.selected_result().expect("result").clone();
+    for f in 0..5 {
+        assert_eq!(after.frame(f), before.frame(f), "frame {f} kept");
+    }
+    let k11 = knee_deg(h.state(), 11);
+    assert!(
+        (k11 - corrected - 12.0).abs() < 0.5,
+        "frames 5 to 11: {corrected} -> {k11}"
+    );
+
+    // Undo twice: the re-track, then the drag.
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    assert_eq!(
+        **h.state().state.selected_result().expect("result"),
+        *before
+    );
+    assert!(!h.state().state.pending_corrections().is_empty());
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    assert!(h.state().state.pending_corrections().is_empty());
+    assert!((shown_knee_deg(h.state(), 5) - knee5).abs() < 1e-9);
+    let back = shank_axis(h.state(), 5);
+    assert!((back.to.x - axis.to.x).abs() < 1e-9 && (back.to.y - axis.to.y).abs() < 1e-9);
+}
+
+#[test]
+fn the_segmentation_mask_of_the_demo_covers_the_walker_and_follows_its_settings() {
+    use app::commands::TrialEdit;
+    use app::state::SegmentationSettings;
+    let mut h = harness(new_app(Prefs::default()));
+    h.state_mut().push(AppCommand::OpenDemo);
+    h.step();
+    tab(&mut h, "Reference frame");
+    wait_for(&mut h, "the reference frame", |a| a.view.texture.is_some());
+    h.get_by_label("Show the segmentation mask").click();
+    h.step();
+    assert!(h.state().view.show_mask);
+    wait_for(&mut h, "the mask preview", |a| {
+        a.view.mask.is_some() && a.jobs.mask.is_none()
+    });
+    let trial = h.state().state.selected_trial().expect("trial").clone();
+    // The walker's region from the landmarks: from the top of the frame (the trunk) to a
+    // little below the lowest landmark, and sideways by 0.75 of the leg's length (pelvis to
+    // toe) either side, for the far leg's step.
+    let xs = trial.landmarks.values().map(|p| p.x);
+    let ys = trial.landmarks.values().map(|p| p.y);
+    let (x0, x1) = (
+        xs.clone().fold(f64::MAX, f64::min),
+        xs.fold(f64::MIN, f64::max),
+    );
+    let (y0, y1) = (
+        ys.clone().fold(f64::MAX, f64::min),
+        ys.fold(f64::MIN, f64::max),
+    );
+    let leg = y1 - y0;
+    let in_region =
+        |x: f64, y: f64| x >= x0 - 0.75 * leg && x <= x1 + 0.75 * leg && y <= y1 + 0.1 * leg;
+    // Points along every segment axis of the protocol (the near leg and pelvis): on the
+    // subject, so on the foreground.
+    let on_axes: Vec<(u32, u32)> = trial
+        .protocol
+        .axes()
+        .iter()
+        .filter_map(|a| Some((trial.landmarks.get(a.from)?, trial.landmarks.get(a.to)?)))
+        .flat_map(|(p, q)| {
+            (1..20).map(move |k| {
+                let s = f64::from(k) / 20.0;
+                (
+                    (p.x + s * (q.x - p.x)).round() as u32,
+                    (p.y + s * (q.y - p.y)).round() as u32,
+                )
+            })
+        })
+        .collect();
+    let check = |h: &Harness<'_, SagittaApp>, what: &str| {
+        let m = h.state().view.mask.as_ref().expect("a mask");
+        assert_eq!(
+            m.key.frame, trial.reference_frame,
+            "{what}: the frame shown"
+        );
+        if let Some(p) = std::env::var_os("TMP_MASK_DIR") {
+            m.mask
+                .save(Path::new(&p).join(format!("{what}.png")))
+                .expect("save");
+        }
+        let (mut inside, mut all) = (0usize, 0usize);
+        for (x, y, v) in m.mask.enumerate_pixels() {
+            let fg = v.0[0] > 127;
+            all += usize::from(fg);
+            inside += usize::from(fg && in_region(f64::from(x), f64::from(y)));
+        }
+        let inside_share = inside as f64 / all.max(1) as f64;
+        let axes_share = on_axes
+            .iter()
+            .filter(|&&(x, y)| m.mask.get_pixel(x, y).0[0] > 127)
+            .count() as f64
+            / on_axes.len() as f64;
+        eprintln!(
+            "{what}: foreground {:.2} % of the frame, {:.1} % of it in the walker's region; \
+             {:.1} % of the points on the axes are foreground",
+            100.0 * m.foreground_fraction,
+            100.0 * inside_share,
+            100.0 * axes_share
+        );
+        assert!(
+            m.foreground_fraction > 0.01 && m.foreground_fraction < 0.3,
+            "{what}: a plausible foreground share, {}",
+            m.foreground_fraction
+        );
+        assert!(inside_share > 0.95, "{what}: the mask is on the walker");
+        (m.foreground_fraction, axes_share)
+    };
+    let (_, on_axes_share) = check(&h, "defaults");
+    assert!(on_axes_share > 0.9, "the walker's axes are on the mask");
+    // K, then T changed (the sliders push this command): the preview is computed again with
+    // them, and the trial keeps them for `sagitta run`.
+    let set = |h: &mut Harness<'_, SagittaApp>, settings: SegmentationSettings| {
+        h.state_mut().push(AppCommand::EditTrial {
+            trial: 0,
+            edit: TrialEdit::Segmentation(Some(settings)),
+        });
+        h.step();
+        wait_for(h, "the new mask", |a| {
+            a.jobs.mask.is_none()
+                && a.view
+                    .mask
+                    .as_ref()
+                    .is_some_and(|m| m.key.settings == settings)
+        });
+        // The slider let go: the next change is an undo step of its own.
+        h.state_mut().push(AppCommand::SealUndo);
+        h.step();
+    };
+    let k5 = SegmentationSettings {
+        components: 5,
+        ..SegmentationSettings::of_trial(&trial)
+    };
+    set(&mut h, k5);
+    let (k5_fraction, on_axes_share) = check(&h, "K 5");
+    assert!(
+        on_axes_share > 0.9,
+        "K 5: the walker's axes are on the mask"
+    );
+    // A larger T counts more of each pixel's Gaussians as background, so the walker's pixels
+    // learnt over the warm-up frames drop out of the foreground: the mask can only shrink.
+    set(
+        &mut h,
+        SegmentationSettings {
+            background_ratio: 0.9,
+            ..k5
+        },
+    );
+    let (t9_fraction, _) = check(&h, "K 5, T 0.9");
+    assert!(
+        t9_fraction < k5_fraction,
+        "T 0.9 gives {t9_fraction}, T 0.7 {k5_fraction}"
+    );
+    let saved = &h.state().state.session().expect("session").trials[0];
+    let params =
+        sagitta_engine::pipeline::trial_mog_params(saved, &SegmentationSettings::base_params());
+    assert_eq!(params.components, 5);
+    assert!((params.background_ratio - 0.9).abs() < 1e-6);
+    assert!(h.query_by_label_contains("Foreground:").is_some());
+    // Undo: T back, then K; no extension field is left in the trial.
+    let settings = |h: &Harness<'_, SagittaApp>| {
+        SegmentationSettings::of_trial(&h.state().state.session().expect("session").trials[0])
+    };
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    assert_eq!(settings(&h), k5);
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    assert_eq!(settings(&h), SegmentationSettings::of_trial(&trial));
+    let trial = &h.state().state.session().expect("session").trials[0];
+    assert!(!trial
+        .extra
+        .contains_key(sagitta_engine::pipeline::SEGMENTATION_FIELD));
+}

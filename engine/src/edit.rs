@@ -125,28 +125,18 @@ pub fn retrack_from(
     let Some(at) = run.frames.iter().find(|f| f.frame == frame) else {
         return Err(EditError::FrameNotTracked { frame, first, last });
     };
-    let count = setup.patches.len();
-    let mut poses: Vec<(Pose, bool)> = (0..count)
-        .map(|i| {
-            at.patches
-                .iter()
-                .find(|p| p.patch == i)
-                .map_or((reference_pose(setup, i), false), |p| (p.pose, p.active))
-        })
-        .collect();
-    for &(patch, pose) in corrections {
-        let slot = poses
-            .get_mut(patch)
-            .ok_or(EditError::NoSuchPatch { patch, count })?;
-        *slot = (pose, true);
-    }
-    // Each segment's pose on the corrected frame, from its active (or corrected) patches.
+    let mut poses = corrected_poses(setup, at, corrections)?;
+    // Each segment's pose on the corrected frame: refitted to its patches where one was
+    // corrected, as tracked elsewhere.
+    let shown = corrected_segment_poses(setup, at, corrections)?;
     let mut segment_at_frame: Vec<(Segment, RigidTransform)> = Vec::new();
-    let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
-    segments.sort();
-    segments.dedup();
-    for &segment in &segments {
-        match segment_from_reference(setup, &poses, segment) {
+    for segment in patched_segments(setup) {
+        let pose = shown
+            .iter()
+            .find(|s| s.segment == segment)
+            .and_then(|s| s.image_from_reference)
+            .or_else(|| segment_from_reference(setup, &poses, segment));
+        match pose {
             Some(t) => segment_at_frame.push((segment, t)),
             None => return Err(EditError::SegmentLost { segment, frame }),
         }
@@ -270,6 +260,113 @@ pub fn retrack_from(
             warnings,
         },
     })
+}
+
+/// The segments that have patches in `setup`, each once, in order.
+fn patched_segments(setup: &TrialSetup) -> Vec<Segment> {
+    let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
+    segments.sort();
+    segments.dedup();
+    segments
+}
+
+/// Every patch's pose on the tracked frame `at` with `corrections` applied, and whether it
+/// counts for its segment's pose (active when tracked, or corrected).
+fn corrected_poses(
+    setup: &TrialSetup,
+    at: &FrameTracking,
+    corrections: &[(usize, Pose)],
+) -> Result<Vec<(Pose, bool)>, EditError> {
+    let count = setup.patches.len();
+    let mut poses: Vec<(Pose, bool)> = (0..count)
+        .map(|i| {
+            at.patches
+                .iter()
+                .find(|p| p.patch == i)
+                .map_or((reference_pose(setup, i), false), |p| (p.pose, p.active))
+        })
+        .collect();
+    for &(patch, pose) in corrections {
+        let slot = poses
+            .get_mut(patch)
+            .ok_or(EditError::NoSuchPatch { patch, count })?;
+        *slot = (pose, true);
+    }
+    Ok(poses)
+}
+
+/// The pose of every segment of the protocol on the tracked frame `at` once `corrections`
+/// (patch index, pose) are applied: what [`retrack_from`] starts from, and what a review
+/// screen draws and measures before re-tracking. A segment with a corrected patch is fitted
+/// to its active and corrected patches; the others keep their tracked pose (`None` where
+/// they had none).
+///
+/// # Errors
+/// [`EditError::NoSuchPatch`] for a correction naming a patch the setup does not have.
+pub fn corrected_segment_poses(
+    setup: &TrialSetup,
+    at: &FrameTracking,
+    corrections: &[(usize, Pose)],
+) -> Result<Vec<SegmentPose>, EditError> {
+    let poses = corrected_poses(setup, at, corrections)?;
+    Ok(setup
+        .protocol
+        .segments()
+        .iter()
+        .map(|&segment| {
+            let corrected = corrections
+                .iter()
+                .any(|(i, _)| setup.patches.get(*i).is_some_and(|p| p.segment == segment));
+            let image_from_reference = if corrected {
+                segment_from_reference(setup, &poses, segment)
+            } else {
+                at.segments
+                    .iter()
+                    .find(|s| s.segment == segment)
+                    .and_then(|s| s.image_from_reference)
+            };
+            SegmentPose {
+                segment,
+                image_from_reference,
+            }
+        })
+        .collect())
+}
+
+/// The patch poses that put `segment` at `image_from_reference` (a rigid motion from the
+/// reference frame): every patch of the segment carried from its reference pose. These are
+/// the corrections of a segment moved as a whole (its axis dragged), so that
+/// [`corrected_segment_poses`] and [`retrack_from`] give back exactly this pose.
+pub fn segment_corrections(
+    setup: &TrialSetup,
+    segment: Segment,
+    image_from_reference: RigidTransform,
+) -> Vec<(usize, Pose)> {
+    setup
+        .patches
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.segment == segment)
+        .map(|(i, p)| {
+            (
+                i,
+                image_from_reference.apply_pose(Pose {
+                    center: p.center,
+                    angle_deg: p.angle_deg,
+                }),
+            )
+        })
+        .collect()
+}
+
+/// The rotation by `angle_deg` about `pivot` (image pixels), as a rigid transform.
+pub fn rotation_about(pivot: ImagePoint, angle_deg: f64) -> RigidTransform {
+    let (s, c) = angle_deg.to_radians().sin_cos();
+    RigidTransform {
+        angle_deg,
+        tx_px: pivot.x - (c * pivot.x - s * pivot.y),
+        ty_px: pivot.y - (s * pivot.x + c * pivot.y),
+    }
 }
 
 /// The patch's reference pose (for a frame that holds no row for it).
@@ -485,6 +582,60 @@ mod tests {
             assert!(
                 (d - d3).abs() < 0.5,
                 "frame {f} moved by {d}, frame 3 by {d3}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_segment_moved_as_a_whole_gives_its_pose_back_and_re_tracks_from_it() {
+        let mut source = knee_clip(8, |f| 1.5 * f as f64);
+        let setup = knee_setup();
+        let params = TrackerParams::default();
+        let run = track_trial(&mut source, &setup, &params, &mut ignore_progress).expect("tracks");
+        let at3 = &run.frames[3];
+        let tracked = corrected_segment_poses(&setup, at3, &[]).expect("poses");
+        assert_eq!(tracked, at3.segments, "no correction: the tracked poses");
+        // The shank's axis turned 12 degrees about its proximal end (HF) on frame 3.
+        let shank = tracked[1].image_from_reference.expect("shank tracked");
+        let hf = shank.apply(setup.landmarks["HF"]);
+        let moved = compose(rotation_about(hf, 12.0), shank);
+        let corrections = segment_corrections(&setup, Segment::Shank, moved);
+        assert_eq!(corrections.len(), 1, "the shank's one patch");
+        let poses = corrected_segment_poses(&setup, at3, &corrections).expect("poses");
+        let got = poses[1].image_from_reference.expect("shank pose");
+        assert!((got.angle_deg - moved.angle_deg).abs() < 1e-9);
+        assert!((got.tx_px - moved.tx_px).abs() < 1e-6 && (got.ty_px - moved.ty_px).abs() < 1e-6);
+        let hf_after = got.apply(setup.landmarks["HF"]);
+        assert!(hf_after.to(hf).length_px() < 1e-6, "the pivot stays");
+        assert_eq!(poses[0], tracked[0], "the thigh is untouched");
+        let knee_at = |poses: &[SegmentPose]| {
+            angles_from_segments(&setup, poses)[0]
+                .value_deg
+                .expect("knee")
+        };
+        let d = knee_at(&poses) - knee_at(&tracked);
+        assert!(
+            (d.abs() - 12.0).abs() < 1e-6,
+            "the knee moved by {d} degrees"
+        );
+        // Re-tracked from there: frame 3 reads exactly the corrected angle, later frames the
+        // same offset.
+        let edited = retrack_from(
+            &mut source,
+            &setup,
+            &run,
+            3,
+            &corrections,
+            &params,
+            &mut ignore_progress,
+        )
+        .expect("re-tracks");
+        assert!((knee(&edited, 3) - knee_at(&poses)).abs() < 0.05);
+        for f in 4..8 {
+            let df = knee(&edited, f) - knee(&run, f);
+            assert!(
+                (df - d).abs() < 0.5,
+                "frame {f} moved by {df}, frame 3 by {d}"
             );
         }
     }

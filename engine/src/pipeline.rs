@@ -22,7 +22,7 @@ use crate::io::results::{FrameAngles, PatchPose};
 use crate::io::session::{Session, Trial};
 use crate::job::ProgressFn;
 use crate::kinematics::Protocol;
-use crate::segmentation::{background_from_source, MogModel};
+use crate::segmentation::{background_from_source, MogModel, MogParams};
 use crate::tracking::suggest::fit_patches_to_mask;
 use crate::tracking::{
     suggest_patches, track_trial, FrameTracking, PatchSpec, TrackError, TrackerParams,
@@ -207,6 +207,10 @@ pub fn measure_trial(
         return measure_hybrid(source, session, trial, frames, on_progress);
     }
     let (mut setup, patches_suggested) = tracking_setup(trial, &frames);
+    let params = &TrackerParams {
+        mog: trial_mog_params(trial, &params.mog),
+        ..params.clone()
+    };
     if patches_suggested {
         fit_suggested_patches(source, &mut setup, params);
     }
@@ -259,6 +263,45 @@ pub fn patch_rows(frames: &[FrameTracking]) -> Vec<PatchPose> {
             })
         })
         .collect()
+}
+
+/// The trial field, an extension of the session format (version 1 has no place for it), that
+/// holds the trial's segmentation settings as the GUI's mask preview sets them:
+/// `"segmentation": {"components": K, "learning_rate": alpha, "background_ratio": T}`, each
+/// optional. Readers that do not know it keep it untouched (`extra`).
+pub const SEGMENTATION_FIELD: &str = "segmentation";
+
+/// `base` with the trial's segmentation settings ([`SEGMENTATION_FIELD`]) applied. A value
+/// missing, of the wrong type or out of range (K in 1 to 8, alpha and T in (0, 1]) keeps
+/// `base`'s.
+pub fn trial_mog_params(trial: &Trial, base: &MogParams) -> MogParams {
+    let mut params = base.clone();
+    let Some(fields) = trial
+        .extra
+        .get(SEGMENTATION_FIELD)
+        .and_then(|v| v.as_object())
+    else {
+        return params;
+    };
+    if let Some(k) = fields.get("components").and_then(serde_json::Value::as_u64) {
+        if (1..=8).contains(&k) {
+            params.components = k as usize;
+        }
+    }
+    let unit = |name: &str| {
+        fields
+            .get(name)
+            .and_then(serde_json::Value::as_f64)
+            .filter(|v| *v > 0.0 && *v <= 1.0)
+            .map(|v| v as f32)
+    };
+    if let Some(a) = unit("learning_rate") {
+        params.learning_rate = a;
+    }
+    if let Some(t) = unit("background_ratio") {
+        params.background_ratio = t;
+    }
+    params
 }
 
 /// Frames sampled over the clip for the background that suggested patches are fitted to.
@@ -404,4 +447,35 @@ fn measure_hybrid(
         ));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trial(segmentation: &str) -> Trial {
+        let json = format!(
+            r#"{{"name": "t", "video": "v.mp4", "protocol": "knee", "side": "right",
+                "direction": "left-to-right", "reference_frame": 0{segmentation}}}"#
+        );
+        serde_json::from_str(&json).expect("trial")
+    }
+
+    #[test]
+    fn a_trial_s_segmentation_settings_override_the_defaults_in_range_only() {
+        let base = MogParams::default();
+        assert_eq!(trial_mog_params(&trial(""), &base), base);
+        let set = trial(
+            r#", "segmentation": {"components": 5, "learning_rate": 0.05, "background_ratio": 0.9}"#,
+        );
+        let p = trial_mog_params(&set, &base);
+        assert_eq!(p.components, 5);
+        assert!((p.learning_rate - 0.05).abs() < 1e-7);
+        assert!((p.background_ratio - 0.9).abs() < 1e-7);
+        assert_eq!(p.min_sigma, base.min_sigma, "the rest stays");
+        let bad = trial(
+            r#", "segmentation": {"components": 0, "learning_rate": 2.0, "background_ratio": "x"}"#,
+        );
+        assert_eq!(trial_mog_params(&bad, &base), base);
+    }
 }

@@ -9,18 +9,21 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Instant, SystemTime};
 
+use sagitta_engine::edit;
 use sagitta_engine::geometry::{ImagePoint, WalkingDirection};
 use sagitta_engine::io::results::{write_angles_csv, write_tracking_csv};
 use sagitta_engine::io::session::{
     write_atomic, Anthropometrics, Events, Patch, Session, Side, Subject, Trial,
 };
-use sagitta_engine::kinematics::Protocol;
+use sagitta_engine::kinematics::{Protocol, Segment};
 use sagitta_engine::pipeline;
-use sagitta_engine::tracking::suggest_patches;
+use sagitta_engine::tracking::{suggest_patches, RigidTransform};
 use sagitta_engine::video;
 
 use super::jobs::{spawn_tracking, JobEvent, TrackingItem};
-use super::state::{autosave_path, AppState, Correction, Doc, Recovery, Screen, Snapshot};
+use super::state::{
+    autosave_path, AppState, Correction, Doc, Recovery, Screen, SegmentationSettings, Snapshot,
+};
 use super::SagittaApp;
 
 /// Edits within this many seconds with the same key are one undo step.
@@ -49,6 +52,8 @@ pub enum TrialEdit {
     FrameRange(Option<[usize; 2]>),
     /// Gait events marked by hand (heel strikes and toe offs, frame numbers).
     Events(Option<Events>),
+    /// The segmentation settings (K, α, T) of the mask; `None` for the defaults.
+    Segmentation(Option<SegmentationSettings>),
 }
 
 /// Everything the user (or a job) can do to the state.
@@ -121,6 +126,16 @@ pub enum AppCommand {
         trial: usize,
         /// The correction.
         correction: Correction,
+    },
+    /// Move a tracked segment as a whole on the current frame (its axis dragged): every patch
+    /// of the segment is corrected to where this pose puts it.
+    CorrectSegment {
+        /// Trial index.
+        trial: usize,
+        /// The segment.
+        segment: Segment,
+        /// Its corrected pose, as a motion from the reference frame.
+        image_from_reference: RigidTransform,
     },
     /// Drop the pending corrections of a trial.
     DiscardCorrections(usize),
@@ -326,26 +341,40 @@ pub fn apply(app: &mut SagittaApp, command: AppCommand) {
             }
         }
         AppCommand::CorrectPatch { trial, correction } => {
-            let Some(name) = s
+            let frame = s.frame;
+            let key = format!("correct {trial} {frame} {}", correction.patch);
+            add_corrections(app, trial, key, vec![correction]);
+        }
+        AppCommand::CorrectSegment {
+            trial,
+            segment,
+            image_from_reference,
+        } => {
+            let Some(result) = s
                 .session()
                 .and_then(|x| x.trials.get(trial))
-                .map(|t| t.name.clone())
+                .and_then(|t| s.results.get(&t.name))
+                .cloned()
             else {
                 return;
             };
-            let frame = s.frame;
-            let key = format!("correct {trial} {frame} {}", correction.patch);
-            record(app, Some(key));
-            let entry = app
-                .state
-                .corrections
-                .entry(name)
-                .or_insert((frame, Vec::new()));
-            if entry.0 != frame {
-                *entry = (frame, Vec::new());
+            if result.frame(s.frame).is_none() {
+                return;
             }
-            entry.1.retain(|c| c.patch != correction.patch);
-            entry.1.push(correction);
+            let corrections: Vec<Correction> =
+                edit::segment_corrections(&result.setup, segment, image_from_reference)
+                    .into_iter()
+                    .map(|(patch, pose)| Correction { patch, pose })
+                    .collect();
+            if corrections.is_empty() {
+                s.error(format!(
+                    "The {} has no patch to carry the correction",
+                    segment.as_str()
+                ));
+                return;
+            }
+            let key = format!("correct {trial} {} {}", s.frame, segment.as_str());
+            add_corrections(app, trial, key, corrections);
         }
         AppCommand::DiscardCorrections(trial) => {
             let Some(name) = s
@@ -427,6 +456,33 @@ pub fn poll_jobs(app: &mut SagittaApp) {
     }
     if finished {
         app.jobs.tracking = None;
+    }
+}
+
+/// Adds corrections of the current frame to a trial's pending ones (replacing those of the
+/// same patches; corrections of another frame are dropped), as one undo step per `key`.
+fn add_corrections(app: &mut SagittaApp, trial: usize, key: String, corrections: Vec<Correction>) {
+    let s = &mut app.state;
+    let Some(name) = s
+        .session()
+        .and_then(|x| x.trials.get(trial))
+        .map(|t| t.name.clone())
+    else {
+        return;
+    };
+    let frame = s.frame;
+    record(app, Some(key));
+    let entry = app
+        .state
+        .corrections
+        .entry(name)
+        .or_insert((frame, Vec::new()));
+    if entry.0 != frame {
+        *entry = (frame, Vec::new());
+    }
+    for c in corrections {
+        entry.1.retain(|x| x.patch != c.patch);
+        entry.1.push(c);
     }
 }
 
@@ -696,6 +752,7 @@ fn edit_trial(app: &mut SagittaApp, trial: usize, e: TrialEdit) {
             TrialEdit::ReferenceFrame(f) => t.reference_frame = f,
             TrialEdit::FrameRange(r) => t.frame_range = r,
             TrialEdit::Events(e) => t.events = e,
+            TrialEdit::Segmentation(x) => SegmentationSettings::write_to(x, t),
         }
     });
     let s = &mut app.state;

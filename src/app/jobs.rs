@@ -5,21 +5,26 @@
 //! callback checks; dropping the handle also stops the worker, since its next send fails.
 
 use std::ops::ControlFlow;
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+use image::{GrayImage, RgbImage};
 
 use sagitta_engine::edit::retrack_from;
 use sagitta_engine::io::session::{Session, Trial};
 use sagitta_engine::job::Progress;
 use sagitta_engine::kinematics::Protocol;
 use sagitta_engine::pipeline;
+use sagitta_engine::segmentation::{background_from_source, MogModel};
 use sagitta_engine::tracking::{
     track_trial, AngleValue, FrameTracking, TrackError, TrackerParams, TrackingRun,
 };
+use sagitta_engine::video;
 
-use super::state::{Correction, TrialResult};
+use super::state::{Correction, SegmentationSettings, TrialResult};
 
 /// Wakes the UI from a worker thread.
 pub type Waker = Arc<dyn Fn() + Send + Sync>;
@@ -314,11 +319,15 @@ pub fn spawn_tracking(
 
 fn run_items(session: &Session, items: Vec<TrackingItem>, tx: &JobSender<TrialResult>) {
     {
-        let params = TrackerParams::default();
+        let defaults = TrackerParams::default();
         for item in items {
             if tx.cancelled() {
                 break;
             }
+            let params = TrackerParams {
+                mog: pipeline::trial_mog_params(&item.trial, &defaults.mog),
+                ..defaults.clone()
+            };
             let name = item.trial.name.clone();
             let result = {
                 let mut progress = tx.progress_fn(&name);
@@ -343,9 +352,124 @@ fn run_items(session: &Session, items: Vec<TrackingItem>, tx: &JobSender<TrialRe
     }
 }
 
+/// Frames sampled over the clip for the mask preview's background, as `sagitta run` samples
+/// them for the suggested patches.
+pub const MASK_BACKGROUND_SAMPLES: usize = 25;
+/// Frames the mask preview's model runs over before the frame shown, so that the learning
+/// rate acts as it would over a clip.
+pub const MASK_WARMUP_FRAMES: usize = 15;
+
+/// What a mask preview is of: the video, the frame and the three settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MaskKey {
+    /// The trial's video.
+    pub video: PathBuf,
+    /// Its frame rate (image folders).
+    pub fps: Option<f64>,
+    /// The frame segmented.
+    pub frame: usize,
+    /// K, α and T.
+    pub settings: SegmentationSettings,
+}
+
+/// What the mask preview job sends: the clip's background first (kept for the next
+/// preview of the same video), then the mask.
+pub enum MaskOutput {
+    /// The temporal median of frames sampled over the clip.
+    Background(PathBuf, Arc<RgbImage>),
+    /// The foreground mask of the key's frame (255 foreground, 0 background).
+    Mask(MaskKey, Arc<GrayImage>),
+}
+
+/// Starts the mask preview of `key`: the background (the temporal median of
+/// [`MASK_BACKGROUND_SAMPLES`] frames over the clip, or `background` when given), a Mixture
+/// of Gaussians seeded with it and run over the [`MASK_WARMUP_FRAMES`] frames before
+/// `key.frame`, and that frame's mask with the clean-up, as the tracker segments the
+/// reference frame.
+///
+/// # Errors
+/// The thread could not be spawned.
+pub fn spawn_mask_preview(
+    key: MaskKey,
+    background: Option<Arc<RgbImage>>,
+    waker: Waker,
+) -> std::io::Result<JobHandle<MaskOutput>> {
+    JobHandle::spawn("sagitta-mask", vec!["mask".into()], waker, move |tx| {
+        let result = mask_preview(&key, background, &tx);
+        if let Some(result) = result {
+            let _ = tx.send(JobEvent::Item {
+                item: "mask".into(),
+                result: result.map(|mask| MaskOutput::Mask(key, Arc::new(mask))),
+            });
+        }
+        let _ = tx.send(JobEvent::Finished);
+    })
+}
+
+/// The mask, or why not; `None` when cancelled.
+fn mask_preview(
+    key: &MaskKey,
+    background: Option<Arc<RgbImage>>,
+    tx: &JobSender<MaskOutput>,
+) -> Option<Result<GrayImage, String>> {
+    let run = || -> Result<Option<GrayImage>, String> {
+        let mut source = video::open(&key.video, key.fps).map_err(|e| e.to_string())?;
+        let count = source.info().frame_count;
+        if key.frame >= count {
+            return Err(format!(
+                "frame {} is past the video's {count} frames",
+                key.frame
+            ));
+        }
+        let background = match background {
+            Some(b) => b,
+            None => {
+                let b =
+                    background_from_source(source.as_mut(), 0..=count - 1, MASK_BACKGROUND_SAMPLES)
+                        .map_err(|e| e.to_string())?;
+                let b = Arc::new(b);
+                let sent = tx.send(JobEvent::Item {
+                    item: "background".into(),
+                    result: Ok(MaskOutput::Background(key.video.clone(), Arc::clone(&b))),
+                });
+                if sent.is_break() {
+                    return Ok(None);
+                }
+                b
+            }
+        };
+        let mut model = MogModel::from_background_rgb(&background, key.settings.params())
+            .map_err(|e| e.to_string())?;
+        let first = key.frame.saturating_sub(MASK_WARMUP_FRAMES);
+        let mut mask = GrayImage::new(1, 1);
+        for f in first..=key.frame {
+            if tx.cancelled() {
+                return Ok(None);
+            }
+            let frame = source.frame(f).map_err(|e| e.to_string())?;
+            model
+                .apply_rgb(&frame.rgb, &mut mask)
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(Some(mask))
+    };
+    run().transpose()
+}
+
+/// The share of foreground pixels of a mask, in [0, 1].
+pub fn foreground_fraction(mask: &GrayImage) -> f64 {
+    let n = mask.as_raw().len();
+    if n == 0 {
+        return 0.0;
+    }
+    mask.as_raw().iter().filter(|&&v| v > 127).count() as f64 / n as f64
+}
+
 /// The named jobs the application may run; one of each at a time.
 #[derive(Default)]
 pub struct Jobs {
     /// Tracking or re-tracking.
     pub tracking: Option<JobHandle<TrialResult>>,
+    /// The mask preview, with what it computes.
+    pub mask: Option<(MaskKey, JobHandle<MaskOutput>)>,
 }

@@ -23,9 +23,9 @@ use std::time::{Duration, Instant};
 
 use commands::{apply, poll_jobs, AppCommand, AUTOSAVE_S};
 use frames::FrameReader;
-use jobs::{Jobs, Waker};
+use jobs::{spawn_mask_preview, JobEvent, Jobs, MaskKey, MaskOutput, Waker};
 use prefs::{Prefs, PREFS_KEY};
-use state::{AppState, Screen};
+use state::{AppState, Screen, SegmentationSettings};
 use widgets::frame_view::{FrameView, Grab, ViewTransform};
 
 /// Opens the main window and runs until it is closed.
@@ -106,7 +106,32 @@ pub struct ViewState {
     pub followed_at: Option<Instant>,
     /// Error of the last video open, shown on the frame views.
     pub video_error: Option<String>,
+    /// The segmentation mask is drawn over the frame (reference and review screens).
+    pub show_mask: bool,
+    /// The newest mask preview received.
+    pub mask: Option<MaskView>,
+    /// The background of the last video segmented, kept for the next preview.
+    pub mask_background: Option<(PathBuf, Arc<image::RgbImage>)>,
+    /// Why the preview of this key failed (it is not retried until the key changes).
+    pub mask_error: Option<(MaskKey, String)>,
 }
+
+/// A mask preview ready to draw.
+pub struct MaskView {
+    /// What it is of.
+    pub key: MaskKey,
+    /// The mask (255 foreground).
+    pub mask: Arc<image::GrayImage>,
+    /// Its share of foreground pixels, in [0, 1].
+    pub foreground_fraction: f64,
+    /// The mask as a translucent overlay texture.
+    pub texture: egui::TextureHandle,
+}
+
+/// Colour of the foreground in the mask overlay (drawn at [`MASK_ALPHA`]).
+const MASK_RGB: [u8; 3] = [255, 0, 255];
+/// Opacity of the mask overlay's foreground, 0 to 255.
+const MASK_ALPHA: u8 = 100;
 
 /// The application: state, jobs, view and preferences.
 pub struct SagittaApp {
@@ -182,6 +207,7 @@ impl SagittaApp {
             self.log_frame_times();
         }
         self.sync_reader(ctx);
+        self.sync_mask(ctx);
         if self.state.last_autosave.elapsed() >= Duration::from_secs(AUTOSAVE_S) {
             apply(self, AppCommand::Autosave);
         }
@@ -264,6 +290,89 @@ impl SagittaApp {
                         self.view.texture = Some((*index, size, handle));
                     }
                 }
+            }
+        }
+    }
+
+    /// The mask preview the window should show now: the selected trial's current frame with
+    /// its settings, when the overlay is on and the screen has one.
+    pub fn wanted_mask(&self) -> Option<MaskKey> {
+        if !self.view.show_mask || !matches!(self.state.screen, Screen::Reference | Screen::Review)
+        {
+            return None;
+        }
+        let session = self.state.session()?;
+        let trial = self.state.selected_trial()?;
+        Some(MaskKey {
+            video: session.resolve(&trial.video),
+            fps: trial.fps,
+            frame: self.state.frame,
+            settings: SegmentationSettings::of_trial(trial),
+        })
+    }
+
+    /// The mask preview to draw over the current frame: the newest one of this video and
+    /// frame (its settings may be a step behind while the next one is computed).
+    pub fn shown_mask(&self) -> Option<&MaskView> {
+        let wanted = self.wanted_mask()?;
+        self.view
+            .mask
+            .as_ref()
+            .filter(|m| m.key.video == wanted.video && m.key.frame == wanted.frame)
+    }
+
+    /// Takes what the mask job sent, and starts the preview wanted when it is neither shown
+    /// nor being computed (a preview of something else is cancelled).
+    fn sync_mask(&mut self, ctx: &egui::Context) {
+        if let Some((key, job)) = &mut self.jobs.mask {
+            let key = key.clone();
+            let mut finished = false;
+            for event in job.poll() {
+                match event {
+                    JobEvent::Item { result, .. } => match result {
+                        Ok(MaskOutput::Background(path, background)) => {
+                            self.view.mask_background = Some((path, background));
+                        }
+                        Ok(MaskOutput::Mask(key, mask)) => {
+                            self.view.mask = Some(mask_view(ctx, key, mask));
+                            self.view.mask_error = None;
+                        }
+                        Err(e) => self.view.mask_error = Some((key.clone(), e)),
+                    },
+                    JobEvent::Finished => finished = true,
+                    JobEvent::Progress { .. } => {}
+                }
+            }
+            if finished {
+                self.jobs.mask = None;
+            }
+        }
+        let Some(wanted) = self.wanted_mask() else {
+            return;
+        };
+        let shown = self.view.mask.as_ref().is_some_and(|m| m.key == wanted);
+        let running = self.jobs.mask.as_ref().is_some_and(|(k, _)| *k == wanted);
+        let failed = self
+            .view
+            .mask_error
+            .as_ref()
+            .is_some_and(|(k, _)| *k == wanted);
+        if shown || running || failed {
+            return;
+        }
+        if let Some((_, job)) = self.jobs.mask.take() {
+            job.cancel();
+        }
+        let background = self
+            .view
+            .mask_background
+            .as_ref()
+            .filter(|(p, _)| *p == wanted.video)
+            .map(|(_, b)| Arc::clone(b));
+        match spawn_mask_preview(wanted.clone(), background, self.waker.clone()) {
+            Ok(job) => self.jobs.mask = Some((wanted, job)),
+            Err(e) => {
+                self.view.mask_error = Some((wanted, format!("Cannot start the mask job: {e}")));
             }
         }
     }
@@ -371,6 +480,7 @@ impl SagittaApp {
         use egui::{Key, Modifiers};
         let typing = ui.ctx().egui_wants_keyboard_input();
         let trial = self.state.trial;
+        let trial_count = self.state.session().map_or(0, |s| s.trials.len());
         let mut commands = Vec::new();
         ui.input_mut(|i| {
             if i.consume_key(Modifiers::COMMAND | Modifiers::SHIFT, Key::Z) {
@@ -381,6 +491,9 @@ impl SagittaApp {
             }
             if i.consume_key(Modifiers::COMMAND, Key::S) {
                 commands.push(AppCommand::SaveSession);
+            }
+            if i.consume_key(Modifiers::COMMAND | Modifiers::SHIFT, Key::T) {
+                commands.push(AppCommand::StartTracking((0..trial_count).collect()));
             }
             if i.consume_key(Modifiers::COMMAND, Key::T) {
                 if let Some(t) = trial {
@@ -422,6 +535,31 @@ impl SagittaApp {
             }
         }
         self.pending.extend(commands);
+    }
+}
+
+/// The mask as a texture: foreground in [`MASK_RGB`] at [`MASK_ALPHA`], background clear.
+fn mask_view(ctx: &egui::Context, key: MaskKey, mask: Arc<image::GrayImage>) -> MaskView {
+    let size = [mask.width() as usize, mask.height() as usize];
+    let clear = egui::Color32::TRANSPARENT;
+    let [r, g, b] = MASK_RGB;
+    let fg = egui::Color32::from_rgba_unmultiplied(r, g, b, MASK_ALPHA);
+    let pixels = mask
+        .as_raw()
+        .iter()
+        .map(|&v| if v > 127 { fg } else { clear })
+        .collect();
+    let image = egui::ColorImage::new(size, pixels);
+    let options = egui::TextureOptions {
+        magnification: egui::TextureFilter::Nearest,
+        minification: egui::TextureFilter::Linear,
+        ..Default::default()
+    };
+    MaskView {
+        foreground_fraction: jobs::foreground_fraction(&mask),
+        texture: ctx.load_texture("sagitta-mask", image, options),
+        key,
+        mask,
     }
 }
 

@@ -7,9 +7,11 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use sagitta_engine::geometry::ImagePoint;
-use sagitta_engine::io::session::Session;
+use sagitta_engine::io::session::{Session, Trial};
 use sagitta_engine::kinematics::{Angle, Protocol, Segment};
-use sagitta_engine::tracking::{FrameTracking, Pose, TrackingRun, TrialSetup};
+use sagitta_engine::pipeline;
+use sagitta_engine::segmentation::MogParams;
+use sagitta_engine::tracking::{FrameTracking, Pose, TrackerParams, TrackingRun, TrialSetup};
 
 /// The screens, in the order of the clinician's work.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -364,4 +366,68 @@ pub fn frame_being_tracked(reference: usize, range: (usize, usize), done: u64) -
 /// A patch's pose from its centre and angle.
 pub fn pose(center: ImagePoint, angle_deg: f64) -> Pose {
     Pose { center, angle_deg }
+}
+
+/// A trial's segmentation settings as the mask preview edits them: the Mixture of Gaussians'
+/// `K`, learning rate `α` and background fraction `T`. Saved in the trial's extension field
+/// [`pipeline::SEGMENTATION_FIELD`], which `sagitta run` reads; the other MoG settings stay the
+/// tracker's defaults.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SegmentationSettings {
+    /// Gaussians per pixel (`K`).
+    pub components: usize,
+    /// Learning rate `α` per frame.
+    pub learning_rate: f32,
+    /// Fraction `T` of the weight the background Gaussians cover.
+    pub background_ratio: f32,
+}
+
+impl SegmentationSettings {
+    /// The MoG settings the tracker (and `sagitta run`) start from.
+    pub fn base_params() -> MogParams {
+        TrackerParams::default().mog
+    }
+
+    /// The trial's settings: its extension field over the tracker's defaults.
+    pub fn of_trial(trial: &Trial) -> Self {
+        Self::from_params(&pipeline::trial_mog_params(trial, &Self::base_params()))
+    }
+
+    /// The three settings of `params`.
+    pub fn from_params(params: &MogParams) -> Self {
+        Self {
+            components: params.components,
+            learning_rate: params.learning_rate,
+            background_ratio: params.background_ratio,
+        }
+    }
+
+    /// The full MoG settings: the tracker's defaults with these three.
+    pub fn params(&self) -> MogParams {
+        MogParams {
+            components: self.components,
+            learning_rate: self.learning_rate,
+            background_ratio: self.background_ratio,
+            ..Self::base_params()
+        }
+    }
+
+    /// Writes these settings into the trial's extension field; the defaults remove it.
+    pub fn write_to(settings: Option<Self>, trial: &mut Trial) {
+        match settings.filter(|s| *s != Self::from_params(&Self::base_params())) {
+            Some(s) => {
+                let value = serde_json::json!({
+                    "components": s.components,
+                    "learning_rate": s.learning_rate,
+                    "background_ratio": s.background_ratio,
+                });
+                trial
+                    .extra
+                    .insert(pipeline::SEGMENTATION_FIELD.to_owned(), value);
+            }
+            None => {
+                trial.extra.shift_remove(pipeline::SEGMENTATION_FIELD);
+            }
+        }
+    }
 }

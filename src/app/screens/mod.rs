@@ -278,9 +278,97 @@ pub fn frame_view_ui(
         height,
     );
     app.view.last_transform = Some(transform);
+    if let Some(m) = app.shown_mask() {
+        let size = egui::vec2(m.mask.width() as f32, m.mask.height() as f32);
+        let rect = egui::Rect::from_min_size(transform.origin, size * transform.scale);
+        ui.painter_at(transform.clip).image(
+            m.texture.id(),
+            rect,
+            egui::Rect::from_min_max(egui::Pos2::ZERO, egui::pos2(1.0, 1.0)),
+            egui::Color32::WHITE,
+        );
+    }
     (response, transform)
 }
 
+/// The mask overlay's switch and what the preview found (or that it is being computed).
+pub fn mask_toggle_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
+    ui.checkbox(&mut app.view.show_mask, "Show the segmentation mask")
+        .on_hover_text(
+            "The subject's silhouette found by the Mixture of Gaussians against the clip's median background",
+        );
+    if !app.view.show_mask {
+        return;
+    }
+    let failed = app
+        .view
+        .mask_error
+        .as_ref()
+        .filter(|(k, _)| Some(k) == app.wanted_mask().as_ref())
+        .map(|(_, e)| e.clone());
+    ui.horizontal_wrapped(|ui| {
+        if let Some(e) = failed {
+            ui.colored_label(ui.visuals().error_fg_color, format!("No mask: {e}"));
+        } else if let Some(m) = app.shown_mask() {
+            ui.label(format!(
+                "Foreground: {:.1} % of frame {}",
+                100.0 * m.foreground_fraction,
+                m.key.frame
+            ));
+        }
+        if app.jobs.mask.is_some() {
+            ui.spinner();
+            ui.weak("computing…");
+        }
+    });
+}
+
+/// The segmentation settings K, α and T, through the one command path (saved with the
+/// trial, so `sagitta run` uses them too).
+pub fn segmentation_settings_ui(app: &mut SagittaApp, ui: &mut egui::Ui, index: usize) {
+    use super::state::SegmentationSettings;
+    let Some(trial) = app.state.selected_trial() else {
+        return;
+    };
+    let current = SegmentationSettings::of_trial(trial);
+    let mut s = current;
+    egui::Grid::new("segmentation_settings")
+        .num_columns(2)
+        .show(ui, |ui| {
+            ui.label("K (Gaussians per pixel)");
+            ui.add(egui::Slider::new(&mut s.components, 1..=5));
+            ui.end_row();
+            ui.label("α (learning rate)");
+            ui.add(
+                egui::Slider::new(&mut s.learning_rate, 0.001..=0.2)
+                    .logarithmic(true)
+                    .max_decimals(3),
+            );
+            ui.end_row();
+            ui.label("T (background fraction)");
+            ui.add(egui::Slider::new(&mut s.background_ratio, 0.3..=0.99).max_decimals(2));
+            ui.end_row();
+        });
+    let defaults = SegmentationSettings::from_params(&SegmentationSettings::base_params());
+    if ui
+        .add_enabled(current != defaults, egui::Button::new("Default settings"))
+        .clicked()
+    {
+        s = defaults;
+    }
+    if s != current {
+        app.push(AppCommand::EditTrial {
+            trial: index,
+            edit: super::commands::TrialEdit::Segmentation(Some(s)),
+        });
+    }
+    ui.weak(format!(
+        "Saved with the trial (field `segmentation`, an extension of the session format): \
+         `sagitta run` fits the patches it places to this mask. The model runs over the {} \
+         frames before the one shown.",
+        crate::app::jobs::MASK_WARMUP_FRAMES
+    ));
+}
 /// The magnifier over the frame view when the pointer is on it.
 pub fn magnifier_ui(app: &SagittaApp, ui: &egui::Ui, response: &egui::Response, t: &ViewTransform) {
     if !app.prefs.magnifier {

@@ -244,6 +244,10 @@ fn tools_ui(app: &mut SagittaApp, ui: &mut egui::Ui, index: usize, trial: &Trial
     }
     ui.weak("Wheel: zoom · drag empty space: pan · right double-click: fit");
     ui.checkbox(&mut app.prefs.magnifier, "Magnifier under the pointer");
+    super::mask_toggle_ui(app, ui);
+    if app.view.show_mask {
+        ui.group(|ui| super::segmentation_settings_ui(app, ui, index));
+    }
     ui.add_space(4.0);
     egui::Grid::new("landmarks")
         .num_columns(3)

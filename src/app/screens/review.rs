@@ -1,14 +1,18 @@
 //! The review screen: the tracked frame with its patches (active solid, inactive dashed) and
 //! axes, a timeline of each segment's confidence with flagged frames, jumps to the next
-//! flagged frame, and corrections: drag a patch, then "Re-track from here".
+//! flagged frame, and corrections: drag a patch, or a segment's axis (its line moves the
+//! segment, an end turns it about the other end), then "Re-track from here".
 
+use sagitta_engine::edit;
 use sagitta_engine::geometry::ImagePoint;
-use sagitta_engine::tracking::Pose;
+use sagitta_engine::kinematics::Segment;
+use sagitta_engine::tracking::tracker::angles_from_segments;
+use sagitta_engine::tracking::{Pose, RigidTransform, SegmentPose};
 
 use super::{frame_nav_ui, frame_view_ui, magnifier_ui};
 use crate::app::commands::{AppCommand, TrialEdit};
 use crate::app::state::{flags, Correction, Flag, TrialResult};
-use crate::app::widgets::frame_view::{Grab, ViewTransform};
+use crate::app::widgets::frame_view::{AxisHandle, Grab, ViewTransform};
 use crate::app::widgets::overlay::{self, PatchHit, PatchLook};
 use crate::app::widgets::timeline::timeline_ui;
 use crate::app::SagittaApp;
@@ -29,6 +33,96 @@ pub fn shown_patches(
             None => (p.patch, p.pose, p.active, false),
         })
         .collect()
+}
+
+/// The segment poses of `frame` as drawn: tracked, or carried by the pending corrections
+/// (what "Re-track from here" starts from).
+pub fn shown_segments(
+    result: &TrialResult,
+    frame: usize,
+    corrections: &[Correction],
+) -> Vec<SegmentPose> {
+    let Some(f) = result.frame(frame) else {
+        return Vec::new();
+    };
+    if corrections.is_empty() {
+        return f.segments.clone();
+    }
+    let c: Vec<(usize, Pose)> = corrections.iter().map(|c| (c.patch, c.pose)).collect();
+    edit::corrected_segment_poses(&result.setup, f, &c).unwrap_or_else(|_| f.segments.clone())
+}
+
+/// A segment axis as drawn on a frame: the segment, its pose, and its ends in the image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ShownAxis {
+    /// The segment.
+    pub segment: Segment,
+    /// Its pose from the reference frame.
+    pub pose: RigidTransform,
+    /// Tail (proximal or posterior end), image pixels.
+    pub from: ImagePoint,
+    /// Head, image pixels.
+    pub to: ImagePoint,
+}
+
+/// The axes of `frame`: the reference landmarks carried by each segment's shown pose.
+pub fn shown_axes(
+    result: &TrialResult,
+    frame: usize,
+    corrections: &[Correction],
+) -> Vec<ShownAxis> {
+    let mut out = Vec::new();
+    for s in shown_segments(result, frame, corrections) {
+        let Some(pose) = s.image_from_reference else {
+            continue;
+        };
+        for a in result
+            .setup
+            .protocol
+            .axes()
+            .iter()
+            .filter(|a| a.segment == s.segment)
+        {
+            if let (Some(p), Some(q)) = (
+                result.setup.landmarks.get(a.from),
+                result.setup.landmarks.get(a.to),
+            ) {
+                out.push(ShownAxis {
+                    segment: s.segment,
+                    pose,
+                    from: pose.apply(*p),
+                    to: pose.apply(*q),
+                });
+            }
+        }
+    }
+    out
+}
+
+/// The segment's pose after dragging `handle` of an axis grabbed at `start_at` (image
+/// pixels) with the segment at `start_pose`, to `at`: the body translates it by the
+/// pointer's motion; an end turns it about the other end by the angle the pointer turned.
+pub fn dragged_axis_pose(
+    axis: &ShownAxis,
+    handle: AxisHandle,
+    start_pose: RigidTransform,
+    start_at: ImagePoint,
+    at: ImagePoint,
+) -> RigidTransform {
+    let direction = |pivot: ImagePoint, p: ImagePoint| (p.y - pivot.y).atan2(p.x - pivot.x);
+    let turn = |pivot: ImagePoint| {
+        let d = (direction(pivot, at) - direction(pivot, start_at)).to_degrees();
+        edit::compose(edit::rotation_about(pivot, d), start_pose)
+    };
+    match handle {
+        AxisHandle::Body => RigidTransform {
+            tx_px: start_pose.tx_px + at.x - start_at.x,
+            ty_px: start_pose.ty_px + at.y - start_at.y,
+            ..start_pose
+        },
+        AxisHandle::To => turn(axis.from),
+        AxisHandle::From => turn(axis.to),
+    }
 }
 
 /// The next (or previous) flagged frame from `frame`.
@@ -85,6 +179,7 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                     }
                 }
             });
+            super::mask_toggle_ui(app, ui);
             if let Some((_, fl)) = all_flags.iter().find(|(n, _)| *n == frame) {
                 if fl.is_empty() {
                     ui.label("Not flagged");
@@ -106,10 +201,18 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
             }
             if let Some(f) = result.frame(frame) {
                 ui.separator();
-                egui::Grid::new("angles_here").num_columns(2).show(ui, |ui| {
-                    for a in &f.angles {
+                let corrected = (!corrections.is_empty()).then(|| {
+                    angles_from_segments(&result.setup, &shown_segments(&result, frame, &corrections))
+                });
+                let text = |v: Option<f64>| v.map_or("—".to_owned(), |v| format!("{v:.1}°"));
+                egui::Grid::new("angles_here").num_columns(3).show(ui, |ui| {
+                    for (i, a) in f.angles.iter().enumerate() {
                         ui.label(crate::app::screens::curves::angle_title(a.angle));
-                        ui.label(a.value_deg.map_or("—".to_owned(), |v| format!("{v:.1}°")));
+                        ui.label(text(a.value_deg));
+                        match corrected.as_ref().and_then(|c| c.get(i)) {
+                            Some(c) => ui.strong(format!("corrected {}", text(c.value_deg))),
+                            None => ui.label(""),
+                        };
                         ui.end_row();
                     }
                     ui.label("quality");
@@ -130,7 +233,7 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 });
             }
             ui.separator();
-            ui.weak("Drag a patch (or its round handle) to correct this frame, then re-track");
+            ui.weak("Drag a patch (or its round handle), or a segment's axis (its line moves the segment, an end turns it), to correct this frame, then re-track");
             match &any_corrections {
                 Some((at, c)) if *at != frame => {
                     ui.label(format!("{} correction(s) wait on frame {at}", c.len()));
@@ -158,6 +261,7 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
             });
             ui.separator();
             events_ui(app, ui, index, frame);
+
             if let Some(job) = &app.jobs.tracking {
                 if let Some(c) = &job.current {
                     let total = c.progress.total.unwrap_or(1).max(1);
@@ -186,31 +290,9 @@ fn draw_tracked(
         return;
     };
     let mut labels = overlay::Labels::default();
-    for s in &f.segments {
-        let Some(tr) = s.image_from_reference else {
-            continue;
-        };
-        for a in result
-            .setup
-            .protocol
-            .axes()
-            .iter()
-            .filter(|a| a.segment == s.segment)
-        {
-            if let (Some(p), Some(q)) = (
-                result.setup.landmarks.get(a.from),
-                result.setup.landmarks.get(a.to),
-            ) {
-                overlay::axis(
-                    painter,
-                    &mut labels,
-                    t,
-                    tr.apply(*p),
-                    tr.apply(*q),
-                    s.segment,
-                );
-            }
-        }
+    for a in shown_axes(result, frame, corrections) {
+        overlay::axis(painter, &mut labels, t, a.from, a.to, a.segment);
+        overlay::axis_handles(painter, t, a.from, a.to, a.segment);
     }
     for (patch, pose, active, corrected) in shown_patches(result, frame, corrections) {
         let Some(spec) = result.setup.patches.get(patch) else {
@@ -267,31 +349,10 @@ fn interact(
 ) {
     let pointer = response.interact_pointer_pos();
     let shown = shown_patches(result, frame, corrections);
+    let axes = shown_axes(result, frame, corrections);
     if response.drag_started_by(egui::PointerButton::Primary) {
         let start = ui.input(|i| i.pointer.press_origin()).or(pointer);
-        app.view.grab = Some(Grab::Pan);
-        if let Some(p) = start {
-            for (patch, pose, _, _) in shown.iter().rev() {
-                let Some(spec) = result.setup.patches.get(*patch) else {
-                    continue;
-                };
-                match overlay::hit_patch(t, *pose, spec.size_px, p, true) {
-                    Some(PatchHit::Rotate) => {
-                        app.view.grab = Some(Grab::TrackedRotate(*patch));
-                        break;
-                    }
-                    Some(PatchHit::Body | PatchHit::Corner) => {
-                        let q = t.image(p);
-                        app.view.grab = Some(Grab::Tracked {
-                            patch: *patch,
-                            offset: [q.x - pose.center.x, q.y - pose.center.y],
-                        });
-                        break;
-                    }
-                    None => {}
-                }
-            }
-        }
+        app.view.grab = Some(start.map_or(Grab::Pan, |p| pick(t, result, &shown, &axes, p)));
     }
     if response.dragged_by(egui::PointerButton::Primary) {
         if let Some(p) = pointer {
@@ -326,6 +387,22 @@ fn interact(
                         });
                     }
                 }
+                Some(Grab::TrackedAxis {
+                    segment,
+                    handle,
+                    start_at,
+                    start_pose,
+                }) => {
+                    if let Some(axis) = axes.iter().find(|a| a.segment == segment) {
+                        app.push(AppCommand::CorrectSegment {
+                            trial: index,
+                            segment,
+                            image_from_reference: dragged_axis_pose(
+                                axis, handle, start_pose, start_at, at,
+                            ),
+                        });
+                    }
+                }
                 _ => app.frame_view_mut().pan_by(response.drag_delta()),
             }
         }
@@ -333,6 +410,68 @@ fn interact(
     if response.drag_stopped() {
         app.view.grab = None;
         app.push(AppCommand::SealUndo);
+    }
+}
+
+/// What is under screen point `p`, most specific first: an axis end, a patch's rotation
+/// handle, an axis line, a patch, else nothing (pan).
+fn pick(
+    t: &ViewTransform,
+    result: &TrialResult,
+    shown: &[(usize, Pose, bool, bool)],
+    axes: &[ShownAxis],
+    p: egui::Pos2,
+) -> Grab {
+    let at = t.image(p);
+    let axis_grab = |a: &ShownAxis, handle| Grab::TrackedAxis {
+        segment: a.segment,
+        handle,
+        start_at: at,
+        start_pose: a.pose,
+    };
+    let nearest_end = axes
+        .iter()
+        .flat_map(|a| {
+            [
+                (a, AxisHandle::From, t.screen(a.from).distance(p)),
+                (a, AxisHandle::To, t.screen(a.to).distance(p)),
+            ]
+        })
+        .filter(|(_, _, d)| *d <= overlay::PICK_PX)
+        .min_by(|x, y| x.2.total_cmp(&y.2));
+    if let Some((a, handle, _)) = nearest_end {
+        return axis_grab(a, handle);
+    }
+    let hits: Vec<(usize, Pose, PatchHit)> = shown
+        .iter()
+        .rev()
+        .filter_map(|(patch, pose, _, _)| {
+            let spec = result.setup.patches.get(*patch)?;
+            overlay::hit_patch(t, *pose, spec.size_px, p, true).map(|h| (*patch, *pose, h))
+        })
+        .collect();
+    if let Some((patch, _, _)) = hits.iter().find(|h| h.2 == PatchHit::Rotate) {
+        return Grab::TrackedRotate(*patch);
+    }
+    let on_line = axes
+        .iter()
+        .map(|a| {
+            (
+                a,
+                overlay::distance_to_segment(t.screen(a.from), t.screen(a.to), p),
+            )
+        })
+        .filter(|(_, d)| *d <= overlay::AXIS_PICK_PX)
+        .min_by(|x, y| x.1.total_cmp(&y.1));
+    if let Some((a, _)) = on_line {
+        return axis_grab(a, AxisHandle::Body);
+    }
+    match hits.first() {
+        Some((patch, pose, _)) => Grab::Tracked {
+            patch: *patch,
+            offset: [at.x - pose.center.x, at.y - pose.center.y],
+        },
+        None => Grab::Pan,
     }
 }
 

@@ -52,6 +52,7 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 !running && !trials.is_empty(),
                 egui::Button::new("Track all trials"),
             )
+            .on_hover_text("Ctrl+Shift+T")
             .clicked()
         {
             app.pending.push(AppCommand::StartTracking(

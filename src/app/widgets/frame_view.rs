@@ -32,6 +32,29 @@ pub enum Grab {
     },
     /// A tracked patch's rotation handle on the review screen.
     TrackedRotate(usize),
+    /// A tracked segment's axis on the review screen: its body translates the segment, an
+    /// end turns it about the other end.
+    TrackedAxis {
+        /// The segment.
+        segment: sagitta_engine::kinematics::Segment,
+        /// The part grabbed.
+        handle: AxisHandle,
+        /// Where the pointer was when grabbed, image pixels.
+        start_at: ImagePoint,
+        /// The segment's pose (from the reference frame) when grabbed.
+        start_pose: sagitta_engine::tracking::RigidTransform,
+    },
+}
+
+/// The part of a segment axis the pointer holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AxisHandle {
+    /// The line: moving it translates the segment.
+    Body,
+    /// The tail (proximal or posterior end): turns the segment about the head.
+    From,
+    /// The head (distal or anterior end): turns the segment about the tail.
+    To,
 }
 
 /// Zoom and pan of a frame view; zoom 1 fits the frame in the space given.

@@ -240,3 +240,34 @@ pub fn size_towards(pose: Pose, p: ImagePoint) -> [u32; 2] {
         (2.0 * v.abs()).round().max(6.0) as u32,
     ]
 }
+
+/// Pick distance of an axis line, screen points: less than a handle's, so that a patch the
+/// line crosses stays easy to grab.
+pub const AXIS_PICK_PX: f32 = 4.0;
+
+/// Rings at both ends of an axis, showing they can be dragged (review screen).
+pub fn axis_handles(
+    painter: &Painter,
+    t: &ViewTransform,
+    from: ImagePoint,
+    to: ImagePoint,
+    segment: Segment,
+) {
+    let color = segment_color(segment);
+    for p in [from, to] {
+        let c = t.screen(p);
+        painter.circle_filled(c, 5.0, Color32::from_black_alpha(150));
+        painter.circle_stroke(c, 5.0, Stroke::new(2.0, color));
+    }
+}
+
+/// Screen distance from `p` to the line segment from `a` to `b`.
+pub fn distance_to_segment(a: Pos2, b: Pos2, p: Pos2) -> f32 {
+    let d = b - a;
+    let len2 = d.length_sq();
+    if len2 <= f32::EPSILON {
+        return a.distance(p);
+    }
+    let s = ((p - a).dot(d) / len2).clamp(0.0, 1.0);
+    (a + d * s).distance(p)
+}
