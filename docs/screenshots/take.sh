@@ -1,47 +1,58 @@
 #!/usr/bin/env bash
-# Screenshots of the real window under Xvfb, and the frame times while a trial is tracked.
-# Needs xvfb, imagemagick (import) and xdotool. Usage:
-#   docs/screenshots/take.sh target/debug/sagitta SESSION.sagitta.json [OUT_DIR]
-# SESSION should have one trial with its landmarks and patches placed. The frame times (median
-# and worst interval between frames while the job runs) are appended to $OUT_DIR/frame-times.txt.
+# Screenshots of the real window under Xvfb on the bundled demo (assets/demo, copied to a
+# scratch folder first), and the frame times while its trial is tracked. Needs xvfb,
+# imagemagick (import) and xdotool. Usage:
+#   docs/screenshots/take.sh target/release/sagitta [OUT_DIR]
+# OUT_DIR defaults to docs/screenshots/demo. The frame times (median and worst interval
+# between frames while the job runs) are appended to $OUT_DIR/frame-times.txt.
+# The click positions are for the 1280x800 window and the demo's frames 74 and 50.
 set -euo pipefail
 bin=$(realpath "$1")
-session=$(realpath "$2")
-out=$(realpath -m "${3:-docs/screenshots}")
+here=$(cd "$(dirname "$0")/../.." && pwd)
+out=$(realpath -m "${2:-$here/docs/screenshots/demo}")
 mkdir -p "$out"
-rm -f "$session.autosave.json"   # a recovery question would cover the screens
 work=$(mktemp -d)
+mkdir -p "$work/demo"
+cp "$here"/assets/demo/{demo.sagitta.json,walk.mp4,reference.csv} "$work/demo/"
 Xvfb :99 -screen 0 1280x800x24 >/dev/null 2>&1 &
 xvfb=$!
 trap 'kill $app $xvfb 2>/dev/null || true; rm -rf "$work"' EXIT
 sleep 1
 export DISPLAY=:99 XDG_RUNTIME_DIR="$work" XDG_DATA_HOME="$work" HOME="$work"
-SAGITTA_SESSION="$session" SAGITTA_FRAME_TIMES="$out/frame-times.txt" "$bin" &
+SAGITTA_SESSION="$work/demo/demo.sagitta.json" SAGITTA_FRAME_TIMES="$out/frame-times.txt" "$bin" &
 app=$!
-sleep 5
+sleep 6
 win=$(xdotool search --name '^Sagitta$' | head -1)
 xdotool windowfocus --sync "$win" || true
-shot() { import -display :99 -window root "$out/$1.png"; }
+shot() { xdotool mousemove "${2:-1270}" "${3:-790}"; sleep 0.5; import -display :99 -window root "$out/$1.png"; }
 key() { xdotool key "$1"; sleep "${2:-1.5}"; }
-click() { xdotool mousemove "$1" "$2" click 1; sleep 1; }
-zoom_in() { xdotool mousemove "$1" "$2"; for _ in 1 2 3; do xdotool click 4; sleep 0.3; done; }
+click() { xdotool mousemove "$1" "$2" click 1; sleep "${3:-1}"; }
+wheel_in() { xdotool mousemove "$1" "$2"; for _ in $(seq 1 "$3"); do xdotool click 4; sleep 0.3; done; sleep 1; }
+drag() { xdotool mousemove "$1" "$2"; sleep 0.3; xdotool mousedown 1
+  for k in 1 2 3 4 5 6; do xdotool mousemove $(( $1 + ($3 - $1) * k / 6 )) $(( $2 + ($4 - $2) * k / 6 )); sleep 0.15; done
+  xdotool mouseup 1; sleep 1; }
+
 shot 02-session
-key ctrl+2 3; shot 03-reference-fit
-# Positions below are for the 1280x800 window and the demo session's subject.
-click 1036 306                      # Suggest patches
-zoom_in 795 560; xdotool mousemove 760 600; sleep 1; shot 04-reference-patches
+key ctrl+2 4; shot 03-reference-fit
+wheel_in 530 470 3; shot 04-reference-patches 560 520
+xdotool mousemove 600 400 click --repeat 2 --delay 80 3; sleep 1   # right double-click: fit
+click 976 177 20                    # Show the segmentation mask (and wait for the job)
+shot 10-reference-mask
+click 976 177                       # mask off again
 # The frame-time log gets a line when the job ends: count its lines before starting it.
 lines=$(wc -l < "$out/frame-times.txt" 2>/dev/null || echo 0)
-key ctrl+3; key ctrl+t 4; shot 05-tracking
-# Wait for the job's frame-time line.
-for _ in $(seq 1 120); do
+key ctrl+3; xdotool key ctrl+t; sleep 0.7; shot 05-tracking
+for _ in $(seq 1 240); do
   now=$(wc -l < "$out/frame-times.txt" 2>/dev/null || echo 0)
-  [ "$now" -gt "$lines" ] && break
-  sleep 1
+  [ "$now" -gt $((lines + 1)) ] && break
+  sleep 0.5
 done
 sleep 1; shot 06-tracking-done
 key ctrl+4 2; key Home 1
-for _ in 1 2 3 4 5 6; do click 357 58; done   # ">>": 10 frames on, to frame 60
-sleep 2; zoom_in 795 560; xdotool mousemove 760 600; sleep 2; shot 07-review
-key ctrl+5 3; xdotool mousemove 560 180; sleep 1; shot 08-curves
+for _ in 1 2 3 4 5; do key shift+Right 0.5; done   # frame 50, a flagged one
+sleep 3; shot 07-review
+# The thigh's distal end (LE) dragged 25 px back: the segment turns about GT, its patches
+# become corrections and the corrected angles are listed.
+wheel_in 393 384 2; drag 393 384 368 384; shot 11-review-axis-corrected
+key ctrl+5 3; shot 08-curves 560 180
 tail -1 "$out/frame-times.txt"

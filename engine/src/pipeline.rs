@@ -312,7 +312,7 @@ const SUGGEST_BACKGROUND_SAMPLES: usize = 25;
 /// over the whole clip and the reference frame is segmented against it. When the frames
 /// cannot be read or the mask misses the segment axes (e.g. a subject who never moves), the
 /// landmark-only suggestion stands.
-fn fit_suggested_patches(
+pub fn fit_suggested_patches(
     source: &mut dyn FrameSource,
     setup: &mut TrialSetup,
     params: &TrackerParams,

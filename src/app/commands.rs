@@ -17,6 +17,7 @@ use sagitta_engine::io::session::{
 };
 use sagitta_engine::kinematics::{Protocol, Segment};
 use sagitta_engine::pipeline;
+use sagitta_engine::tracking::suggest::fit_patches_to_mask;
 use sagitta_engine::tracking::{suggest_patches, RigidTransform};
 use sagitta_engine::video;
 
@@ -311,10 +312,26 @@ pub fn apply(app: &mut SagittaApp, command: AppCommand) {
                 return;
             };
             let landmarks = t.landmarks.iter().map(|(k, v)| (k.clone(), *v)).collect();
-            let specs = suggest_patches(t.protocol, t.direction, &landmarks);
+            let mut specs = suggest_patches(t.protocol, t.direction, &landmarks);
             if specs.is_empty() {
                 s.error("No patches suggested: place the landmarks of the protocol first");
                 return;
+            }
+            // Fitted to the silhouette when the mask of the reference frame is shown, as
+            // `sagitta run` fits the patches it places.
+            let mask = app.view.mask.as_ref().filter(|m| {
+                m.key.frame == t.reference_frame
+                    && s.session()
+                        .is_some_and(|x| x.resolve(&t.video) == m.key.video)
+                    && m.key.settings == SegmentationSettings::of_trial(t)
+            });
+            let fitted = mask.map_or(0, |m| {
+                fit_patches_to_mask(&mut specs, t.protocol, &landmarks, &m.mask)
+            });
+            if fitted > 0 {
+                s.info(format!(
+                    "Patches suggested and fitted to the silhouette of {fitted} segment(s)"
+                ));
             }
             let patches = specs
                 .into_iter()

@@ -208,7 +208,11 @@ pub fn track_one(
     let mut source = pipeline::open_trial_video(session, trial).map_err(|e| e.to_string())?;
     let frames =
         pipeline::frames_to_process(trial, source.info().frame_count).map_err(|e| e.to_string())?;
-    let (setup, patches_suggested) = pipeline::tracking_setup(trial, &frames);
+    let (mut setup, patches_suggested) = pipeline::tracking_setup(trial, &frames);
+    if patches_suggested && trial.protocol != Protocol::Hybrid {
+        // As `sagitta run` places them: fitted to the reference frame's silhouette.
+        pipeline::fit_suggested_patches(source.as_mut(), &mut setup, params);
+    }
     if trial.protocol == Protocol::Hybrid {
         let run =
             pipeline::measure_trial(source.as_mut(), session, trial, frames, params, on_progress)

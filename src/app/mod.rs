@@ -128,10 +128,11 @@ pub struct MaskView {
     pub texture: egui::TextureHandle,
 }
 
-/// Colour of the foreground in the mask overlay (drawn at [`MASK_ALPHA`]).
-const MASK_RGB: [u8; 3] = [255, 0, 255];
-/// Opacity of the mask overlay's foreground, 0 to 255.
-const MASK_ALPHA: u8 = 100;
+/// Colour of the foreground in the mask overlay (drawn at [`MASK_ALPHA`]): a yellow that
+/// none of the segment or landmark colours is.
+const MASK_RGB: [u8; 3] = [255, 225, 0];
+/// Opacity of the mask overlay's foreground, 0 to 255: the frame stays visible under it.
+const MASK_ALPHA: u8 = 90;
 
 /// The application: state, jobs, view and preferences.
 pub struct SagittaApp {

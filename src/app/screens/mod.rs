@@ -362,13 +362,16 @@ pub fn segmentation_settings_ui(app: &mut SagittaApp, ui: &mut egui::Ui, index: 
             edit: super::commands::TrialEdit::Segmentation(Some(s)),
         });
     }
-    ui.weak(format!(
-        "Saved with the trial (field `segmentation`, an extension of the session format): \
-         `sagitta run` fits the patches it places to this mask. The model runs over the {} \
-         frames before the one shown.",
-        crate::app::jobs::MASK_WARMUP_FRAMES
-    ));
+    ui.weak("Saved with the trial; `sagitta run` fits the patches it places to this mask")
+        .on_hover_text(format!(
+            "The session's `segmentation` field (an extension of the format). The background \
+             is the median of {} frames over the clip; the model then runs over the {} frames \
+             before the one shown, so that α acts as it does over a clip.",
+            crate::app::jobs::MASK_BACKGROUND_SAMPLES,
+            crate::app::jobs::MASK_WARMUP_FRAMES
+        ));
 }
+
 /// The magnifier over the frame view when the pointer is on it.
 pub fn magnifier_ui(app: &SagittaApp, ui: &egui::Ui, response: &egui::Response, t: &ViewTransform) {
     if !app.prefs.magnifier {
