@@ -34,25 +34,24 @@ drag() { xdotool mousemove "$1" "$2"; sleep 0.3; xdotool mousedown 1
 
 shot 02-session
 key ctrl+2 4; shot 03-reference-fit
-wheel_in 530 470 3; shot 04-reference-patches 560 520
-xdotool mousemove 600 400 click --repeat 2 --delay 80 3; sleep 1   # right double-click: fit
-click 976 177 20                    # Show the segmentation mask (and wait for the job)
+click 976 177 45                    # Show the segmentation mask (and wait for the job)
 shot 10-reference-mask
 click 976 177                       # mask off again
+wheel_in 530 470 3; shot 04-reference-patches 560 520
 # The frame-time log gets a line when the job ends: count its lines before starting it.
 lines=$(wc -l < "$out/frame-times.txt" 2>/dev/null || echo 0)
-key ctrl+3; xdotool key ctrl+t; sleep 0.7; shot 05-tracking
+key ctrl+3; xdotool key ctrl+t; sleep 3; shot 05-tracking
 for _ in $(seq 1 240); do
   now=$(wc -l < "$out/frame-times.txt" 2>/dev/null || echo 0)
   [ "$now" -gt $((lines + 1)) ] && break
   sleep 0.5
 done
 sleep 1; shot 06-tracking-done
-key ctrl+4 2; key Home 1
-for _ in 1 2 3 4 5; do key shift+Right 0.5; done   # frame 50, a flagged one
+key ctrl+4 2; click 219 58                          # first frame
+for _ in 1 2 3 4 5; do click 357 58 0.5; done       # ">>" five times: frame 50, a flagged one
 sleep 3; shot 07-review
 # The thigh's distal end (LE) dragged 25 px back: the segment turns about GT, its patches
 # become corrections and the corrected angles are listed.
-wheel_in 393 384 2; drag 393 384 368 384; shot 11-review-axis-corrected
+wheel_in 393 384 2; drag 389 425 364 425; shot 11-review-axis-corrected
 key ctrl+5 3; shot 08-curves 560 180
 tail -1 "$out/frame-times.txt"
