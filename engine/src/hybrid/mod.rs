@@ -336,6 +336,12 @@ struct FrameAnalysis {
     socks: Vec<u32>,
     skeleton: GrayImage,
     skeleton_list: Vec<(u32, u32)>,
+    /// Chamfer distance of every pixel to the nearest skeleton pixel, pixels (row-major).
+    skeleton_distance: Vec<f32>,
+    /// Per label (index `label - 1`): the blob is thick, i.e. has at least
+    /// [`HybridParams::min_garment_area_px`] pixels whose four neighbours are in it; the
+    /// blurred fringe a bright wall leaves along the skin is not.
+    thick: Vec<bool>,
 }
 
 fn analyse_frame(
@@ -382,10 +388,11 @@ fn analyse_frame(
     };
     let labels = label_components(&garments);
     let leg_px = setup.m1_px() + setup.m2_px();
+    let thick = thick_blobs(&labels, params.min_garment_area_px);
     let big: Vec<&ops::Blob> = labels
         .blobs
         .iter()
-        .filter(|b| b.area_px >= params.min_garment_area_px)
+        .filter(|b| thick[b.label as usize - 1])
         .collect();
     let lowest = big.iter().map(|b| b.bbox_px[3]).max();
     let mut socks: Vec<&ops::Blob> = match lowest {
@@ -404,6 +411,7 @@ fn analyse_frame(
         .filter(|p| p.2[0] != 0)
         .map(|p| (p.0, p.1))
         .collect();
+    let skeleton_distance = chamfer_distance(&skeleton);
     Ok(FrameAnalysis {
         origin,
         frame_size: (fw, fh),
@@ -417,7 +425,82 @@ fn analyse_frame(
         labels,
         skeleton,
         skeleton_list,
+        skeleton_distance,
+        thick,
     })
+}
+
+/// Per label (index `label - 1`): at least `min_interior_px` of the blob's pixels have
+/// their four neighbours in the blob.
+fn thick_blobs(labels: &Labels, min_interior_px: usize) -> Vec<bool> {
+    let (w, h) = (labels.width as usize, labels.height as usize);
+    let mut interior = vec![0usize; labels.blobs.len()];
+    for y in 1..h.saturating_sub(1) {
+        for x in 1..w.saturating_sub(1) {
+            let i = y * w + x;
+            let l = labels.labels[i];
+            if l != 0
+                && labels.labels[i - 1] == l
+                && labels.labels[i + 1] == l
+                && labels.labels[i - w] == l
+                && labels.labels[i + w] == l
+            {
+                interior[l as usize - 1] += 1;
+            }
+        }
+    }
+    interior.iter().map(|&n| n >= min_interior_px).collect()
+}
+
+/// Two-pass 3-4 chamfer distance to the nearest "on" pixel of `mask`, pixels, row-major
+/// (a large value where the mask is empty).
+fn chamfer_distance(mask: &GrayImage) -> Vec<f32> {
+    let (w, h) = (mask.width() as usize, mask.height() as usize);
+    const FAR: u32 = u32::MAX / 4;
+    let mut d: Vec<u32> = mask
+        .as_raw()
+        .iter()
+        .map(|&v| if v != 0 { 0 } else { FAR })
+        .collect();
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let mut v = d[i];
+            if x > 0 {
+                v = v.min(d[i - 1] + 3);
+            }
+            if y > 0 {
+                v = v.min(d[i - w] + 3);
+                if x > 0 {
+                    v = v.min(d[i - w - 1] + 4);
+                }
+                if x + 1 < w {
+                    v = v.min(d[i - w + 1] + 4);
+                }
+            }
+            d[i] = v;
+        }
+    }
+    for y in (0..h).rev() {
+        for x in (0..w).rev() {
+            let i = y * w + x;
+            let mut v = d[i];
+            if x + 1 < w {
+                v = v.min(d[i + 1] + 3);
+            }
+            if y + 1 < h {
+                v = v.min(d[i + w] + 3);
+                if x + 1 < w {
+                    v = v.min(d[i + w + 1] + 4);
+                }
+                if x > 0 {
+                    v = v.min(d[i + w - 1] + 4);
+                }
+            }
+            d[i] = v;
+        }
+    }
+    d.into_iter().map(|v| v as f32 / 3.0).collect()
 }
 
 /// The near side of the subject: `foreground` without the far leg, which the near leg's
@@ -642,6 +725,27 @@ fn uncrop(mask: &GrayImage, origin: (u32, u32), frame_size: (u32, u32)) -> GrayI
 }
 
 impl FrameAnalysis {
+    /// Mean distance to the skeleton of the points of the segment `a`–`b` between the
+    /// fractions `SEGMENT_CHECK_FRACTIONS` of its length, pixels: small where the skeleton
+    /// runs along the segment (a limb), large where the segment cuts across (hand to knee).
+    fn skeleton_distance_along(&self, a: ImagePoint, b: ImagePoint) -> f64 {
+        let [t0, t1] = SEGMENT_CHECK_FRACTIONS;
+        let n = ((dist(a, b) * (t1 - t0) / 2.0).ceil() as usize).max(2);
+        let (w, h) = (self.width as i64, self.height as i64);
+        let mut sum = 0.0;
+        for k in 0..=n {
+            let t = t0 + (t1 - t0) * k as f64 / n as f64;
+            let x = (a.x + t * (b.x - a.x)).round() as i64;
+            let y = (a.y + t * (b.y - a.y)).round() as i64;
+            sum += if x >= 0 && y >= 0 && x < w && y < h {
+                f64::from(self.skeleton_distance[(y * w + x) as usize]).min(SEGMENT_FAR_PX)
+            } else {
+                SEGMENT_FAR_PX
+            };
+        }
+        sum / (n + 1) as f64
+    }
+
     fn to_crop(&self, p: ImagePoint) -> ImagePoint {
         ImagePoint::new(
             p.x - f64::from(self.origin.0),
@@ -755,7 +859,7 @@ fn measure_leg(
         .blobs
         .iter()
         .filter(|b| {
-            b.area_px >= params.min_garment_area_px
+            analysis.thick[b.label as usize - 1]
                 && !analysis.socks.contains(&b.label)
                 && b.centroid.y <= anchor.y - near * leg_px
                 && b.centroid.y >= anchor.y - far * leg_px
@@ -857,10 +961,17 @@ fn measure_leg(
             if k.y < hip.y {
                 continue;
             }
-            let score = match ankle {
-                Some(a) => (dist(k, a) - r2).abs(),
-                None => 0.0,
-            };
+            // The thigh's skeleton runs along the segment; an arm's or the other leg's
+            // branch leaves it.
+            let off_px = analysis.skeleton_distance_along(hip, k);
+            if off_px > SEGMENT_MAX_OFF_FRACTION * leg_px {
+                continue;
+            }
+            let score = SEGMENT_OFF_WEIGHT * off_px
+                + match ankle {
+                    Some(a) => (dist(k, a) - r2).abs(),
+                    None => 0.0,
+                };
             if best.is_none_or(|b| score < b.0) {
                 best = Some((score, hip, k, on_hull));
             }
@@ -988,6 +1099,18 @@ fn measure_leg(
     m.quality = quality;
     (m, overlay)
 }
+
+/// The part of a thigh segment checked against the skeleton, fractions of its length.
+const SEGMENT_CHECK_FRACTIONS: [f64; 2] = [0.15, 0.85];
+
+/// Distances to the skeleton are capped here, pixels.
+const SEGMENT_FAR_PX: f64 = 30.0;
+
+/// Largest mean distance of a thigh segment from the skeleton, fraction of the leg length.
+const SEGMENT_MAX_OFF_FRACTION: f64 = 0.04;
+
+/// Weight of that distance against the knee's misfit to M2 in choosing the thigh.
+const SEGMENT_OFF_WEIGHT: f64 = 3.0;
 
 /// Largest |theta(pelvis)| accepted, degrees: more is a wrong edge, reported as not measured.
 pub const MAX_PELVIS_TILT_DEG: f64 = 35.0;

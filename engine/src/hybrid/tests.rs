@@ -576,6 +576,14 @@ fn diagnose_both_legs() {
                 p.0 = [p.0[0] / 2 + 60, p.0[1] / 2 + 60, 255];
             }
         }
+        if let Some(u) = &one.overlay.underwear {
+            for (p, g) in img.pixels_mut().zip(u.as_raw()) {
+                if *g != 0 {
+                    p.0 = [p.0[0] / 2, 255, p.0[2] / 2];
+                }
+            }
+        }
+        eprintln!("frame {n} single-frame: {:?}", one.measurement);
         for [x, y] in &one.overlay.skeleton_px {
             img.put_pixel(*x, *y, image::Rgb([255, 0, 0]));
         }
