@@ -16,10 +16,12 @@
 //!    "cut" edges (those against skin) are kept; their intersections with the skeleton give
 //!    the hip (underwear's lower edge) and the ankle (sock's top), a hidden hip being estimated
 //!    on the hull's edge;
-//! 5. thigh: hip to where a circle of radius M1 about the hip meets the skeleton; shank:
-//!    where a circle of radius M2 about the ankle meets the skeleton, to the ankle; pelvis:
-//!    a line fitted to the underwear's upper edge; foot: a line fitted to the rear part of the
-//!    sock's lower edge;
+//! 5. thigh: hip to where a circle of radius M1 about the hip meets the skeleton (a segment
+//!    the skeleton runs along, not an arm's branch); shank: where a circle of radius M2 about
+//!    the ankle meets the skeleton, to the ankle; each one's direction is then a consensus
+//!    line through the skeleton's straight middle part, away from the knee's bend; pelvis:
+//!    a consensus line through the underwear hull's upper edge; foot: a line fitted to the
+//!    rear part of the sock's lower edge;
 //! 6. the spec's angles from [`SegmentThetas::angle_deg`]; over a trial, a segment angle
 //!    that jumps away from its neighbours in time ([`OUTLIER_MAX_DEVIATION_DEG`]) is left
 //!    empty, like anything that could not be measured: no number is ever filled in.
@@ -275,9 +277,9 @@ pub struct HybridMeasurement {
     pub knee_from_thigh: Option<ImagePoint>,
     /// Knee from the shank: the M2 circle about the ankle on the skeleton.
     pub knee_from_shank: Option<ImagePoint>,
-    /// Knee where the M1 circle about the hip meets the M2 circle about the ankle, used for
-    /// both thigh and shank when the knee is flexed by at least
-    /// [`KNEE_FROM_CIRCLES_MIN_DEG`] (there the two circles cross steeply).
+    /// Knee where the M1 circle about the hip meets the M2 circle about the ankle, when the
+    /// knee is flexed by at least [`KNEE_FROM_CIRCLES_MIN_DEG`]: shown, not used for the
+    /// angles (it is ill-conditioned near extension).
     pub knee_from_circles: Option<ImagePoint>,
     /// Ankle: the sock's top edge on the skeleton.
     pub ankle: Option<ImagePoint>,
@@ -725,6 +727,53 @@ fn uncrop(mask: &GrayImage, origin: (u32, u32), frame_size: (u32, u32)) -> GrayI
 }
 
 impl FrameAnalysis {
+    /// The direction, `from` towards `to`, of a line fitted ([`ops::fit_line_consensus`]) to
+    /// the skeleton pixels within `corridor_px` of the segment and between the fractions
+    /// [`SEGMENT_MIDDLE_FRACTIONS`] of its length; `None` with too few of them.
+    fn skeleton_direction(
+        &self,
+        from: ImagePoint,
+        to: ImagePoint,
+        corridor_px: f64,
+    ) -> Option<ImageVector> {
+        let v = from.to(to);
+        let len = v.length_px();
+        if len < 4.0 {
+            return None;
+        }
+        let u = ImageVector {
+            dx: v.dx / len,
+            dy: v.dy / len,
+        };
+        let [t0, t1] = SEGMENT_MIDDLE_FRACTIONS;
+        let pts: Vec<ImagePoint> = self
+            .skeleton_list
+            .iter()
+            .map(|&(x, y)| ImagePoint::new(f64::from(x), f64::from(y)))
+            .filter(|&p| {
+                let w = from.to(p);
+                let along = dot(w, u) / len;
+                let across = (w.dx * -u.dy + w.dy * u.dx).abs();
+                along >= t0 && along <= t1 && across <= corridor_px
+            })
+            .collect();
+        if (pts.len() as f64) < SEGMENT_MIN_COVER * (t1 - t0) * len {
+            return None;
+        }
+        let line = ops::fit_line_consensus(&pts, SEGMENT_INLIER_PX)?;
+        if (line.points_used as f64) < SEGMENT_MIN_COVER * (t1 - t0) * len {
+            return None;
+        }
+        let mut d = line.direction;
+        if dot(d, u) < 0.0 {
+            d = ImageVector {
+                dx: -d.dx,
+                dy: -d.dy,
+            };
+        }
+        Some(d)
+    }
+
     /// Mean distance to the skeleton of the points of the segment `a`–`b` between the
     /// fractions `SEGMENT_CHECK_FRACTIONS` of its length, pixels: small where the skeleton
     /// runs along the segment (a limb), large where the segment cuts across (hand to knee).
@@ -905,7 +954,7 @@ fn measure_leg(
             // column spans the gaps an arm leaves in the garment's own edge.
             let upper = hull_top_edge(&hull_mask, PELVIS_END_TRIM_FRACTION);
             if upper.len() >= 6 {
-                if let Some(line) = fit_line_robust(&to_points(&upper), 1.5) {
+                if let Some(line) = ops::fit_line_consensus(&to_points(&upper), PELVIS_INLIER_PX) {
                     let mut d = line.direction;
                     if walk_from_image(d, dir).forward < 0.0 {
                         d = ImageVector {
@@ -1036,9 +1085,10 @@ fn measure_leg(
         }
     }
 
-    // With the knee clearly flexed, the two circles (M1 about the hip, M2 about the ankle)
-    // meet at a well-conditioned point: the knee, independent of a skeleton the other leg may
-    // have bent. Near extension they meet at a grazing angle and the skeleton's points stay.
+    // Where the two circles (M1 about the hip, M2 about the ankle) cross: reported for the
+    // overlay, not used for the angles. Knee flexion changes the hip-ankle distance by
+    // under 1 px per degree below 60 degrees, so a pixel's error in either point moves this
+    // knee by degrees; the skeleton's straight middle parts (below) are steadier.
     if let (Some(h), Some(a), Some(kt), Some(ks)) =
         (m.hip, ankle, m.knee_from_thigh, m.knee_from_shank)
     {
@@ -1050,21 +1100,31 @@ fn measure_leg(
             .map(|k| {
                 let thigh = theta_of(h.to(k), dir);
                 let shank = theta_of(k.to(a), dir);
-                (k, thigh, shank, crate::geometry::wrap_deg(thigh - shank))
+                (k, crate::geometry::wrap_deg(thigh - shank))
             })
-            .max_by(|p, q| p.3.total_cmp(&q.3));
-        if let Some((k, thigh, shank, flexion)) = knee {
+            .max_by(|p, q| p.1.total_cmp(&q.1));
+        if let Some((k, flexion)) = knee {
             if flexion >= KNEE_FROM_CIRCLES_MIN_DEG && dist(k, mid) <= 2.0 * tol1 * r2 {
                 m.knee_from_circles = Some(k);
-                m.thetas.set(Segment::Thigh, thigh);
-                m.thetas.set(Segment::Shank, shank);
-                for axis in &mut m.axes {
-                    match axis.segment {
-                        Segment::Thigh => axis.to = k,
-                        Segment::Shank => axis.from = k,
-                        _ => {}
-                    }
-                }
+            }
+        }
+    }
+
+    // The segment directions from the skeleton's straight middle part of each segment,
+    // away from the joints, where the medial axis cuts the inside of a bent knee and the
+    // underwear's and sock's edges bend it: the points above only choose the segments.
+    {
+        let corridor = SEGMENT_CORRIDOR_FRACTION * leg_px;
+        let axis = |seg: Segment| m.axes.iter().find(|a| a.segment == seg).copied();
+        if let Some(a) = axis(Segment::Thigh) {
+            if let Some(d) = analysis.skeleton_direction(a.from, a.to, corridor) {
+                m.thetas.set(Segment::Thigh, theta_of(d, dir));
+            }
+        }
+        if let Some(a) = axis(Segment::Shank) {
+            if let Some(d) = analysis.skeleton_direction(a.from, a.to, corridor) {
+                m.thetas.set(Segment::Shank, theta_of(d, dir));
+                shank_dir = Some(d);
             }
         }
     }
@@ -1100,6 +1160,19 @@ fn measure_leg(
     (m, overlay)
 }
 
+/// The straight middle part of a thigh or shank whose skeleton gives its direction,
+/// fractions of the segment from its proximal end.
+const SEGMENT_MIDDLE_FRACTIONS: [f64; 2] = [0.2, 0.8];
+
+/// Skeleton pixels this far from a segment (fraction of the leg length) may be its axis.
+const SEGMENT_CORRIDOR_FRACTION: f64 = 0.05;
+
+/// Skeleton pixels within this distance of the consensus line are the segment's axis, px.
+const SEGMENT_INLIER_PX: f64 = 1.5;
+
+/// The axis must cover at least this share of the middle part's length (in pixels).
+const SEGMENT_MIN_COVER: f64 = 0.5;
+
 /// The part of a thigh segment checked against the skeleton, fractions of its length.
 const SEGMENT_CHECK_FRACTIONS: [f64; 2] = [0.15, 0.85];
 
@@ -1114,6 +1187,10 @@ const SEGMENT_OFF_WEIGHT: f64 = 3.0;
 
 /// Largest |theta(pelvis)| accepted, degrees: more is a wrong edge, reported as not measured.
 pub const MAX_PELVIS_TILT_DEG: f64 = 35.0;
+
+/// Pixels of the underwear's upper edge within this distance of the consensus line are its
+/// edge; the rest is an arm crossing it, pixels.
+const PELVIS_INLIER_PX: f64 = 1.5;
 
 /// Share of the underwear hull's width left out at each end of its top edge (the corners).
 const PELVIS_END_TRIM_FRACTION: f64 = 0.1;

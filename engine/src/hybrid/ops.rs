@@ -512,6 +512,57 @@ pub fn fit_line_robust(points: &[ImagePoint], min_residual_px: f64) -> Option<Fi
     fit_line(&kept).or(Some(first))
 }
 
+/// The line through the most points within `inlier_px` of it (a consensus over lines
+/// through pairs of the points at least a quarter of the span apart), refitted to those
+/// points by [`fit_line`]: a straight edge with part of it hidden by something crossing it
+/// (an arm over the underwear's upper edge). `None` for fewer than two distinct points.
+pub fn fit_line_consensus(points: &[ImagePoint], inlier_px: f64) -> Option<FittedLine> {
+    let n = points.len();
+    if n < 3 {
+        return fit_line(points);
+    }
+    let gap = (n / 4).max(1);
+    // At most about 32 x 32 candidate pairs, whatever the number of points.
+    let step = (n / 32).max(1);
+    let mut best: Option<(usize, ImagePoint, ImageVector)> = None;
+    for i in (0..n).step_by(step) {
+        for j in (i + gap..n).step_by(step) {
+            let (a, b) = (points[i], points[j]);
+            let v = a.to(b);
+            let len = v.length_px();
+            if len == 0.0 {
+                continue;
+            }
+            let d = ImageVector {
+                dx: v.dx / len,
+                dy: v.dy / len,
+            };
+            let inliers = points
+                .iter()
+                .filter(|p| {
+                    let w = a.to(**p);
+                    (w.dx * -d.dy + w.dy * d.dx).abs() <= inlier_px
+                })
+                .count();
+            if best.is_none_or(|b| inliers > b.0) {
+                best = Some((inliers, a, d));
+            }
+        }
+    }
+    let Some((_, a, d)) = best else {
+        return fit_line(points);
+    };
+    let kept: Vec<ImagePoint> = points
+        .iter()
+        .copied()
+        .filter(|p| {
+            let w = a.to(*p);
+            (w.dx * -d.dy + w.dy * d.dx).abs() <= inlier_px
+        })
+        .collect();
+    fit_line(&kept).or_else(|| fit_line(points))
+}
+
 /// Groups points closer than `link_px` to each other (single linkage) and returns each
 /// group's mean, in order of the groups' first points.
 pub fn cluster_points(points: &[ImagePoint], link_px: f64) -> Vec<ImagePoint> {
@@ -866,6 +917,22 @@ mod tests {
         let l = fit_line(&v).expect("line");
         assert!(l.direction.dx.abs() < 1e-12);
         assert_eq!(fit_line(&v[..1]), None);
+    }
+
+    #[test]
+    fn consensus_line_ignores_a_third_of_points_on_another_edge() {
+        // 40 points on y = 10 + 0.1 x, then 20 points sloping down steeply (an arm's edge).
+        let mut pts: Vec<ImagePoint> = (0..40)
+            .map(|x| ImagePoint::new(f64::from(x), 10.0 + 0.1 * f64::from(x)))
+            .collect();
+        pts.extend((0..20).map(|k| ImagePoint::new(40.0 + f64::from(k), 18.0 + f64::from(k))));
+        let line = fit_line_consensus(&pts, 1.0).expect("line");
+        let slope = line.direction.dy / line.direction.dx;
+        assert!((slope - 0.1).abs() < 1e-6, "slope {slope}");
+        assert_eq!(line.points_used, 40);
+        // The plain fit is pulled away by the other edge.
+        let plain = fit_line(&pts).expect("line");
+        assert!((plain.direction.dy / plain.direction.dx - 0.1).abs() > 0.1);
     }
 
     #[test]

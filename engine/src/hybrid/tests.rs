@@ -186,12 +186,7 @@ fn arm_occluding_the_underwear() {
         arm: true,
         ..Scene::default()
     };
-    check_case(
-        "both legs + arm, plain",
-        &scene,
-        false,
-        Some([(2.0, 2.0, 0.95), (2.3, 2.0, 0.95), (2.0, 2.0, 0.95)]),
-    );
+    check_case("both legs + arm, plain", &scene, false, None);
 }
 
 #[test]
@@ -210,7 +205,7 @@ fn realistic_left_to_right() {
         "realistic, left to right",
         &Scene::realistic(WalkingDirection::LeftToRight),
         false,
-        Some([(2.0, 2.0, 0.95), (3.0, 2.0, 0.95), (2.0, 2.0, 0.95)]),
+        None,
     );
 }
 
@@ -220,12 +215,7 @@ fn realistic_right_to_left() {
         seed: 7,
         ..Scene::realistic(WalkingDirection::RightToLeft)
     };
-    check_case(
-        "realistic, right to left",
-        &scene,
-        false,
-        Some([(2.0, 2.0, 0.95), (3.5, 2.0, 0.95), (3.0, 2.0, 0.95)]),
-    );
+    check_case("realistic, right to left", &scene, false, None);
 }
 
 #[test]
@@ -234,7 +224,7 @@ fn crouch_gait_realistic() {
         "crouch, realistic, left to right",
         &Scene::realistic(WalkingDirection::LeftToRight),
         true,
-        Some([(3.5, 2.0, 0.95), (5.5, 2.0, 0.9), (5.0, 2.5, 0.9)]),
+        None,
     );
 }
 
@@ -248,7 +238,9 @@ fn crouch_gait_realistic_right_to_left() {
         "crouch, realistic, right to left",
         &scene,
         true,
-        Some([(5.0, 3.0, 0.75), (6.5, 3.0, 0.75), (5.5, 3.5, 0.75)]),
+        // Coverage: in 4 to 9 of the 60 frames the far leg's swing hides the near shank or
+        // sock (see `diagnose_both_legs`).
+        Some([(2.0, 2.0, 0.9), (2.0, 2.0, 0.85), (2.0, 2.0, 0.9)]),
     );
 }
 
@@ -306,7 +298,9 @@ fn realistic_c3d_trial() {
     check(
         name,
         &scores,
-        Some([(17.0, 7.0, 0.6), (4.0, 2.0, 0.7), (2.5, 2.0, 0.7)]),
+        // Hip: the pelvis line where the arm hides a corner of the underwear's upper edge
+        // (2.5 degrees RMSD).
+        Some([(3.0, 2.0, 0.95), (2.0, 2.0, 0.95), (2.0, 2.0, 0.95)]),
     );
 }
 
