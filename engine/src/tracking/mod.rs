@@ -4,6 +4,7 @@
 //! - [`ncc`]: the correlation coefficient at every position (Lewis 1995), direct or by FFT.
 //! - [`search`]: one patch in one frame: translation search, rotation search around the
 //!   predicted orientation, then sub-pixel and sub-degree refinement.
+//! - [`occlusion`]: which cells of a matched patch something covers.
 //! - [`tracker`]: [`track_trial`] runs every patch of a trial through a
 //!   [`FrameSource`](crate::video::FrameSource), forward and backward from the reference
 //!   frame, with drift control, occlusion handling and the spec's angles.
@@ -12,9 +13,11 @@
 //! the next template, which drifts): the template is the reference-frame patch compared with
 //! the frame sampled on the patch's current rotated grid, refreshed only when a drift check
 //! against the reference agrees (Matthews, Ishikawa & Baker 2004); the pose is refined below
-//! a pixel and a degree by quadratic fits of the score; a segment's pose is a score-weighted
+//! a pixel and a degree by Gauss–Newton (Lucas–Kanade) steps; a segment's pose is a score-weighted
 //! rigid fit of all its trustworthy patches rather than one active patch, and a patch that
-//! disagrees with its segment's best patch is dropped as occluded. Optionally
+//! disagrees with its segment's best patch is dropped as occluded; so is one whose cells
+//! ([`occlusion`]) show that something covers more than half of it, and a partly covered one
+//! is refined again on its clear cells. Optionally
 //! ([`TrackerParams::mask_background_samples`]) a patch straddling the silhouette's edge is
 //! matched on its subject pixels only, from the reference frame's MoG mask.
 
