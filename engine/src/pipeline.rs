@@ -206,14 +206,8 @@ pub fn measure_trial(
     if trial.protocol == Protocol::Hybrid {
         return measure_hybrid(source, session, trial, frames, on_progress);
     }
-    let (mut setup, patches_suggested) = tracking_setup(trial, &frames);
-    let params = &TrackerParams {
-        mog: trial_mog_params(trial, &params.mog),
-        ..params.clone()
-    };
-    if patches_suggested {
-        fit_suggested_patches(source, &mut setup, params);
-    }
+    let (setup, params, patches_suggested) = prepared_setup(source, trial, &frames, params);
+    let params = &params;
     let run = track_trial(source, &setup, params, on_progress).map_err(|e| match e {
         TrackError::Cancelled => PipelineError::Cancelled {
             trial: trial.name.clone(),
@@ -302,6 +296,28 @@ pub fn trial_mog_params(trial: &Trial, base: &MogParams) -> MogParams {
         params.background_ratio = t;
     }
     params
+}
+
+/// What [`measure_trial`] tracks: the trial's setup ([`tracking_setup`]) with, when the
+/// program placed the patches, the patches fitted to the silhouette
+/// ([`fit_suggested_patches`]), and the tracker settings with the trial's segmentation
+/// settings. Deterministic, so an overlay or an edit drawn later sees the patches that
+/// were tracked. The flag says whether the patches were suggested.
+pub fn prepared_setup(
+    source: &mut dyn FrameSource,
+    trial: &Trial,
+    frames: &RangeInclusive<usize>,
+    params: &TrackerParams,
+) -> (TrialSetup, TrackerParams, bool) {
+    let (mut setup, patches_suggested) = tracking_setup(trial, frames);
+    let params = TrackerParams {
+        mog: trial_mog_params(trial, &params.mog),
+        ..params.clone()
+    };
+    if patches_suggested {
+        fit_suggested_patches(source, &mut setup, &params);
+    }
+    (setup, params, patches_suggested)
 }
 
 /// Frames sampled over the clip for the background that suggested patches are fitted to.

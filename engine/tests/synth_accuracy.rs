@@ -10,7 +10,7 @@ use sagitta_engine::geometry::WalkingDirection;
 use sagitta_engine::io::session::Session;
 use sagitta_engine::job::ignore_progress;
 use sagitta_engine::kinematics::Protocol;
-use sagitta_engine::pipeline::measure_trial;
+use sagitta_engine::pipeline::{measure_trial, prepared_setup, tracking_setup};
 use sagitta_engine::synth::{
     gait, render_trial, score_angles, AngleScore, BodyDims, Crouch, SceneParams, SynthTrial,
 };
@@ -252,6 +252,36 @@ fn suggested_patches_knee() {
         render_trial(&normative(80, BodyDims::default(), 0.0), FPS, &scene).expect("render");
     let s = run(&trial, false);
     check("knee suggested patches", &trial, &s, 1.5, 1.5, 0.98);
+}
+
+/// An overlay or an edit drawn after `sagitta run` rebuilds the suggested patches with
+/// `prepared_setup`: they must be the ones that were tracked (fitted to the silhouette).
+#[test]
+fn prepared_setup_gives_the_patches_that_were_tracked() {
+    let scene = SceneParams {
+        seed: 4,
+        ..SceneParams::default()
+    };
+    let trial =
+        render_trial(&normative(30, BodyDims::default(), 0.0), FPS, &scene).expect("render");
+    let t = trial.trial("synth", "frames", false);
+    let frames = trial.frame_range.0..=trial.frame_range.1;
+    let params = TrackerParams::default();
+    let tracked = measure_trial(
+        &mut trial.source(),
+        &Session::new("."),
+        &t,
+        frames.clone(),
+        &params,
+        &mut ignore_progress,
+    )
+    .expect("tracking runs");
+    let (setup, _, suggested) = prepared_setup(&mut trial.source(), &t, &frames, &params);
+    assert!(suggested);
+    assert_eq!(setup.patches, tracked.patch_specs);
+    // And they are not the landmark-only suggestion: the silhouette fit moved them.
+    let (landmark_only, _) = tracking_setup(&t, &frames);
+    assert_ne!(landmark_only.patches, tracked.patch_specs);
 }
 
 fn shared(path: &str) -> Option<std::path::PathBuf> {

@@ -208,11 +208,14 @@ pub fn track_one(
     let mut source = pipeline::open_trial_video(session, trial).map_err(|e| e.to_string())?;
     let frames =
         pipeline::frames_to_process(trial, source.info().frame_count).map_err(|e| e.to_string())?;
-    let (mut setup, patches_suggested) = pipeline::tracking_setup(trial, &frames);
-    if patches_suggested && trial.protocol != Protocol::Hybrid {
-        // As `sagitta run` places them: fitted to the reference frame's silhouette.
-        pipeline::fit_suggested_patches(source.as_mut(), &mut setup, params);
-    }
+    // As `sagitta run` tracks it: suggested patches fitted to the reference frame's
+    // silhouette, the trial's segmentation settings.
+    let (setup, tracked_params, patches_suggested) = if trial.protocol == Protocol::Hybrid {
+        let (setup, _) = pipeline::tracking_setup(trial, &frames);
+        (setup, params.clone(), false)
+    } else {
+        pipeline::prepared_setup(source.as_mut(), trial, &frames, params)
+    };
     if trial.protocol == Protocol::Hybrid {
         let run =
             pipeline::measure_trial(source.as_mut(), session, trial, frames, params, on_progress)
@@ -245,10 +248,13 @@ pub fn track_one(
             patches_suggested: false,
         });
     }
-    let run = track_trial(source.as_mut(), &setup, params, on_progress).map_err(|e| match e {
-        TrackError::Cancelled => format!("trial {:?}: cancelled", trial.name),
-        e => format!("trial {:?}: {e}", trial.name),
-    })?;
+    let run =
+        track_trial(source.as_mut(), &setup, &tracked_params, on_progress).map_err(
+            |e| match e {
+                TrackError::Cancelled => format!("trial {:?}: cancelled", trial.name),
+                e => format!("trial {:?}: {e}", trial.name),
+            },
+        )?;
     Ok(TrialResult {
         setup,
         run,

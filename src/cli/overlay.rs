@@ -52,9 +52,14 @@ pub fn write_overlays(
         };
         let mut source = pipeline::open_trial_video(&session, trial)?;
         let fps = source.info().fps;
-        // The patches tracked: the session's, or the ones the program placed (the same
-        // suggestion `sagitta run` made).
-        let (setup, _) = pipeline::tracking_setup(trial, &(first..=last));
+        // The patches tracked: the session's, or the ones the program placed and fitted to
+        // the silhouette (the same as `sagitta run`).
+        let (setup, _, _) = pipeline::prepared_setup(
+            source.as_mut(),
+            trial,
+            &(first..=last),
+            &sagitta_engine::tracking::TrackerParams::default(),
+        );
         let landmarks: BTreeMap<String, ImagePoint> = trial
             .landmarks
             .iter()
