@@ -5,7 +5,7 @@
 #   docs/screenshots/frame_times.sh target/release/sagitta [COPIES] [OUT_FILE]
 # Appends two lines to OUT_FILE (default: frame-times.txt here): the idle baseline and the
 # intervals while the job ran, each with the time spent building the UI (logic + ui).
-# Xvfb has no GPU: eframe's glow backend renders with Mesa's llvmpipe (software GL).
+# SCREEN (default 1280x800x24) sets the virtual screen. Xvfb has no GPU: eframe's glow backend renders with Mesa's llvmpipe (software GL).
 set -euo pipefail
 bin=$(realpath "$1")
 copies=${2:-8}
@@ -22,7 +22,7 @@ t = s["trials"][0]
 s["trials"] = [dict(t, name=f"{t['name']}_{k + 1}") for k in range(n)]
 json.dump(s, open(dst, "w"), indent=1)
 PY
-Xvfb :98 -screen 0 1280x800x24 >/dev/null 2>&1 &
+Xvfb :98 -screen 0 "${SCREEN:-1280x800x24}" >/dev/null 2>&1 &
 xvfb=$!
 trap 'kill $app $xvfb 2>/dev/null || true; rm -rf "$work"' EXIT
 sleep 1

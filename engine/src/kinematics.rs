@@ -85,6 +85,18 @@ impl Angle {
             Self::ForefootDorsiflexion => "forefoot_dorsiflexion_deg",
         }
     }
+
+    /// The values a human joint can reach, degrees, with a wide margin (crouch gait,
+    /// hyperextension, deformity). A tracked angle outside them comes from a lost segment,
+    /// not from the subject, so the tracker reports it as not measured.
+    pub const fn plausible_range_deg(self) -> (f64, f64) {
+        match self {
+            Self::HipFlexion => (-60.0, 150.0),
+            Self::KneeFlexion => (-45.0, 165.0),
+            Self::AnkleDorsiflexion => (-90.0, 90.0),
+            Self::ForefootDorsiflexion => (-90.0, 90.0),
+        }
+    }
 }
 
 /// A segment axis defined by two landmarks, from `from` to `to`.

@@ -298,10 +298,53 @@ pub fn trial_mog_params(trial: &Trial, base: &MogParams) -> MogParams {
     params
 }
 
+/// The trial field, an extension of the session format like [`SEGMENTATION_FIELD`], that
+/// holds tracker settings an operator may tune for one trial:
+/// `"tracking": {"mask_background_samples": N, "min_score": s, "search_radius_px": r,
+/// "rotation_range_deg": d}`, each optional. `mask_background_samples` above 0 matches each
+/// patch on its pixels on the subject only ([`TrackerParams::mask_background_samples`]):
+/// for a subject who walks through the view, so that the median of the clip is the
+/// background.
+pub const TRACKING_FIELD: &str = "tracking";
+
+/// `base` with the trial's segmentation ([`SEGMENTATION_FIELD`]) and tracking
+/// ([`TRACKING_FIELD`]) settings applied. A value missing, of the wrong type or out of range
+/// (samples 0 to 200, score in [0, 1), radius 1 to 512 px, rotation 0 to 45 degrees) keeps
+/// `base`'s.
+pub fn trial_tracker_params(trial: &Trial, base: &TrackerParams) -> TrackerParams {
+    let mut params = TrackerParams {
+        mog: trial_mog_params(trial, &base.mog),
+        ..base.clone()
+    };
+    let Some(fields) = trial.extra.get(TRACKING_FIELD).and_then(|v| v.as_object()) else {
+        return params;
+    };
+    let number = |name: &str, lo: f64, hi: f64| {
+        fields
+            .get(name)
+            .and_then(serde_json::Value::as_f64)
+            .filter(|v| (lo..=hi).contains(v))
+    };
+    if let Some(n) = number("mask_background_samples", 0.0, 200.0) {
+        params.mask_background_samples = n.round() as usize;
+    }
+    if let Some(s) = number("min_score", 0.0, 0.999) {
+        params.min_score = s;
+    }
+    if let Some(r) = number("search_radius_px", 1.0, 512.0) {
+        params.search.radius_px = r.round() as u32;
+        params.max_search_radius_px = params.max_search_radius_px.max(params.search.radius_px);
+    }
+    if let Some(d) = number("rotation_range_deg", 0.0, 45.0) {
+        params.search.rotation_range_deg = d;
+    }
+    params
+}
+
 /// What [`measure_trial`] tracks: the trial's setup ([`tracking_setup`]) with, when the
 /// program placed the patches, the patches fitted to the silhouette
 /// ([`fit_suggested_patches`]), and the tracker settings with the trial's segmentation
-/// settings. Deterministic, so an overlay or an edit drawn later sees the patches that
+/// and tracking settings ([`trial_tracker_params`]). Deterministic, so an overlay or an edit drawn later sees the patches that
 /// were tracked. The flag says whether the patches were suggested.
 pub fn prepared_setup(
     source: &mut dyn FrameSource,
@@ -310,10 +353,7 @@ pub fn prepared_setup(
     params: &TrackerParams,
 ) -> (TrialSetup, TrackerParams, bool) {
     let (mut setup, patches_suggested) = tracking_setup(trial, frames);
-    let params = TrackerParams {
-        mog: trial_mog_params(trial, &params.mog),
-        ..params.clone()
-    };
+    let params = trial_tracker_params(trial, params);
     if patches_suggested {
         fit_suggested_patches(source, &mut setup, &params);
     }
@@ -493,5 +533,35 @@ mod tests {
             r#", "segmentation": {"components": 0, "learning_rate": 2.0, "background_ratio": "x"}"#,
         );
         assert_eq!(trial_mog_params(&bad, &base), base);
+    }
+
+    #[test]
+    fn a_trial_s_tracking_settings_override_the_defaults_in_range_only() {
+        let base = TrackerParams::default();
+        let plain = trial_tracker_params(&trial(""), &base);
+        assert_eq!(plain.mask_background_samples, base.mask_background_samples);
+        assert_eq!(plain.min_score, base.min_score);
+        let set = trial(
+            r#", "tracking": {"mask_background_samples": 25, "min_score": 0.5, "search_radius_px": 300, "rotation_range_deg": 15}, "segmentation": {"components": 4}"#,
+        );
+        let p = trial_tracker_params(&set, &base);
+        assert_eq!(p.mask_background_samples, 25);
+        assert_eq!(p.min_score, 0.5);
+        assert_eq!(p.search.radius_px, 300);
+        assert_eq!(
+            p.max_search_radius_px, 300,
+            "the widest window is at least the usual one"
+        );
+        assert_eq!(p.search.rotation_range_deg, 15.0);
+        assert_eq!(p.mog.components, 4, "segmentation settings apply too");
+        assert_eq!(p.velocity_gain, base.velocity_gain, "the rest stays");
+        let bad = trial(
+            r#", "tracking": {"mask_background_samples": -1, "min_score": 1.5, "search_radius_px": 0, "rotation_range_deg": "x"}"#,
+        );
+        let p = trial_tracker_params(&bad, &base);
+        assert_eq!(p.mask_background_samples, base.mask_background_samples);
+        assert_eq!(p.min_score, base.min_score);
+        assert_eq!(p.search.radius_px, base.search.radius_px);
+        assert_eq!(p.search.rotation_range_deg, base.search.rotation_range_deg);
     }
 }

@@ -232,6 +232,32 @@ impl Template {
         }
     }
 
+    /// The contrast of an image of the template's size relative to the template's: the
+    /// standard deviation of its pixels over that of the template's, both over the pixels
+    /// [`Template::score`] compares. The correlation coefficient ignores contrast, so a
+    /// faint, smooth window can score as well as the textured patch it resembles; this says
+    /// when it does.
+    ///
+    /// # Panics
+    /// When `pixels` does not have `width * height` values.
+    pub fn contrast_ratio(&self, pixels: &[f32]) -> f64 {
+        assert_eq!(pixels.len(), self.zero_mean.len(), "size mismatch");
+        let (indices, _, energy) = self.used_pixels();
+        let (mut s1, mut s2, mut n) = (0.0f64, 0.0f64, 0.0f64);
+        let mut add = |v: f32| {
+            let v = f64::from(v);
+            s1 += v;
+            s2 += v * v;
+            n += 1.0;
+        };
+        match indices {
+            Some(ix) => ix.iter().for_each(|&i| add(pixels[i as usize])),
+            None => pixels.iter().for_each(|&v| add(v)),
+        }
+        let window_energy = (s2 - s1 * s1 / n.max(1.0)).max(0.0);
+        (window_energy / energy).sqrt()
+    }
+
     /// The correlation coefficient of the template with an image of the same size, row-major.
     ///
     /// # Panics
@@ -686,6 +712,30 @@ fn numerator_fft(
 mod tests {
     use super::*;
     use crate::tracking::test_util::{random_image, Lcg};
+
+    #[test]
+    fn contrast_ratio_is_the_ratio_of_standard_deviations_where_the_score_cannot_tell() {
+        let mut rng = Lcg::new(11);
+        let image = random_image(&mut rng, 10, 8);
+        let template = Template::new(&image).expect("textured");
+        let faint: Vec<f32> = image.as_raw().iter().map(|&v| 0.3 * v + 40.0).collect();
+        assert!(
+            (template.score(&faint) - 1.0).abs() < 1e-6,
+            "NCC ignores contrast"
+        );
+        assert!((template.contrast_ratio(&faint) - 0.3).abs() < 1e-5);
+        assert!((template.contrast_ratio(image.as_raw()) - 1.0).abs() < 1e-6);
+        // Masked: only the kept pixels count, whatever the others hold.
+        let keep: Vec<bool> = (0..80).map(|i| i % 10 < 5).collect();
+        let masked = Template::with_mask(&image, &keep).expect("textured");
+        let mut strong: Vec<f32> = image.as_raw().iter().map(|&v| 2.0 * v).collect();
+        for (i, v) in strong.iter_mut().enumerate() {
+            if !keep[i] {
+                *v = if i % 2 == 0 { 0.0 } else { 255.0 };
+            }
+        }
+        assert!((masked.contrast_ratio(&strong) - 2.0).abs() < 1e-5);
+    }
 
     /// The formula, term by term, in `f64`: the slow obvious reference.
     fn ncc_reference(image: &FloatImage, template: &FloatImage) -> Vec<f64> {

@@ -131,11 +131,20 @@ pub struct TrackerParams {
     /// track stay under 1 px, so it never acts there; with the arm over the pelvis and thigh
     /// it closed some gaps but left most frames without a thigh pose (coverage 19 %).
     pub max_joint_gap_fraction: Option<f64>,
+    /// A patch whose matched window has more than this many times the contrast of its
+    /// reference template, or less than its inverse ([`Template::contrast_ratio`]), is not
+    /// seen: the correlation coefficient ignores contrast, so a lost patch of faint texture
+    /// scores highly on smooth background or on busy foliage. `None` turns the check off.
+    pub max_contrast_ratio: Option<f64>,
 }
 
 /// A joint gap this many times the tolerance that hinged re-matching cannot close leaves
 /// the segment without a pose; a smaller one leaves the measured pose.
 const GROSS_JOINT_GAP: f64 = 2.0;
+
+/// [`TrackerParams::max_contrast_ratio`]'s default: lighting drift, noise and compression
+/// change a patch's contrast by tens of percent; a window of another texture, by a factor.
+pub const MAX_CONTRAST_RATIO: f64 = 2.5;
 
 /// The smallest joint gap [`TrackerParams::max_joint_gap_fraction`] acts on, pixels.
 pub const MIN_JOINT_GAP_PX: f64 = 6.0;
@@ -168,6 +177,7 @@ impl Default for TrackerParams {
             cell_check: Some(CellCheck::default()),
             max_covered_fraction: 0.5,
             max_joint_gap_fraction: None,
+            max_contrast_ratio: Some(MAX_CONTRAST_RATIO),
         }
     }
 }
@@ -672,6 +682,22 @@ fn match_patch(
             covered_fraction: 1.0,
         });
     }
+    let (w, h) = (
+        state.reference_template.width() as u32,
+        state.reference_template.height() as u32,
+    );
+    let mut sample = FloatImage::new(w, h);
+    sample_patch(frame, found.pose, w, h, &mut sample);
+    if let Some(k) = params.max_contrast_ratio {
+        let r = state.reference_template.contrast_ratio(sample.as_raw());
+        if !(r <= k && r * k >= 1.0) {
+            return Ok(Matched {
+                found,
+                next: None,
+                covered_fraction: 1.0,
+            });
+        }
+    }
     let Some(check) = params.cell_check.as_ref() else {
         return Ok(Matched {
             found,
@@ -679,7 +705,8 @@ fn match_patch(
             covered_fraction: 0.0,
         });
     };
-    let (found, covered_fraction) = uncovered_match(frame, state, found, check, params, scratch);
+    let (found, covered_fraction) =
+        uncovered_match(frame, state, found, &sample, check, params, scratch);
     Ok(Matched {
         found,
         next,
@@ -687,13 +714,14 @@ fn match_patch(
     })
 }
 
-/// The cells of the patch at `found` that correlate with neither its reference nor its
+/// The cells of the patch at `found` (its pixels there: `sample`) that correlate with neither its reference nor its
 /// current template are covered; when some are (and not all), the pose is refined again on
 /// the other cells only. Returns the match and the covered fraction of the judged cells.
 fn uncovered_match(
     frame: &FloatImage,
     state: &PatchState,
     found: Match,
+    sample: &FloatImage,
     check: &CellCheck,
     params: &TrackerParams,
     scratch: &mut SearchScratch,
@@ -702,8 +730,6 @@ fn uncovered_match(
         state.reference_template.width(),
         state.reference_template.height(),
     );
-    let mut sample = FloatImage::new(w as u32, h as u32);
-    sample_patch(frame, found.pose, w as u32, h as u32, &mut sample);
     let against_reference = cell_scores(
         state.reference_template.zero_mean(),
         sample.as_raw(),
@@ -1172,9 +1198,12 @@ pub fn angles_from_segments(setup: &TrialSetup, segment_poses: &[SegmentPose]) -
         .protocol
         .angles()
         .iter()
-        .map(|&angle| AngleValue {
-            angle,
-            value_deg: thetas.angle_deg(angle),
+        .map(|&angle| {
+            let (lo, hi) = angle.plausible_range_deg();
+            AngleValue {
+                angle,
+                value_deg: thetas.angle_deg(angle).filter(|v| (lo..=hi).contains(v)),
+            }
         })
         .collect()
 }
@@ -1632,8 +1661,15 @@ mod tests {
                 && cells[5].is_some_and(|s| s < check.min_cell_score),
             "the covered cell is the last: {cells:?}"
         );
-        let (found, fraction) =
-            uncovered_match(&covered, &state, start, &check, &params, &mut scratch);
+        let (found, fraction) = uncovered_match(
+            &covered,
+            &state,
+            start,
+            &seen,
+            &check,
+            &params,
+            &mut scratch,
+        );
         assert!(
             (fraction - 1.0 / 6.0).abs() < 1e-9,
             "covered fraction {fraction}"
@@ -1655,7 +1691,10 @@ mod tests {
             found.pose
         );
         // Uncovered, nothing is covered and the match is left as it is.
-        let (same, none) = uncovered_match(&frame, &state, start, &check, &params, &mut scratch);
+        let mut clear = FloatImage::new(w, h);
+        sample_patch(&frame, start.pose, w, h, &mut clear);
+        let (same, none) =
+            uncovered_match(&frame, &state, start, &clear, &check, &params, &mut scratch);
         assert_eq!(none, 0.0);
         assert_eq!(same, start);
     }
@@ -1704,6 +1743,70 @@ mod tests {
         let mut lost = poses(RigidTransform::default());
         lost[1].image_from_reference = None;
         assert!(joint_gaps_px(&setup, &lost).is_empty());
+    }
+
+    #[test]
+    fn a_faint_copy_of_the_leg_scores_high_but_is_not_seen() {
+        let leg = Leg::new();
+        let setup = knee_setup();
+        let mut frames: Vec<FloatImage> = (0..FRAMES).map(|k| leg.render(k, None)).collect();
+        // The last frame at a fifth of the contrast: every patch correlates as well as ever.
+        let last_frame = &mut frames[FRAMES - 1];
+        let mean = last_frame.as_raw().iter().sum::<f32>() / last_frame.as_raw().len() as f32;
+        for v in last_frame.iter_mut() {
+            *v = mean + 0.2 * (*v - mean);
+        }
+        let without = TrackerParams {
+            max_contrast_ratio: None,
+            ..TrackerParams::default()
+        };
+        let mut source = VecSource::from_float(frames.clone());
+        let run = knee_run(&mut source, &setup, &without).expect("tracks");
+        let last = run.frames.last().expect("frames");
+        assert!(
+            last.angles[0].value_deg.is_some(),
+            "the score alone accepts it"
+        );
+        assert!(last.patches.iter().all(|p| p.score > 0.9));
+        let mut source = VecSource::from_float(frames);
+        let run = knee_run(&mut source, &setup, &TrackerParams::default()).expect("tracks");
+        let last = run.frames.last().expect("frames");
+        assert_eq!(last.angles[0].value_deg, None);
+        assert!(last.patches.iter().all(|p| !p.active));
+        assert_eq!(run.report.lost_frames, vec![FRAMES - 1]);
+    }
+
+    #[test]
+    fn an_angle_no_knee_can_make_is_not_reported() {
+        let setup = knee_setup();
+        let (hip, thigh_deg, shank_deg) = motion(REF);
+        let (knee, _) = knee_ankle(hip, thigh_deg, shank_deg);
+        let truth = true_knee_deg(REF);
+        let poses = |shank_turn_deg: f64| {
+            let (s, c) = shank_turn_deg.to_radians().sin_cos();
+            vec![
+                SegmentPose {
+                    segment: Segment::Thigh,
+                    image_from_reference: Some(RigidTransform::default()),
+                },
+                SegmentPose {
+                    segment: Segment::Shank,
+                    // Turned about the knee by `shank_turn_deg`.
+                    image_from_reference: Some(RigidTransform {
+                        angle_deg: shank_turn_deg,
+                        tx_px: knee.x - (c * knee.x - s * knee.y),
+                        ty_px: knee.y - (s * knee.x + c * knee.y),
+                    }),
+                },
+            ]
+        };
+        let knee_at = |turn: f64| angles_from_segments(&setup, &poses(turn))[0].value_deg;
+        let same = knee_at(0.0).expect("the reference pose");
+        assert!((same - truth).abs() < 0.5, "{same} against {truth}");
+        // Turned by 30° the other way the knee flexes or extends by 30°: still a knee.
+        assert!(knee_at(30.0).is_some_and(|v| (v - same).abs() > 29.0));
+        // Turned by 180° the shank points up the thigh: no knee does that.
+        assert_eq!(knee_at(180.0), None);
     }
 
     #[test]
