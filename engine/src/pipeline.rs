@@ -12,11 +12,13 @@ use std::path::PathBuf;
 
 use std::sync::Arc;
 
-use image::GrayImage;
+use image::{GrayImage, RgbImage};
 
 use crate::calibration::calibrate_plane_from_image;
+use crate::geometry::ImagePoint;
 use crate::hybrid::{
-    measure_hybrid_trial, HybridError, HybridParams, HybridSetup, StaticBackground,
+    foreground_from_background, measure_hybrid_frame, measure_hybrid_trial, HybridError,
+    HybridFrameResult, HybridParams, HybridSetup, HybridTrialFrame, StaticBackground,
 };
 use crate::io::results::{FrameAngles, PatchPose};
 use crate::io::session::{Session, Trial};
@@ -99,6 +101,9 @@ pub struct TrialRun {
     pub patches_suggested: bool,
     /// Frames lost and warnings.
     pub report: TrackingReport,
+    /// A `hybrid` trial's measurement of every processed frame (points, axes, how the hip
+    /// was found), in frame order; empty for the other protocols.
+    pub hybrid: Vec<HybridTrialFrame>,
 }
 
 /// Opens a trial's video, resolving its path against the session file's folder.
@@ -223,6 +228,7 @@ pub fn measure_trial(
         patch_specs: setup.patches,
         patches_suggested,
         report: run.report,
+        hybrid: Vec::new(),
     })
 }
 
@@ -384,13 +390,13 @@ const BACKGROUND_SAMPLES: usize = 25;
 /// A channel differing from the background by more than this is foreground (grey levels).
 const FOREGROUND_THRESHOLD: u8 = 30;
 
-fn measure_hybrid(
-    source: &mut dyn FrameSource,
-    session: &Session,
-    trial: &Trial,
-    frames: RangeInclusive<usize>,
-    on_progress: &mut ProgressFn<'_>,
-) -> Result<TrialRun, PipelineError> {
+/// The hybrid protocol's setup of a trial: the subject's M1 and M2 (`anthropometrics_mm`),
+/// millimetres per pixel from the session's calibration, the trial's direction.
+///
+/// # Errors
+/// [`PipelineError::Needs`] naming the missing field, [`PipelineError::Hybrid`] for
+/// unusable values.
+pub fn hybrid_setup(session: &Session, trial: &Trial) -> Result<HybridSetup, PipelineError> {
     let needs = |field, message: String| PipelineError::Needs {
         trial: trial.name.clone(),
         field,
@@ -411,14 +417,122 @@ fn measure_hybrid(
                 "the hybrid protocol needs a calibration (checkerboard or scale) to turn M1 and M2 into pixels".into(),
             )
         })?;
+    HybridSetup::from_anthropometrics(anthropometrics, mm_per_px, trial.direction).map_err(
+        |source| PipelineError::Hybrid {
+            trial: trial.name.clone(),
+            source,
+        },
+    )
+}
+
+/// The hybrid protocol's picture of the empty scene for a trial: the temporal median of
+/// [`BACKGROUND_SAMPLES`] frames sampled over `frames`, as [`measure_trial`] computes it.
+///
+/// # Errors
+/// [`PipelineError::Needs`] (field `video`) when the frames cannot be read.
+pub fn hybrid_background(
+    source: &mut dyn FrameSource,
+    trial: &Trial,
+    frames: RangeInclusive<usize>,
+) -> Result<RgbImage, PipelineError> {
+    background_from_source(source, frames, BACKGROUND_SAMPLES).map_err(|e| PipelineError::Needs {
+        trial: trial.name.clone(),
+        field: "video",
+        message: format!("cannot estimate the background: {e}"),
+    })
+}
+
+/// One frame of a hybrid trial measured again with everything a review overlay draws.
+#[derive(Clone, Debug)]
+pub struct HybridFrameOverlay {
+    /// The frame's measurement and overlay (garments, skeleton, circles, intersections).
+    pub result: HybridFrameResult,
+    /// The background used: the one given, or the one computed (keep it for the next frame
+    /// of the same trial).
+    pub background: Arc<RgbImage>,
+}
+
+/// Measures `frame` of a hybrid trial as [`measure_trial`] does, keeping the overlay: the
+/// same setup ([`hybrid_setup`]), background ([`hybrid_background`], or `background` when
+/// given) and foreground threshold. `sock_hint` picks the sock whose centroid is nearest
+/// to it (pass the run's [`crate::hybrid::HybridMeasurement::sock_centroid`] of the frame,
+/// so the overlay shows the leg the run followed); without it the largest sock is used.
+///
+/// The trial run may also have used the previous frame's ankle and foot, and it leaves
+/// empty the segment angles that jump away from their neighbours in time, so in frames
+/// where the socks touch its axes can differ from this frame-alone measurement.
+///
+/// # Errors
+/// [`PipelineError::Needs`] / [`PipelineError::Hybrid`] for a trial the protocol cannot
+/// measure, [`PipelineError::Frames`] for a frame outside the video, [`PipelineError::Video`]
+/// when it cannot be read.
+pub fn hybrid_frame_overlay(
+    source: &mut dyn FrameSource,
+    session: &Session,
+    trial: &Trial,
+    frame: usize,
+    background: Option<Arc<RgbImage>>,
+    sock_hint: Option<ImagePoint>,
+) -> Result<HybridFrameOverlay, PipelineError> {
+    let setup = hybrid_setup(session, trial)?;
+    let frames = frames_to_process(trial, source.info().frame_count)?;
+    if frame >= source.info().frame_count {
+        return Err(PipelineError::Frames {
+            trial: trial.name.clone(),
+            field: "frame",
+            message: format!(
+                "frame {frame} is past the video's {} frames",
+                source.info().frame_count
+            ),
+        });
+    }
+    let background = match background {
+        Some(b) => b,
+        None => Arc::new(hybrid_background(source, trial, frames)?),
+    };
+    let picture = source.frame(frame).map_err(|source| PipelineError::Video {
+        trial: trial.name.clone(),
+        source,
+    })?;
+    if picture.rgb.dimensions() != background.dimensions() {
+        return Err(PipelineError::Hybrid {
+            trial: trial.name.clone(),
+            source: HybridError::MaskSize {
+                mask_width: background.width(),
+                mask_height: background.height(),
+                frame_width: picture.rgb.width(),
+                frame_height: picture.rgb.height(),
+            },
+        });
+    }
+    let foreground = foreground_from_background(&picture.rgb, &background, FOREGROUND_THRESHOLD);
+    let result = measure_hybrid_frame(
+        &picture.gray(),
+        &foreground,
+        &setup,
+        &HybridParams::default(),
+        sock_hint,
+    )
+    .map_err(|source| PipelineError::Hybrid {
+        trial: trial.name.clone(),
+        source,
+    })?;
+    Ok(HybridFrameOverlay { result, background })
+}
+
+fn measure_hybrid(
+    source: &mut dyn FrameSource,
+    session: &Session,
+    trial: &Trial,
+    frames: RangeInclusive<usize>,
+    on_progress: &mut ProgressFn<'_>,
+) -> Result<TrialRun, PipelineError> {
+    let setup = hybrid_setup(session, trial)?;
     let hybrid_error = |source| PipelineError::Hybrid {
         trial: trial.name.clone(),
         source,
     };
-    let setup = HybridSetup::from_anthropometrics(anthropometrics, mm_per_px, trial.direction)
-        .map_err(hybrid_error)?;
-    let background = background_from_source(source, frames.clone(), BACKGROUND_SAMPLES)
-        .map_err(|e| needs("video", format!("cannot estimate the background: {e}")))?;
+    let background = hybrid_background(source, trial, frames.clone())?;
     let mut foreground = StaticBackground {
         background: Arc::new(background),
         threshold: FOREGROUND_THRESHOLD,
@@ -438,7 +552,7 @@ fn measure_hybrid(
         e => hybrid_error(e),
     })?;
     let mut out = TrialRun::default();
-    for f in run.frames {
+    for f in &run.frames {
         let m = &f.measurement;
         let angles_deg = vec![
             m.hip_flexion_deg,
@@ -462,6 +576,7 @@ fn measure_hybrid(
             out.angles.len()
         ));
     }
+    out.hybrid = run.frames;
     Ok(out)
 }
 
@@ -493,5 +608,152 @@ mod tests {
             r#", "segmentation": {"components": 0, "learning_rate": 2.0, "background_ratio": "x"}"#,
         );
         assert_eq!(trial_mog_params(&bad, &base), base);
+    }
+}
+
+#[cfg(test)]
+mod hybrid_tests {
+    use std::path::Path;
+
+    use super::*;
+    use crate::hybrid::render::{render_walk, FigureDims, RenderedWalk, Scene};
+    use crate::io::session::{Anthropometrics, Calibration};
+    use crate::job::ignore_progress;
+
+    const MM_PER_PX: f64 = 3.5;
+    const FRAMES: usize = 30;
+
+    /// A rendered walk (one gait cycle, plain wall, both legs) and a session whose M1 and M2
+    /// are the figure's thigh and knee-to-cuff lengths at 3.5 mm per pixel.
+    fn rendered() -> (RenderedWalk, Session, Trial) {
+        let dims = FigureDims::default();
+        let walk = render_walk(&Scene::default(), &dims, FRAMES, FRAMES as f64, false);
+        let mut session = Session::new(Path::new("."));
+        session.anthropometrics_mm = Some(Anthropometrics {
+            m1_hip_to_condyle: Some(dims.thigh_px * MM_PER_PX),
+            m2_condyle_to_sock: Some(dims.sock_cuff_from_knee_px * MM_PER_PX),
+            ..Anthropometrics::default()
+        });
+        session.calibration = Some(Calibration {
+            kind: "scale".into(),
+            mm_per_px: Some(MM_PER_PX),
+            ..Calibration::default()
+        });
+        let trial: Trial = serde_json::from_str(
+            r#"{"name": "h", "video": "frames", "fps": 60, "protocol": "hybrid",
+                "side": "right", "direction": "left-to-right", "reference_frame": 0}"#,
+        )
+        .expect("trial");
+        (walk, session, trial)
+    }
+
+    /// The rendered near sock: the pure white of the garments, below the underwear.
+    fn rendered_near_sock(frame: &RgbImage) -> GrayImage {
+        GrayImage::from_fn(frame.width(), frame.height(), |x, y| {
+            let white = frame.get_pixel(x, y).0 == [240, 240, 238];
+            image::Luma([if white && y >= 200 { 255 } else { 0 }])
+        })
+    }
+
+    #[test]
+    fn a_hybrid_run_keeps_every_frame_and_the_overlay_of_a_frame_shows_what_it_measured() {
+        let (mut walk, session, trial) = rendered();
+        let frames = frames_to_process(&trial, FRAMES).expect("frames");
+        let run = measure_trial(
+            &mut walk.source,
+            &session,
+            &trial,
+            frames,
+            &TrackerParams::default(),
+            &mut ignore_progress,
+        )
+        .expect("run");
+        assert_eq!(run.hybrid.len(), FRAMES);
+        assert!(run
+            .hybrid
+            .iter()
+            .zip(&run.angles)
+            .all(|(h, a)| h.frame == a.frame && a.angles_deg[1] == h.measurement.knee_flexion_deg));
+        let setup = hybrid_setup(&session, &trial).expect("setup");
+        let mut background: Option<Arc<RgbImage>> = None;
+        let mut same_axes = 0;
+        let mut measured = 0;
+        for f in run.hybrid.iter().filter(|f| f.measurement.axes.len() == 4) {
+            measured += 1;
+            let o = hybrid_frame_overlay(
+                &mut walk.source,
+                &session,
+                &trial,
+                f.frame,
+                background.clone(),
+                f.measurement.sock_centroid,
+            )
+            .expect("overlay");
+            background = Some(Arc::clone(&o.background));
+            let m = &o.result.measurement;
+            let close = |a: ImagePoint, b: ImagePoint| (a.x - b.x).hypot(a.y - b.y) < 1e-6;
+            let same = m.axes.len() == f.measurement.axes.len()
+                && m.axes.iter().zip(&f.measurement.axes).all(|(a, b)| {
+                    a.segment == b.segment && close(a.from, b.from) && close(a.to, b.to)
+                });
+            same_axes += usize::from(same);
+            let radii: Vec<f64> = o
+                .result
+                .overlay
+                .circles
+                .iter()
+                .map(|c| c.radius_px)
+                .collect();
+            assert_eq!(
+                radii,
+                vec![setup.m1_px(), setup.m2_px()],
+                "frame {}",
+                f.frame
+            );
+            let truth = rendered_near_sock(&walk.source.frame(f.frame).expect("frame").rgb);
+            let sock = o.result.overlay.sock.as_ref().expect("a sock");
+            let (mut both, mut rendered_px, mut shown_px) = (0usize, 0usize, 0usize);
+            for (t, s) in truth.as_raw().iter().zip(sock.as_raw()) {
+                rendered_px += usize::from(*t > 0);
+                shown_px += usize::from(*s > 0);
+                both += usize::from(*t > 0 && *s > 0);
+            }
+            assert!(
+                rendered_px > 500 && both as f64 >= 0.99 * rendered_px as f64,
+                "frame {}: the sock mask covers the rendered sock ({both} of {rendered_px} px)",
+                f.frame
+            );
+            // Where the socks touch, the far sock's pixels joined to the near one's blob are
+            // in it too (frame 7: 5 %).
+            assert!(
+                both as f64 >= 0.9 * shown_px as f64,
+                "frame {}: and little else ({both} of {shown_px} px)",
+                f.frame
+            );
+        }
+        assert!(
+            measured >= 25,
+            "{measured} of {FRAMES} frames fully measured"
+        );
+        assert_eq!(same_axes, measured, "the overlay's axes are the run's");
+    }
+
+    #[test]
+    fn a_hybrid_overlay_names_what_the_session_lacks() {
+        let (mut walk, mut session, trial) = rendered();
+        session.anthropometrics_mm = None;
+        let err = hybrid_frame_overlay(&mut walk.source, &session, &trial, 3, None, None)
+            .expect_err("no M1, M2");
+        assert!(matches!(
+            err,
+            PipelineError::Needs {
+                field: "anthropometrics_mm",
+                ..
+            }
+        ));
+        let (mut walk, session, trial) = rendered();
+        let err = hybrid_frame_overlay(&mut walk.source, &session, &trial, FRAMES, None, None)
+            .expect_err("past the end");
+        assert!(matches!(err, PipelineError::Frames { field: "frame", .. }));
     }
 }
