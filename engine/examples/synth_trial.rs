@@ -10,6 +10,13 @@
 //! ```
 //! Then `sagitta run OUT_DIR/synth.sagitta.json --out RESULTS` tracks it and
 //! `OUT_DIR/truth.csv` holds the true angles.
+//!
+//! `--protocol hybrid` renders a walker in white underwear and ankle socks instead
+//! (`sagitta_engine::synth::hybrid`), with the subject's M1 and M2 and a scale calibration
+//! (default 3.5 mm per pixel, 480x360) in the session; it takes `--direction`, `--side`,
+//! `--mm-per-px`, `--size`, `--noise`, `--drift`, `--clutter`, `--arm`, `--crouch`,
+//! `--frames`, `--seed` and `--realistic` (the clinic-like scene: clutter, arm, noise, blur,
+//! JPEG-like blocks, drifting light).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -18,6 +25,9 @@ use sagitta_engine::compare::events::Side;
 use sagitta_engine::geometry::WalkingDirection;
 use sagitta_engine::io::session::{Calibration, Extra, Reference, Session, Subject, Sync};
 use sagitta_engine::kinematics::Protocol;
+use sagitta_engine::synth::hybrid::{
+    dims_for_width, scene_for_size, write_hybrid_trial, HybridTrialParams,
+};
 use sagitta_engine::synth::{gait, render_trial, BodyDims, Crouch, SceneParams};
 
 fn main() -> ExitCode {
@@ -39,6 +49,9 @@ fn run() -> Result<(), String> {
     let mut frames = 90usize;
     let mut child = false;
     let mut jpeg_files = false;
+    let mut mm_per_px: Option<f64> = None;
+    let mut size: Option<(u32, u32)> = None;
+    let mut realistic = false;
     let fps = 60.0;
     let rest: Vec<String> = args.collect();
     let mut i = 0;
@@ -68,14 +81,18 @@ fn run() -> Result<(), String> {
                 }
             }
             "--mm-per-px" => {
-                scene.mm_per_px = value(&mut i)?.parse().map_err(|e| format!("{e}"))?
+                let v = value(&mut i)?.parse().map_err(|e| format!("{e}"))?;
+                scene.mm_per_px = v;
+                mm_per_px = Some(v);
             }
             "--size" => {
                 let v = value(&mut i)?;
                 let (w, h) = v.split_once('x').ok_or("--size WxH")?;
                 scene.width_px = w.parse().map_err(|e| format!("{e}"))?;
                 scene.height_px = h.parse().map_err(|e| format!("{e}"))?;
+                size = Some((scene.width_px, scene.height_px));
             }
+            "--realistic" => realistic = true,
             "--noise" => scene.noise_sigma = value(&mut i)?.parse().map_err(|e| format!("{e}"))?,
             "--drift" => {
                 scene.lighting_drift = value(&mut i)?.parse().map_err(|e| format!("{e}"))?
@@ -93,6 +110,59 @@ fn run() -> Result<(), String> {
             other => return Err(format!("unknown option {other}")),
         }
         i += 1;
+    }
+    if scene.protocol == Protocol::Hybrid {
+        if c3d.is_some() || child || jpeg_files || scene.jpeg_quality.is_some() {
+            return Err(
+                "--c3d, --child, --jpeg and --jpeg-files are not for --protocol hybrid".into(),
+            );
+        }
+        let (w, h) = size.unwrap_or((480, 360));
+        let mut hybrid_scene = scene_for_size(w, h, scene.direction);
+        if realistic {
+            hybrid_scene = sagitta_engine::hybrid::render::Scene {
+                width: w,
+                height: h,
+                ground_y_px: hybrid_scene.ground_y_px,
+                ..sagitta_engine::hybrid::render::Scene::realistic(scene.direction)
+            };
+        }
+        hybrid_scene.cluttered |= scene.clutter;
+        hybrid_scene.arm |= scene.arm;
+        if scene.noise_sigma > 0.0 {
+            hybrid_scene.noise_sigma = scene.noise_sigma;
+        }
+        if scene.lighting_drift > 0.0 {
+            hybrid_scene.lighting_drift = scene.lighting_drift;
+        }
+        hybrid_scene.seed = scene.seed;
+        let params = HybridTrialParams {
+            scene: hybrid_scene,
+            dims: dims_for_width(w),
+            mm_per_px: mm_per_px.unwrap_or(3.5 * 480.0 / f64::from(w)),
+            side: scene.side,
+            frames,
+            crouch: crouch > 0.0,
+            ..HybridTrialParams::default()
+        };
+        let session = write_hybrid_trial(&out, "synth", &params)?;
+        session
+            .save(&out.join("synth.sagitta.json"))
+            .map_err(|e| e.to_string())?;
+        eprintln!(
+            "{frames} hybrid frames of {w}x{h}, M1 {:?} mm, M2 {:?} mm at {:.3} mm/px -> {}",
+            session
+                .anthropometrics_mm
+                .as_ref()
+                .and_then(|a| a.m1_hip_to_condyle),
+            session
+                .anthropometrics_mm
+                .as_ref()
+                .and_then(|a| a.m2_condyle_to_sock),
+            params.mm_per_px,
+            out.display()
+        );
+        return Ok(());
     }
     if child {
         scene.dims = BodyDims::default().scaled(0.75);

@@ -17,6 +17,7 @@
 //! frame, as a careful operator would place them.
 
 pub mod gait;
+pub mod hybrid;
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
