@@ -559,6 +559,7 @@ fn curves_against_the_gait_cycle_run_from_heel_strike_to_heel_strike() {
             report: TrackingReport::default(),
         },
         patches_suggested: false,
+        hybrid: Vec::new(),
     };
     let curves = app::screens::curves::curves(&result, Some(&[10, 30]));
     assert_eq!(curves.len(), 1);
@@ -983,4 +984,139 @@ fn the_segmentation_mask_of_the_demo_covers_the_walker_and_follows_its_settings(
     assert!(!trial
         .extra
         .contains_key(sagitta_engine::pipeline::SEGMENTATION_FIELD));
+}
+
+/// A hybrid session rendered by the engine: a walker in white underwear and ankle socks
+/// over one gait cycle, with the subject's M1 and M2 and a scale calibration.
+fn write_hybrid_session(dir: &Path) -> (PathBuf, Session) {
+    use sagitta_engine::synth::hybrid::{write_hybrid_trial, HybridTrialParams};
+    let params = HybridTrialParams {
+        frames: 30,
+        frames_per_cycle: 30.0,
+        ..HybridTrialParams::default()
+    };
+    let session = write_hybrid_trial(dir, "hybrid1", &params).expect("rendered");
+    let path = dir.join("hybrid.sagitta.json");
+    session.save(&path).expect("save session");
+    (path, session)
+}
+
+#[test]
+fn a_hybrid_trial_is_reviewed_with_its_axes_and_the_garments_and_skeleton_overlay() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (path, session) = write_hybrid_session(dir.path());
+    let mut h = harness(new_app(Prefs::default()));
+    h.state_mut().push(AppCommand::OpenSession(path));
+    h.step();
+    assert!(
+        h.state().state.doc.is_some(),
+        "{:?}",
+        h.state().state.messages
+    );
+    tab(&mut h, "Tracking");
+    h.get_by_label("Track hybrid1").click();
+    h.step();
+    wait_for(&mut h, "the hybrid run", |a| a.jobs.tracking.is_none());
+    let result = h
+        .state()
+        .state
+        .selected_result()
+        .unwrap_or_else(|| panic!("tracked: {:?}", h.state().state.messages))
+        .clone();
+    assert_eq!(result.hybrid.len(), 30, "every frame's measurement is kept");
+    // A frame the run measured fully: its four axes are stored, drawn without any job.
+    let frame = result
+        .hybrid
+        .iter()
+        .find(|f| f.frame >= 5 && f.measurement.axes.len() == 4)
+        .expect("a fully measured frame")
+        .frame;
+    tab(&mut h, "Review");
+    h.state_mut().push(AppCommand::SetFrame(frame));
+    h.step();
+    wait_for(&mut h, "the frame", |a| {
+        a.view.texture.as_ref().is_some_and(|t| t.0 == frame)
+    });
+    let stored = result
+        .hybrid_frame(frame)
+        .expect("stored")
+        .measurement
+        .clone();
+    assert!(stored.hip.is_some() && stored.ankle.is_some());
+    assert!(h.query_by_label("underwear blobs").is_some());
+    assert!(
+        h.state().jobs.hybrid_overlay.is_none(),
+        "no job until asked"
+    );
+    // The overlay on: the frame is measured again in the background.
+    h.get_by_label("Garments and skeleton").click();
+    h.step();
+    assert!(h.state().view.show_hybrid_overlay);
+    wait_for(&mut h, "the hybrid overlay", |a| {
+        a.shown_hybrid_overlay().is_some() && a.jobs.hybrid_overlay.is_none()
+    });
+    let shown = h.state().shown_hybrid_overlay().expect("overlay");
+    assert_eq!(shown.key.frame, frame);
+    assert_eq!(shown.key.sock_hint, stored.sock_centroid, "the run's sock");
+    let overlay = shown.result.overlay.clone();
+    let measured = shown.result.measurement.clone();
+    let a = session.anthropometrics_mm.as_ref().expect("M1, M2");
+    let mm_per_px = session
+        .calibration
+        .as_ref()
+        .and_then(|c| c.mm_per_px)
+        .expect("scale");
+    let m1_px = a.m1_hip_to_condyle.expect("M1") / mm_per_px;
+    let m2_px = a.m2_condyle_to_sock.expect("M2") / mm_per_px;
+    assert_eq!(
+        overlay.circles.len(),
+        2,
+        "M1 about the hip, M2 about the ankle"
+    );
+    let hip = measured.hip.expect("hip");
+    let ankle = measured.ankle.expect("ankle");
+    for c in &overlay.circles {
+        let (expected, centre) =
+            if (c.center.x - hip.x).abs() < 1e-3 && (c.center.y - hip.y).abs() < 1e-3 {
+                (m1_px, hip)
+            } else {
+                (m2_px, ankle)
+            };
+        assert!(
+            (c.radius_px - expected).abs() < 1e-9,
+            "{c:?}: radius {expected}"
+        );
+        assert!((c.center.x - centre.x).abs() < 1e-3 && (c.center.y - centre.y).abs() < 1e-3);
+    }
+    assert!(!overlay.skeleton_px.is_empty() && !overlay.intersections.is_empty());
+    assert!(overlay.sock.is_some() && overlay.underwear.is_some());
+    assert_eq!(
+        measured.axes, stored.axes,
+        "the overlay shows what the run measured"
+    );
+    assert!(h.query_by_label_contains("skeleton px").is_some());
+    // The next frame: its overlay follows, on the background kept from the first.
+    let background = h
+        .state()
+        .view
+        .hybrid_background
+        .as_ref()
+        .map(|(k, b)| (k.clone(), Arc::clone(b)))
+        .expect("background kept");
+    h.state_mut().push(AppCommand::SetFrame(frame + 1));
+    h.step();
+    wait_for(&mut h, "the next overlay", |a| {
+        a.shown_hybrid_overlay()
+            .is_some_and(|o| o.key.frame == frame + 1)
+    });
+    let kept = h.state().view.hybrid_background.as_ref().expect("kept");
+    assert!(kept.0 == background.0 && Arc::ptr_eq(&kept.1, &background.1));
+    // Off: nothing is drawn or computed.
+    h.get_by_label("Garments and skeleton").click();
+    h.step();
+    h.state_mut().push(AppCommand::SetFrame(frame + 2));
+    h.step();
+    h.step();
+    assert!(h.state().shown_hybrid_overlay().is_none());
+    assert!(h.state().jobs.hybrid_overlay.is_none());
 }

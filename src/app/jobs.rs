@@ -14,6 +14,8 @@ use std::time::{Duration, Instant};
 use image::{GrayImage, RgbImage};
 
 use sagitta_engine::edit::retrack_from;
+use sagitta_engine::geometry::ImagePoint;
+use sagitta_engine::hybrid::HybridFrameResult;
 use sagitta_engine::io::session::{Session, Trial};
 use sagitta_engine::job::Progress;
 use sagitta_engine::kinematics::Protocol;
@@ -246,6 +248,7 @@ pub fn track_one(
                 report: run.report,
             },
             patches_suggested: false,
+            hybrid: run.hybrid,
         });
     }
     let run =
@@ -259,6 +262,7 @@ pub fn track_one(
         setup,
         run,
         patches_suggested,
+        hybrid: Vec::new(),
     })
 }
 
@@ -466,6 +470,121 @@ fn mask_preview(
     run().transpose()
 }
 
+/// What the hybrid background is of: a video and the frames it is sampled over (a trial's
+/// processed frames), so that it is the one the run measured against.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HybridBackgroundKey {
+    /// The trial's video.
+    pub video: PathBuf,
+    /// The frames processed, both ends included.
+    pub frames: [usize; 2],
+}
+
+/// What a hybrid overlay is of: the trial as measured (the fields the measurement reads),
+/// the frame, and the sock the run followed there.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HybridOverlayKey {
+    /// The video and the frames the background is sampled over.
+    pub background: HybridBackgroundKey,
+    /// The trial (video, fps, direction, frame range).
+    pub trial: Trial,
+    /// The session's M1 and M2.
+    pub anthropometrics: Option<sagitta_engine::io::session::Anthropometrics>,
+    /// The session's calibration (millimetres per pixel).
+    pub calibration: Option<sagitta_engine::io::session::Calibration>,
+    /// The frame measured.
+    pub frame: usize,
+    /// The centroid of the sock the run used in this frame, if it measured one.
+    pub sock_hint: Option<ImagePoint>,
+}
+
+/// What the hybrid overlay job sends: the trial's background first (kept for the next frame
+/// of the same video), then the frame's overlay.
+pub enum HybridOverlayOutput {
+    /// The temporal median of frames sampled over the trial.
+    Background(HybridBackgroundKey, Arc<RgbImage>),
+    /// The frame's measurement and overlay.
+    Overlay(Box<HybridOverlayKey>, Arc<HybridFrameResult>),
+}
+
+/// Starts the hybrid overlay of `key`: the frame measured again as the run measured it
+/// ([`pipeline::hybrid_frame_overlay`]), against `background` when given (else the trial's
+/// background is computed and sent first), with the garments, skeleton, circles and
+/// intersections kept.
+///
+/// # Errors
+/// The thread could not be spawned.
+pub fn spawn_hybrid_overlay(
+    session: Session,
+    key: HybridOverlayKey,
+    background: Option<Arc<RgbImage>>,
+    waker: Waker,
+) -> std::io::Result<JobHandle<HybridOverlayOutput>> {
+    JobHandle::spawn(
+        "sagitta-hybrid-overlay",
+        vec!["overlay".into()],
+        waker,
+        move |tx| {
+            let result = hybrid_overlay(&session, &key, background, &tx);
+            if let Some(result) = result {
+                let _ = tx.send(JobEvent::Item {
+                    item: "overlay".into(),
+                    result: result
+                        .map(|r| HybridOverlayOutput::Overlay(Box::new(key), Arc::new(r))),
+                });
+            }
+            let _ = tx.send(JobEvent::Finished);
+        },
+    )
+}
+
+/// The overlay, or why not; `None` when cancelled.
+fn hybrid_overlay(
+    session: &Session,
+    key: &HybridOverlayKey,
+    background: Option<Arc<RgbImage>>,
+    tx: &JobSender<HybridOverlayOutput>,
+) -> Option<Result<HybridFrameResult, String>> {
+    let run = || -> Result<Option<HybridFrameResult>, String> {
+        let mut source =
+            video::open(&key.background.video, key.trial.fps).map_err(|e| e.to_string())?;
+        let background = match background {
+            Some(b) => b,
+            None => {
+                let [first, last] = key.background.frames;
+                let b = pipeline::hybrid_background(source.as_mut(), &key.trial, first..=last)
+                    .map_err(|e| e.to_string())?;
+                let b = Arc::new(b);
+                let sent = tx.send(JobEvent::Item {
+                    item: "background".into(),
+                    result: Ok(HybridOverlayOutput::Background(
+                        key.background.clone(),
+                        Arc::clone(&b),
+                    )),
+                });
+                if sent.is_break() {
+                    return Ok(None);
+                }
+                b
+            }
+        };
+        if tx.cancelled() {
+            return Ok(None);
+        }
+        let overlay = pipeline::hybrid_frame_overlay(
+            source.as_mut(),
+            session,
+            &key.trial,
+            key.frame,
+            Some(background),
+            key.sock_hint,
+        )
+        .map_err(|e| e.to_string())?;
+        Ok(Some(overlay.result))
+    };
+    run().transpose()
+}
+
 /// The share of foreground pixels of a mask, in [0, 1].
 pub fn foreground_fraction(mask: &GrayImage) -> f64 {
     let n = mask.as_raw().len();
@@ -482,4 +601,6 @@ pub struct Jobs {
     pub tracking: Option<JobHandle<TrialResult>>,
     /// The mask preview, with what it computes.
     pub mask: Option<(MaskKey, JobHandle<MaskOutput>)>,
+    /// The hybrid overlay of the frame shown, with what it computes.
+    pub hybrid_overlay: Option<(HybridOverlayKey, JobHandle<HybridOverlayOutput>)>,
 }

@@ -23,7 +23,10 @@ use std::time::{Duration, Instant};
 
 use commands::{apply, poll_jobs, AppCommand, AUTOSAVE_S};
 use frames::FrameReader;
-use jobs::{spawn_mask_preview, JobEvent, Jobs, MaskKey, MaskOutput, Waker};
+use jobs::{
+    spawn_hybrid_overlay, spawn_mask_preview, HybridBackgroundKey, HybridOverlayKey,
+    HybridOverlayOutput, JobEvent, Jobs, MaskKey, MaskOutput, Waker,
+};
 use prefs::{Prefs, PREFS_KEY};
 use state::{AppState, Screen, SegmentationSettings};
 use widgets::frame_view::{FrameView, Grab, ViewTransform};
@@ -114,6 +117,25 @@ pub struct ViewState {
     pub mask_background: Option<(PathBuf, Arc<image::RgbImage>)>,
     /// Why the preview of this key failed (it is not retried until the key changes).
     pub mask_error: Option<(MaskKey, String)>,
+    /// A hybrid trial's garments, skeleton, circles and intersections are drawn over the
+    /// frame (review screen).
+    pub show_hybrid_overlay: bool,
+    /// The newest hybrid overlay received.
+    pub hybrid_overlay: Option<HybridOverlayView>,
+    /// The background of the last hybrid trial measured, kept for its next frame.
+    pub hybrid_background: Option<(HybridBackgroundKey, Arc<image::RgbImage>)>,
+    /// Why the overlay of this key failed (it is not retried until the key changes).
+    pub hybrid_overlay_error: Option<(HybridOverlayKey, String)>,
+}
+
+/// A hybrid overlay ready to draw.
+pub struct HybridOverlayView {
+    /// What it is of.
+    pub key: HybridOverlayKey,
+    /// The frame measured again, with its overlay.
+    pub result: Arc<sagitta_engine::hybrid::HybridFrameResult>,
+    /// The garments (underwear, sock, the others) and the skeleton as a translucent texture.
+    pub texture: egui::TextureHandle,
 }
 
 /// A mask preview ready to draw.
@@ -209,6 +231,7 @@ impl SagittaApp {
         }
         self.sync_reader(ctx);
         self.sync_mask(ctx);
+        self.sync_hybrid_overlay(ctx);
         if self.state.last_autosave.elapsed() >= Duration::from_secs(AUTOSAVE_S) {
             apply(self, AppCommand::Autosave);
         }
@@ -374,6 +397,113 @@ impl SagittaApp {
             Ok(job) => self.jobs.mask = Some((wanted, job)),
             Err(e) => {
                 self.view.mask_error = Some((wanted, format!("Cannot start the mask job: {e}")));
+            }
+        }
+    }
+
+    /// The hybrid overlay the window should show now: the selected hybrid trial's current
+    /// frame, with the sock its run followed there, when the overlay is on and the review
+    /// screen is shown.
+    pub fn wanted_hybrid_overlay(&self) -> Option<HybridOverlayKey> {
+        if !self.view.show_hybrid_overlay || self.state.screen != Screen::Review {
+            return None;
+        }
+        let session = self.state.session()?;
+        let trial = self.state.selected_trial()?;
+        if trial.protocol != sagitta_engine::kinematics::Protocol::Hybrid {
+            return None;
+        }
+        let result = self.state.selected_result()?;
+        let frame = self.state.frame;
+        let (first, last) = result.setup.frame_range;
+        Some(HybridOverlayKey {
+            background: HybridBackgroundKey {
+                video: session.resolve(&trial.video),
+                frames: [first, last],
+            },
+            trial: trial.clone(),
+            anthropometrics: session.anthropometrics_mm.clone(),
+            calibration: session.calibration.clone(),
+            frame,
+            sock_hint: result
+                .hybrid_frame(frame)
+                .and_then(|f| f.measurement.sock_centroid),
+        })
+    }
+
+    /// The hybrid overlay to draw over the current frame: the one of this trial and frame.
+    pub fn shown_hybrid_overlay(&self) -> Option<&HybridOverlayView> {
+        let wanted = self.wanted_hybrid_overlay()?;
+        self.view
+            .hybrid_overlay
+            .as_ref()
+            .filter(|o| o.key == wanted)
+    }
+
+    /// Takes what the hybrid overlay job sent, and starts the overlay wanted when it is
+    /// neither shown nor being computed (an overlay of something else is cancelled).
+    fn sync_hybrid_overlay(&mut self, ctx: &egui::Context) {
+        if let Some((key, job)) = &mut self.jobs.hybrid_overlay {
+            let key = key.clone();
+            let mut finished = false;
+            for event in job.poll() {
+                match event {
+                    JobEvent::Item { result, .. } => match result {
+                        Ok(HybridOverlayOutput::Background(k, background)) => {
+                            self.view.hybrid_background = Some((k, background));
+                        }
+                        Ok(HybridOverlayOutput::Overlay(key, result)) => {
+                            self.view.hybrid_overlay = Some(hybrid_overlay_view(ctx, *key, result));
+                            self.view.hybrid_overlay_error = None;
+                        }
+                        Err(e) => self.view.hybrid_overlay_error = Some((key.clone(), e)),
+                    },
+                    JobEvent::Finished => finished = true,
+                    JobEvent::Progress { .. } => {}
+                }
+            }
+            if finished {
+                self.jobs.hybrid_overlay = None;
+            }
+        }
+        let Some(wanted) = self.wanted_hybrid_overlay() else {
+            return;
+        };
+        let shown = self
+            .view
+            .hybrid_overlay
+            .as_ref()
+            .is_some_and(|o| o.key == wanted);
+        let running = self
+            .jobs
+            .hybrid_overlay
+            .as_ref()
+            .is_some_and(|(k, _)| *k == wanted);
+        let failed = self
+            .view
+            .hybrid_overlay_error
+            .as_ref()
+            .is_some_and(|(k, _)| *k == wanted);
+        if shown || running || failed {
+            return;
+        }
+        let Some(session) = self.state.session().cloned() else {
+            return;
+        };
+        if let Some((_, job)) = self.jobs.hybrid_overlay.take() {
+            job.cancel();
+        }
+        let background = self
+            .view
+            .hybrid_background
+            .as_ref()
+            .filter(|(k, _)| *k == wanted.background)
+            .map(|(_, b)| Arc::clone(b));
+        match spawn_hybrid_overlay(session, wanted.clone(), background, self.waker.clone()) {
+            Ok(job) => self.jobs.hybrid_overlay = Some((wanted, job)),
+            Err(e) => {
+                self.view.hybrid_overlay_error =
+                    Some((wanted, format!("Cannot start the overlay job: {e}")));
             }
         }
     }
@@ -561,6 +691,63 @@ fn mask_view(ctx: &egui::Context, key: MaskKey, mask: Arc<image::GrayImage>) -> 
         texture: ctx.load_texture("sagitta-mask", image, options),
         key,
         mask,
+    }
+}
+
+/// Colours of the hybrid overlay's texture, drawn translucent over the frame: the
+/// underwear in the pelvis's colour, the sock in the foot's, other garments (the far sock)
+/// white; the skeleton opaque yellow on top.
+const HYBRID_UNDERWEAR_RGBA: [u8; 4] = [200, 120, 255, 110];
+const HYBRID_SOCK_RGBA: [u8; 4] = [255, 170, 40, 120];
+const HYBRID_GARMENT_RGBA: [u8; 4] = [255, 255, 255, 70];
+const HYBRID_SKELETON_RGBA: [u8; 4] = [255, 235, 0, 255];
+
+/// The overlay's garments and skeleton as one texture (colours above).
+fn hybrid_overlay_view(
+    ctx: &egui::Context,
+    key: HybridOverlayKey,
+    result: Arc<sagitta_engine::hybrid::HybridFrameResult>,
+) -> HybridOverlayView {
+    let o = &result.overlay;
+    let (w, h) = o.garments.dimensions();
+    let size = [w as usize, h as usize];
+    let rgba = |[r, g, b, a]: [u8; 4]| egui::Color32::from_rgba_unmultiplied(r, g, b, a);
+    let on = |m: &Option<image::GrayImage>, i: usize| {
+        m.as_ref()
+            .is_some_and(|m| m.as_raw().get(i).is_some_and(|&v| v > 127))
+    };
+    let mut pixels: Vec<egui::Color32> = o
+        .garments
+        .as_raw()
+        .iter()
+        .enumerate()
+        .map(|(i, &g)| {
+            if on(&o.sock, i) {
+                rgba(HYBRID_SOCK_RGBA)
+            } else if on(&o.underwear, i) {
+                rgba(HYBRID_UNDERWEAR_RGBA)
+            } else if g > 127 {
+                rgba(HYBRID_GARMENT_RGBA)
+            } else {
+                egui::Color32::TRANSPARENT
+            }
+        })
+        .collect();
+    for &[x, y] in &o.skeleton_px {
+        if x < w && y < h {
+            pixels[(y * w + x) as usize] = rgba(HYBRID_SKELETON_RGBA);
+        }
+    }
+    let image = egui::ColorImage::new(size, pixels);
+    let options = egui::TextureOptions {
+        magnification: egui::TextureFilter::Nearest,
+        minification: egui::TextureFilter::Linear,
+        ..Default::default()
+    };
+    HybridOverlayView {
+        texture: ctx.load_texture("sagitta-hybrid-overlay", image, options),
+        key,
+        result,
     }
 }
 

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use sagitta_engine::geometry::ImagePoint;
+use sagitta_engine::hybrid::HybridTrialFrame;
 use sagitta_engine::io::session::{Session, Trial};
 use sagitta_engine::kinematics::{Angle, Protocol, Segment};
 use sagitta_engine::pipeline;
@@ -70,6 +71,9 @@ pub struct TrialResult {
     pub run: TrackingRun,
     /// True when the trial had no patches and the engine placed them.
     pub patches_suggested: bool,
+    /// A `hybrid` trial's measurement of every processed frame (hip, knee and ankle points,
+    /// segment axes), in frame order; empty for the other protocols.
+    pub hybrid: Vec<HybridTrialFrame>,
 }
 
 impl TrialResult {
@@ -77,6 +81,13 @@ impl TrialResult {
     pub fn frame(&self, frame: usize) -> Option<&FrameTracking> {
         let first = self.run.frames.first()?.frame;
         let f = self.run.frames.get(frame.checked_sub(first)?)?;
+        (f.frame == frame).then_some(f)
+    }
+
+    /// The hybrid measurement of frame `frame`, if it was processed (hybrid trials only).
+    pub fn hybrid_frame(&self, frame: usize) -> Option<&HybridTrialFrame> {
+        let first = self.hybrid.first()?.frame;
+        let f = self.hybrid.get(frame.checked_sub(first)?)?;
         (f.frame == frame).then_some(f)
     }
 

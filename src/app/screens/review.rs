@@ -5,7 +5,8 @@
 
 use sagitta_engine::edit;
 use sagitta_engine::geometry::ImagePoint;
-use sagitta_engine::kinematics::Segment;
+use sagitta_engine::hybrid::HybridMeasurement;
+use sagitta_engine::kinematics::{Protocol, Segment};
 use sagitta_engine::tracking::tracker::angles_from_segments;
 use sagitta_engine::tracking::{Pose, RigidTransform, SegmentPose};
 
@@ -15,7 +16,7 @@ use crate::app::state::{flags, Correction, Flag, TrialResult};
 use crate::app::widgets::frame_view::{AxisHandle, Grab, ViewTransform};
 use crate::app::widgets::overlay::{self, PatchHit, PatchLook};
 use crate::app::widgets::timeline::timeline_ui;
-use crate::app::SagittaApp;
+use crate::app::{HybridOverlayView, SagittaApp};
 
 /// The patches of `frame` as drawn: tracked poses with the pending corrections applied.
 pub fn shown_patches(
@@ -153,6 +154,7 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
     let corrections = app.state.pending_corrections().to_vec();
     let any_corrections = app.state.corrections.get(&trial.name).cloned();
     let running = app.jobs.tracking.is_some();
+    let hybrid = result.setup.protocol == Protocol::Hybrid;
     egui::Panel::bottom("review_timeline").show(ui, |ui| {
         ui.add_space(4.0);
         if let Some(f) = timeline_ui(ui, &result, &all_flags, frame) {
@@ -180,6 +182,9 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 }
             });
             super::mask_toggle_ui(app, ui);
+            if hybrid {
+                hybrid_overlay_toggle_ui(app, ui);
+            }
             if let Some((_, fl)) = all_flags.iter().find(|(n, _)| *n == frame) {
                 if fl.is_empty() {
                     ui.label("Not flagged");
@@ -219,6 +224,9 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                     ui.label(format!("{:.2}", f.quality));
                     ui.end_row();
                 });
+                if hybrid {
+                    hybrid_frame_ui(ui, &result, frame);
+                }
                 ui.separator();
                 egui::Grid::new("patches_here").num_columns(3).striped(true).show(ui, |ui| {
                     for p in &f.patches {
@@ -233,6 +241,7 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 });
             }
             ui.separator();
+            if !hybrid {
             ui.weak("Drag a patch (or its round handle), or a segment's axis (its line moves the segment, an end turns it), to correct this frame, then re-track");
             match &any_corrections {
                 Some((at, c)) if *at != frame => {
@@ -260,6 +269,7 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                 }
             });
             ui.separator();
+            }
             events_ui(app, ui, index, frame);
 
             if let Some(job) = &app.jobs.tracking {
@@ -273,6 +283,9 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
         frame_nav_ui(app, ui);
         let (response, t) = frame_view_ui(app, ui, None);
         let painter = ui.painter_at(t.clip);
+        if hybrid {
+            draw_hybrid(&painter, &t, &result, frame, app.shown_hybrid_overlay());
+        }
         draw_tracked(&painter, &t, &result, frame, &corrections);
         interact(app, ui, &response, &t, index, &result, frame, &corrections);
         magnifier_ui(app, ui, &response, &t);
@@ -333,6 +346,195 @@ fn draw_tracked(
             &text,
             look,
         );
+    }
+}
+
+/// What a hybrid frame's stored measurement says beyond its angles: how the hip was found,
+/// the underwear's blobs, or that nothing could be measured.
+fn hybrid_frame_ui(ui: &mut egui::Ui, result: &TrialResult, frame: usize) {
+    let Some(h) = result.hybrid_frame(frame) else {
+        return;
+    };
+    let m = &h.measurement;
+    if m.sock_centroid.is_none() {
+        ui.colored_label(
+            ui.visuals().warn_fg_color,
+            "No measurement on this frame: no sock of the leg in focus was found",
+        );
+        return;
+    }
+    if m.axes.is_empty() {
+        ui.colored_label(
+            ui.visuals().warn_fg_color,
+            "No measurement on this frame: no segment axis could be found",
+        );
+    }
+    egui::Grid::new("hybrid_here")
+        .num_columns(2)
+        .show(ui, |ui| {
+            ui.label("hip");
+            ui.label(match (m.hip, m.hip_estimated_on_hull) {
+                (None, _) => "not found",
+                (Some(_), true) => "estimated on the underwear hull",
+                (Some(_), false) => "on the underwear's lower edge",
+            });
+            ui.end_row();
+            ui.label("underwear blobs");
+            ui.label(if m.underwear_blobs >= 2 {
+                format!("{} (occluded, merged by their hull)", m.underwear_blobs)
+            } else {
+                m.underwear_blobs.to_string()
+            });
+            ui.end_row();
+            ui.label("knee");
+            ui.label(match (m.knee_from_thigh, m.knee_from_shank) {
+                (Some(a), Some(b)) => format!(
+                    "from thigh and shank, {:.1} px apart",
+                    (a.x - b.x).hypot(a.y - b.y)
+                ),
+                (Some(_), None) => "from the thigh only".to_owned(),
+                (None, Some(_)) => "from the shank only".to_owned(),
+                (None, None) => "not found".to_owned(),
+            });
+            ui.end_row();
+        });
+}
+
+/// The hybrid overlay's switch and what the job found (or that it is computing).
+fn hybrid_overlay_toggle_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
+    ui.checkbox(&mut app.view.show_hybrid_overlay, "Garments and skeleton")
+        .on_hover_text(
+            "The frame measured again: garments (underwear, sock of the leg in focus, the others), \
+             the silhouette's skeleton, the M1 circle about the hip and the M2 circle about the \
+             ankle, and where the garments' cut edges meet the skeleton",
+        );
+    if !app.view.show_hybrid_overlay {
+        return;
+    }
+    let wanted = app.wanted_hybrid_overlay();
+    let failed = app
+        .view
+        .hybrid_overlay_error
+        .as_ref()
+        .filter(|(k, _)| Some(k) == wanted.as_ref())
+        .map(|(_, e)| e.clone());
+    ui.horizontal_wrapped(|ui| {
+        if let Some(e) = failed {
+            ui.colored_label(ui.visuals().error_fg_color, format!("No overlay: {e}"));
+        } else if let Some(o) = app.shown_hybrid_overlay() {
+            let ov = &o.result.overlay;
+            ui.label(format!(
+                "Garments brighter than grey {}; {} skeleton px, {} cut-edge crossings",
+                ov.garment_threshold,
+                ov.skeleton_px.len(),
+                ov.intersections.len()
+            ));
+        }
+        if app.jobs.hybrid_overlay.is_some() {
+            ui.spinner();
+            ui.weak("computing…");
+        }
+    });
+}
+
+/// Colour of the joint points (hip, knee, ankle) and of the cut-edge crossings.
+const JOINT_COLOR: egui::Color32 = egui::Color32::from_rgb(255, 255, 255);
+const CROSSING_COLOR: egui::Color32 = egui::Color32::from_rgb(255, 60, 60);
+
+/// A hybrid frame: the overlay when shown (garments and skeleton texture, the M1 and M2
+/// circles, the cut-edge crossings), then the stored measurement's segment axes and joints.
+fn draw_hybrid(
+    painter: &egui::Painter,
+    t: &ViewTransform,
+    result: &TrialResult,
+    frame: usize,
+    overlay_view: Option<&HybridOverlayView>,
+) {
+    let mut labels = overlay::Labels::default();
+    if let Some(o) = overlay_view {
+        let (w, h) = o.result.overlay.garments.dimensions();
+        let rect = egui::Rect::from_min_size(t.origin, egui::vec2(w as f32, h as f32) * t.scale);
+        // The circles reach past the picture: they are cut at its edges.
+        let on_image = painter.with_clip_rect(rect.intersect(t.clip));
+        painter.image(
+            o.texture.id(),
+            rect,
+            egui::Rect::from_min_max(egui::Pos2::ZERO, egui::pos2(1.0, 1.0)),
+            egui::Color32::WHITE,
+        );
+        let hip = o.result.measurement.hip;
+        for c in &o.result.overlay.circles {
+            // The M1 circle is about the hip, the M2 circle about the ankle.
+            let about_hip = hip.is_some_and(|h| (h.x - c.center.x).hypot(h.y - c.center.y) < 1e-3);
+            let (name, segment) = if about_hip {
+                ("M1", Segment::Thigh)
+            } else {
+                ("M2", Segment::Shank)
+            };
+            let color = overlay::segment_color(segment);
+            let centre = t.screen(c.center);
+            let radius = c.radius_px as f32 * t.scale;
+            on_image.circle_stroke(
+                centre,
+                radius,
+                egui::Stroke::new(3.0, egui::Color32::from_black_alpha(140)),
+            );
+            on_image.circle_stroke(centre, radius, egui::Stroke::new(1.5, color));
+            let at = centre + egui::vec2(1.0, -1.0) * (radius * std::f32::consts::FRAC_1_SQRT_2);
+            if rect.contains(at) {
+                labels.add(&on_image, at, name, color);
+            }
+        }
+        // Rings, so that they show around the joint points drawn over them.
+        for p in &o.result.overlay.intersections {
+            let c = t.screen(*p);
+            painter.circle_stroke(c, 7.5, egui::Stroke::new(3.0, egui::Color32::BLACK));
+            painter.circle_stroke(c, 7.5, egui::Stroke::new(1.5, CROSSING_COLOR));
+        }
+    }
+    let Some(h) = result.hybrid_frame(frame) else {
+        return;
+    };
+    draw_hybrid_measurement(painter, &mut labels, t, &h.measurement);
+}
+
+/// The stored measurement: segment axes, and hip, knee and ankle points.
+fn draw_hybrid_measurement(
+    painter: &egui::Painter,
+    labels: &mut overlay::Labels,
+    t: &ViewTransform,
+    m: &HybridMeasurement,
+) {
+    for a in &m.axes {
+        overlay::axis(painter, labels, t, a.from, a.to, a.segment);
+    }
+    let knees_apart = match (m.knee_from_thigh, m.knee_from_shank) {
+        (Some(a), Some(b)) => (a.x - b.x).hypot(a.y - b.y) * f64::from(t.scale) > 6.0,
+        _ => false,
+    };
+    let hip_name = if m.hip_estimated_on_hull {
+        "hip (estimated)"
+    } else {
+        "hip"
+    };
+    let mut joints: Vec<(ImagePoint, &str)> = Vec::new();
+    if let Some(p) = m.hip {
+        joints.push((p, hip_name));
+    }
+    if knees_apart {
+        joints.extend(m.knee_from_thigh.map(|p| (p, "knee (thigh)")));
+        joints.extend(m.knee_from_shank.map(|p| (p, "knee (shank)")));
+    } else if let Some(p) = m.knee_from_thigh.or(m.knee_from_shank) {
+        joints.push((p, "knee"));
+    }
+    if let Some(p) = m.ankle {
+        joints.push((p, "ankle"));
+    }
+    for (p, name) in joints {
+        let c = t.screen(p);
+        painter.circle_filled(c, 5.0, egui::Color32::BLACK);
+        painter.circle_filled(c, 3.5, JOINT_COLOR);
+        labels.add(painter, c, name, JOINT_COLOR);
     }
 }
 
