@@ -697,8 +697,8 @@ fn mask_view(ctx: &egui::Context, key: MaskKey, mask: Arc<image::GrayImage>) -> 
 /// Colours of the hybrid overlay's texture, drawn translucent over the frame: the
 /// underwear in the pelvis's colour, the sock in the foot's, other garments (the far sock)
 /// white; the skeleton opaque yellow on top.
-const HYBRID_UNDERWEAR_RGBA: [u8; 4] = [200, 120, 255, 110];
-const HYBRID_SOCK_RGBA: [u8; 4] = [255, 170, 40, 120];
+const HYBRID_UNDERWEAR_RGBA: [u8; 4] = [200, 120, 255, 150];
+const HYBRID_SOCK_RGBA: [u8; 4] = [255, 170, 40, 160];
 const HYBRID_GARMENT_RGBA: [u8; 4] = [255, 255, 255, 70];
 const HYBRID_SKELETON_RGBA: [u8; 4] = [255, 235, 0, 255];
 

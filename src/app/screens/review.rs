@@ -411,6 +411,36 @@ fn hybrid_overlay_toggle_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
     if !app.view.show_hybrid_overlay {
         return;
     }
+    let legend = [
+        ("underwear", overlay::segment_color(Segment::Pelvis)),
+        ("sock", overlay::segment_color(Segment::Foot)),
+        ("skeleton", SKELETON_COLOR),
+        ("M1 circle", overlay::segment_color(Segment::Thigh)),
+        ("M2 circle", overlay::segment_color(Segment::Shank)),
+        ("cut edge", CROSSING_COLOR),
+    ];
+    egui::Grid::new("hybrid_legend")
+        .num_columns(3)
+        .spacing([10.0, 2.0])
+        .show(ui, |ui| {
+            for (k, (name, color)) in legend.into_iter().enumerate() {
+                ui.horizontal(|ui| {
+                    ui.spacing_mut().item_spacing.x = 4.0;
+                    let (swatch, _) =
+                        ui.allocate_exact_size(egui::vec2(10.0, 10.0), egui::Sense::hover());
+                    ui.painter().rect_filled(swatch, 2.0, color);
+                    ui.label(name);
+                });
+                if k % 3 == 2 {
+                    ui.end_row();
+                }
+            }
+        })
+        .response
+        .on_hover_text(
+            "M1 about the hip, M2 about the ankle (the subject's measurements in pixels); \
+             red rings: where a garment's cut edge (against the skin) meets the skeleton",
+        );
     let wanted = app.wanted_hybrid_overlay();
     let failed = app
         .view
@@ -440,6 +470,8 @@ fn hybrid_overlay_toggle_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
 /// Colour of the joint points (hip, knee, ankle) and of the cut-edge crossings.
 const JOINT_COLOR: egui::Color32 = egui::Color32::from_rgb(255, 255, 255);
 const CROSSING_COLOR: egui::Color32 = egui::Color32::from_rgb(255, 60, 60);
+/// Colour of the skeleton in the legend (the texture's, `HYBRID_SKELETON_RGBA`).
+const SKELETON_COLOR: egui::Color32 = egui::Color32::from_rgb(255, 235, 0);
 
 /// A hybrid frame: the overlay when shown (garments and skeleton texture, the M1 and M2
 /// circles, the cut-edge crossings), then the stored measurement's segment axes and joints.
