@@ -1119,4 +1119,24 @@ fn a_hybrid_trial_is_reviewed_with_its_axes_and_the_garments_and_skeleton_overla
     h.step();
     assert!(h.state().shown_hybrid_overlay().is_none());
     assert!(h.state().jobs.hybrid_overlay.is_none());
+    // A frame the run could not measure (no sock found there) says so.
+    let blank = frame + 3;
+    let mut edited = (*result).clone();
+    let k = edited
+        .hybrid
+        .iter()
+        .position(|f| f.frame == blank)
+        .expect("processed");
+    edited.hybrid[k].measurement = Default::default();
+    h.state_mut()
+        .state
+        .results
+        .insert("hybrid1".into(), Arc::new(edited));
+    h.state_mut().push(AppCommand::SetFrame(blank));
+    h.step();
+    h.step();
+    assert!(h
+        .query_by_label_contains("No measurement on this frame")
+        .is_some());
+    assert!(h.query_by_label("underwear blobs").is_none());
 }
