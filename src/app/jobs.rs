@@ -338,10 +338,8 @@ fn run_items(session: &Session, items: Vec<TrackingItem>, tx: &JobSender<TrialRe
             if tx.cancelled() {
                 break;
             }
-            let params = TrackerParams {
-                mog: pipeline::trial_mog_params(&item.trial, &defaults.mog),
-                ..defaults.clone()
-            };
+            // The trial's segmentation and tracking settings, for a re-track too.
+            let params = pipeline::trial_tracker_params(&item.trial, &defaults);
             let name = item.trial.name.clone();
             let result = {
                 let mut progress = tx.progress_fn(&name);
