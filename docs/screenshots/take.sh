@@ -4,7 +4,8 @@
 # imagemagick (import) and xdotool. Usage:
 #   docs/screenshots/take.sh target/release/sagitta [OUT_DIR]
 # OUT_DIR defaults to docs/screenshots/demo. The frame times (median and worst interval
-# between frames while the job runs) are appended to $OUT_DIR/frame-times.txt.
+# between frames while the job runs) are appended to $OUT_DIR/frame-times.txt. Last come the
+# start screen (01) and the offer to recover an autosave (09).
 # The click positions are for the 1280x800 window and the demo's frames 74 and 50.
 set -euo pipefail
 bin=$(realpath "$1")
@@ -55,3 +56,13 @@ sleep 3; shot 07-review
 wheel_in 393 384 2; drag 389 425 364 425; shot 11-review-axis-corrected
 key ctrl+5 3; shot 08-curves 560 180
 tail -1 "$out/frame-times.txt"
+# The start screen (no session given), then the recovery offer of an autosave newer than
+# its session.
+kill $app; wait $app 2>/dev/null || true
+"$bin" & app=$!
+sleep 5; shot 01-start
+kill $app; wait $app 2>/dev/null || true
+cp "$work/demo/demo.sagitta.json" "$work/demo/demo.sagitta.json.autosave.json"
+touch -d '+1 minute' "$work/demo/demo.sagitta.json.autosave.json"
+SAGITTA_SESSION="$work/demo/demo.sagitta.json" "$bin" & app=$!
+sleep 5; shot 09-recovery

@@ -56,7 +56,10 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
         let (response, t) = frame_view_ui(app, ui, None);
         let painter = ui.painter_at(t.clip);
         let mut labels = overlay::Labels::default();
-        // Axes, then patches, then landmarks on top.
+        // Axes, then patches, then landmarks on top; no label under a landmark's ring.
+        for p in trial.landmarks.values() {
+            labels.reserve(t.screen(*p), overlay::LANDMARK_RADIUS + 1.0);
+        }
         for a in trial.protocol.axes() {
             if let (Some(p), Some(q)) = (trial.landmarks.get(a.from), trial.landmarks.get(a.to)) {
                 overlay::axis(&painter, &mut labels, &t, *p, *q, a.segment);

@@ -32,6 +32,15 @@ pub struct Labels {
 }
 
 impl Labels {
+    /// Keeps labels placed later off a marker of `radius` around `center` (a landmark's ring
+    /// drawn after them would hide their text).
+    pub fn reserve(&mut self, center: Pos2, radius: f32) {
+        self.taken.push(egui::Rect::from_center_size(
+            center,
+            Vec2::splat(2.0 * radius),
+        ));
+    }
+
     /// Text on a dark background near `anchor`, readable on any frame, not over another label.
     pub fn add(&mut self, painter: &Painter, anchor: Pos2, text: &str, color: Color32) {
         let font = egui::FontId::proportional(13.0);
@@ -57,6 +66,9 @@ impl Labels {
     }
 }
 
+/// Radius of a landmark's ring on screen, points.
+pub const LANDMARK_RADIUS: f32 = 6.0;
+
 /// A landmark: a ring with a cross and its name.
 pub fn landmark(
     painter: &Painter,
@@ -72,8 +84,8 @@ pub fn landmark(
     } else {
         Color32::from_rgb(255, 80, 200)
     };
-    painter.circle_stroke(c, 6.0, Stroke::new(2.0, Color32::BLACK));
-    painter.circle_stroke(c, 6.0, Stroke::new(1.5, color));
+    painter.circle_stroke(c, LANDMARK_RADIUS, Stroke::new(2.0, Color32::BLACK));
+    painter.circle_stroke(c, LANDMARK_RADIUS, Stroke::new(1.5, color));
     painter.line_segment(
         [c - Vec2::X * 3.0, c + Vec2::X * 3.0],
         Stroke::new(1.0, color),
