@@ -303,7 +303,13 @@ fn draw_tracked(
         return;
     };
     let mut labels = overlay::Labels::default();
-    for a in shown_axes(result, frame, corrections) {
+    let axes = shown_axes(result, frame, corrections);
+    // No label under an axis end's handle.
+    for a in &axes {
+        labels.reserve(t.screen(a.from), 6.0);
+        labels.reserve(t.screen(a.to), 6.0);
+    }
+    for a in axes {
         overlay::axis(painter, &mut labels, t, a.from, a.to, a.segment);
         overlay::axis_handles(painter, t, a.from, a.to, a.segment);
     }
