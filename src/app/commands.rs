@@ -256,11 +256,7 @@ pub fn apply(app: &mut SagittaApp, command: AppCommand) {
         }
         AppCommand::AddTrial(path) => add_trial(app, &path),
         AppCommand::RemoveTrial(i) => {
-            let Some(name) = s
-                .session()
-                .and_then(|x| x.trials.get(i))
-                .map(|t| t.name.clone())
-            else {
+            let Some(name) = s.trial_name(i) else {
                 return;
             };
             edit(app, None, |session| {
@@ -394,11 +390,7 @@ pub fn apply(app: &mut SagittaApp, command: AppCommand) {
             add_corrections(app, trial, key, corrections);
         }
         AppCommand::DiscardCorrections(trial) => {
-            let Some(name) = s
-                .session()
-                .and_then(|x| x.trials.get(trial))
-                .map(|t| t.name.clone())
-            else {
+            let Some(name) = s.trial_name(trial) else {
                 return;
             };
             if s.corrections.contains_key(&name) {
@@ -480,11 +472,7 @@ pub fn poll_jobs(app: &mut SagittaApp) {
 /// same patches; corrections of another frame are dropped), as one undo step per `key`.
 fn add_corrections(app: &mut SagittaApp, trial: usize, key: String, corrections: Vec<Correction>) {
     let s = &mut app.state;
-    let Some(name) = s
-        .session()
-        .and_then(|x| x.trials.get(trial))
-        .map(|t| t.name.clone())
-    else {
+    let Some(name) = s.trial_name(trial) else {
         return;
     };
     let frame = s.frame;
@@ -773,10 +761,7 @@ fn edit_trial(app: &mut SagittaApp, trial: usize, e: TrialEdit) {
         }
     });
     let s = &mut app.state;
-    let new_name = s
-        .session()
-        .and_then(|x| x.trials.get(trial))
-        .map(|t| t.name.clone());
+    let new_name = s.trial_name(trial);
     if let Some(new_name) = new_name {
         if new_name != old.name {
             if let Some(r) = s.results.remove(&old.name) {

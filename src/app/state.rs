@@ -275,6 +275,13 @@ impl AppState {
         self.doc.as_ref().map(|d| &d.session)
     }
 
+    /// The name of trial `index` of the open session.
+    pub fn trial_name(&self, index: usize) -> Option<String> {
+        self.session()
+            .and_then(|x| x.trials.get(index))
+            .map(|t| t.name.clone())
+    }
+
     /// The selected trial.
     pub fn selected_trial(&self) -> Option<&sagitta_engine::io::session::Trial> {
         self.session()?.trials.get(self.trial?)
