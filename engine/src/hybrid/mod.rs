@@ -1085,6 +1085,24 @@ fn measure_leg(
         }
     }
 
+    // No thigh pair passed (the thighs overlap in swing and the skeleton between the hip and
+    // the M1 circle runs down their merged band), but the shank found its knee on the
+    // skeleton M2 from the ankle and M1 from the hip: the thigh runs from the hip to it.
+    if m.knee_from_thigh.is_none() {
+        if let (Some(h), Some(k)) = (m.hip, m.knee_from_shank) {
+            m.thetas.set(Segment::Thigh, theta_of(h.to(k), dir));
+            m.axes.push(SegmentAxis {
+                segment: Segment::Thigh,
+                from: h,
+                to: k,
+            });
+            overlay.circles.push(OverlayCircle {
+                center: h,
+                radius_px: r1,
+            });
+        }
+    }
+
     // Where the two circles (M1 about the hip, M2 about the ankle) cross: reported for the
     // overlay, not used for the angles. Knee flexion changes the hip-ankle distance by
     // under 1 px per degree below 60 degrees, so a pixel's error in either point moves this

@@ -680,3 +680,55 @@ fn time_stages_640x480() {
         t[0], t[1], t[2], t[3], t[4], t[5]
     );
 }
+
+/// Crouched swing at 640 × 480 (as `synth_trial --protocol hybrid --crouch 25` renders it):
+/// the thighs overlap in swing and the skeleton between the hip and the M1 circle runs down
+/// their merged band, so no thigh pair passes; the thigh then runs from the hip to the knee
+/// the shank found. Without that, 13 of the 120 frames (left to right) had no hip angle.
+#[test]
+fn crouched_swing_with_the_thighs_overlapping_still_gives_hip_and_knee() {
+    use crate::synth::hybrid::HybridTrialParams;
+    use crate::synth::hybrid::{dims_for_width, render_hybrid_walk, scene_for_size};
+    for direction in [WalkingDirection::LeftToRight, WalkingDirection::RightToLeft] {
+        let params = HybridTrialParams {
+            scene: scene_for_size(640, 480, direction),
+            dims: dims_for_width(640),
+            frames: 120,
+            crouch: true,
+            ..HybridTrialParams::default()
+        };
+        let mut walk = render_hybrid_walk(&params).expect("renders");
+        let setup = setup_for(&params.dims, direction);
+        let mut fg = StaticBackground {
+            background: walk.background.clone(),
+            threshold: 30,
+        };
+        let run = measure_hybrid_trial(
+            &mut walk.source,
+            &mut fg,
+            &setup,
+            &HybridParams::default(),
+            None,
+            &mut ignore_progress,
+        )
+        .expect("trial runs");
+        let truths: Vec<SegmentThetas> = walk.poses.iter().map(render::truth_thetas).collect();
+        for angle in [Angle::HipFlexion, Angle::KneeFlexion] {
+            let measured: Vec<Option<f64>> = run
+                .frames
+                .iter()
+                .map(|f| f.measurement.thetas.angle_deg(angle))
+                .collect();
+            let truth: Vec<f64> = truths
+                .iter()
+                .map(|t| t.angle_deg(angle).expect("truth"))
+                .collect();
+            let s = score(&measured, &truth);
+            println!("crouch {direction:?} {angle:?}: {s:?}");
+            assert!(
+                s.coverage >= 0.99 && s.rmsd_deg < 0.5 && s.delta_deg < 0.5,
+                "{direction:?} {angle:?}: {s:?}"
+            );
+        }
+    }
+}
