@@ -14,6 +14,28 @@ fn setup_for(dims: &FigureDims, direction: WalkingDirection) -> HybridSetup {
     }
 }
 
+/// Measures a rendered walk of a figure of `dims` with the static background it was drawn on.
+fn measure_walk(
+    walk: &mut render::RenderedWalk,
+    dims: &FigureDims,
+    direction: WalkingDirection,
+) -> HybridRun {
+    let setup = setup_for(dims, direction);
+    let mut fg = StaticBackground {
+        background: walk.background.clone(),
+        threshold: 30,
+    };
+    measure_hybrid_trial(
+        &mut walk.source,
+        &mut fg,
+        &setup,
+        &HybridParams::default(),
+        None,
+        &mut ignore_progress,
+    )
+    .expect("trial runs")
+}
+
 /// RMSD after removing each curve's mean, |difference of means|, and coverage.
 #[derive(Debug)]
 struct Score {
@@ -698,20 +720,7 @@ fn crouched_swing_with_the_thighs_overlapping_still_gives_hip_and_knee() {
             ..HybridTrialParams::default()
         };
         let mut walk = render_hybrid_walk(&params).expect("renders");
-        let setup = setup_for(&params.dims, direction);
-        let mut fg = StaticBackground {
-            background: walk.background.clone(),
-            threshold: 30,
-        };
-        let run = measure_hybrid_trial(
-            &mut walk.source,
-            &mut fg,
-            &setup,
-            &HybridParams::default(),
-            None,
-            &mut ignore_progress,
-        )
-        .expect("trial runs");
+        let run = measure_walk(&mut walk, &params.dims, direction);
         let truths: Vec<SegmentThetas> = walk.poses.iter().map(render::truth_thetas).collect();
         for angle in [Angle::HipFlexion, Angle::KneeFlexion] {
             let measured: Vec<Option<f64>> = run
