@@ -2,9 +2,11 @@
 //! worn as "segmental markers", combined with the silhouette's skeleton and the subject's
 //! measurements M1 (hip to femoral condyle) and M2 (condyle to the sock's edge).
 //!
-//! Per frame ([`measure_hybrid_frame`]), from the grey picture and a foreground mask:
+//! Per frame ([`measure_hybrid_frame`]), from the grey picture and a foreground mask (its
+//! one-pixel seams bridged):
 //! 1. garments: foreground pixels brighter than Otsu's threshold of the foreground's
-//!    histogram (or [`HybridParams::garment_threshold`]), labelled into 8-connected blobs;
+//!    histogram (or [`HybridParams::garment_threshold`]), opened by the 3 x 3 square (no
+//!    one- or two-pixel lines of lit edges), labelled into 8-connected blobs;
 //!    then, where the skin (or the white) holds a second, clearly darker population (the
 //!    far leg in the near one's shade, [`ops::darker_mode_valley`]), its thick blobs are
 //!    taken out of the silhouette and the far sock out of the garments;
@@ -363,13 +365,14 @@ fn analyse_frame(
         });
     }
     let (origin, gray, foreground) = crop_to_foreground(gray, foreground, ROI_MARGIN_PX);
+    let foreground = bridge_one_pixel_gaps(&foreground);
     let (w, h) = gray.dimensions();
     let threshold = params
         .garment_threshold
         .or_else(|| otsu_threshold_masked(&gray, &foreground))
         .unwrap_or(u8::MAX);
-    let mut garments = GrayImage::new(w, h);
-    for ((dst, &g), &f) in garments
+    let mut bright = GrayImage::new(w, h);
+    for ((dst, &g), &f) in bright
         .iter_mut()
         .zip(gray.as_raw())
         .zip(foreground.as_raw())
@@ -378,6 +381,10 @@ fn analyse_frame(
             *dst = ON;
         }
     }
+    // Opened by the 3 x 3 square: a line of bright pixels one or two wide (a lit edge of the
+    // torso against a light background) is not garment, and joined to the underwear it would
+    // pull the hull's upper edge, hence the pelvis, towards its end.
+    let mut garments = dilate3(&erode3(&bright));
     let foreground = if params.separate_far_leg {
         near_silhouette(
             &gray,
@@ -570,6 +577,29 @@ fn near_silhouette(
         Some(b) => labels.mask_of(&[b.label]),
         None => near,
     }
+}
+
+/// `mask` with every off pixel between two on pixels (left and right, or above and below)
+/// turned on: a one-pixel seam where the background happens to match the subject's colour
+/// no longer cuts a limb in two. Wider gaps, corners and the space between the legs stay.
+fn bridge_one_pixel_gaps(mask: &GrayImage) -> GrayImage {
+    let (w, h) = (mask.width() as usize, mask.height() as usize);
+    let src = mask.as_raw();
+    let mut out = src.clone();
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            if src[i] != 0 {
+                continue;
+            }
+            let across = x > 0 && x + 1 < w && src[i - 1] != 0 && src[i + 1] != 0;
+            let down = y > 0 && y + 1 < h && src[i - w] != 0 && src[i + w] != 0;
+            if across || down {
+                out[i] = ON;
+            }
+        }
+    }
+    GrayImage::from_raw(w as u32, h as u32, out).unwrap_or_else(|| mask.clone())
 }
 
 /// Erosion of a mask by the 3 × 3 square (outside the image counts as off).

@@ -256,14 +256,7 @@ fn crouch_gait_realistic_right_to_left() {
         seed: 3,
         ..Scene::realistic(WalkingDirection::RightToLeft)
     };
-    check_case(
-        "crouch, realistic, right to left",
-        &scene,
-        true,
-        // Coverage: in 4 to 9 of the 60 frames the far leg's swing hides the near shank or
-        // sock (see `diagnose_both_legs`).
-        Some([(2.0, 2.0, 0.9), (2.0, 2.0, 0.85), (2.0, 2.0, 0.9)]),
-    );
+    check_case("crouch, realistic, right to left", &scene, true, None);
 }
 
 /// The right leg's model angles over the first full cycle of
@@ -317,12 +310,58 @@ fn realistic_c3d_trial() {
     let poses = render::walk_poses_from_curves(&scene, 60, 40.0, false, &curves);
     let name = "realistic, PiG_Motion3_FF right";
     let scores = run_walk(name, &scene, render::render_poses(&scene, &dims, poses));
-    check(
-        name,
-        &scores,
-        // Hip: the pelvis line where the arm hides a corner of the underwear's upper edge
-        // (2.5 degrees RMSD).
-        Some([(3.0, 2.0, 0.95), (2.0, 2.0, 0.95), (2.0, 2.0, 0.95)]),
+    check(name, &scores, None);
+}
+
+/// A one-pixel line of garment-bright pixels touching the underwear's corner (the lit edge of
+/// the torso against a light background did this in a realistic render) is not garment: the
+/// pelvis stays on the underwear's upper edge instead of the hull's chord to the line's end.
+#[test]
+fn a_thin_bright_line_at_the_underwear_does_not_tilt_the_pelvis() {
+    let scene = Scene {
+        far_leg: false,
+        ..Scene::default()
+    };
+    let dims = FigureDims::default();
+    let pose = render::FigurePose {
+        pelvis_theta_deg: 5.0,
+        near: render::LegPose {
+            hip_flexion_deg: 20.0,
+            knee_flexion_deg: 35.0,
+            ankle_dorsiflexion_deg: 5.0,
+        },
+        far: render::LegPose::default(),
+        arm_swing_deg: 0.0,
+        hip_x_px: 240.0,
+    };
+    let background = render::render_background(&scene);
+    let setup = setup_for(&dims, scene.direction);
+    let measure = |rgb: &image::RgbImage| {
+        let fg = foreground_from_background(rgb, &background, 30);
+        let gray = crate::video::gray_from_rgb(rgb);
+        measure_hybrid_frame(&gray, &fg, &setup, &HybridParams::default(), None).expect("frame")
+    };
+    let mut rgb = render::render_frame(&scene, &dims, &pose, &background, 0);
+    let clean = measure(&rgb);
+    let hull = clean.overlay.underwear.as_ref().expect("underwear found");
+    // The hull's leftmost column's top pixel: the upper edge's end.
+    let (x0, y0) = hull
+        .enumerate_pixels()
+        .filter(|p| p.2[0] != 0)
+        .map(|p| (p.0, p.1))
+        .min_by_key(|&(x, y)| (x, y))
+        .expect("hull pixels");
+    for y in y0.saturating_sub(14)..=y0 {
+        rgb.put_pixel(x0, y, image::Rgb([255, 255, 255]));
+    }
+    let lined = measure(&rgb);
+    let truth = 5.0;
+    let clean_deg = clean.measurement.thetas.pelvis_deg.expect("pelvis");
+    let lined_deg = lined.measurement.thetas.pelvis_deg.expect("pelvis");
+    assert!((clean_deg - truth).abs() <= 1.0, "clean {clean_deg}");
+    assert!(
+        (lined_deg - truth).abs() <= 1.0,
+        "with the line {lined_deg}"
     );
 }
 
@@ -740,4 +779,44 @@ fn crouched_swing_with_the_thighs_overlapping_still_gives_hip_and_knee() {
             );
         }
     }
+}
+
+/// A one-pixel seam of background colour through a limb is closed; a two-pixel gap and the
+/// inner corner of an L are not touched.
+#[test]
+fn one_pixel_seams_are_bridged_and_nothing_else() {
+    let mut mask = GrayImage::new(20, 12);
+    let mut set = |x0: u32, x1: u32, y0: u32, y1: u32| {
+        for y in y0..y1 {
+            for x in x0..x1 {
+                mask.put_pixel(x, y, Luma([ON]));
+            }
+        }
+    };
+    // A bar cut by a one-pixel column at x = 4 (rows 0..4).
+    set(0, 4, 0, 4);
+    set(5, 9, 0, 4);
+    // A bar cut by a two-pixel gap at x = 4, 5 (rows 6..10).
+    set(0, 4, 6, 10);
+    set(6, 10, 6, 10);
+    // An L: the pixel in its inner corner has on-neighbours to the left and below only.
+    set(12, 14, 0, 8);
+    set(12, 20, 6, 8);
+    let out = bridge_one_pixel_gaps(&mask);
+    let on = |x: u32, y: u32| out.get_pixel(x, y)[0] != 0;
+    for y in 0..4 {
+        assert!(on(4, y), "seam row {y}");
+    }
+    for y in 6..10 {
+        assert!(!on(4, y) && !on(5, y), "two-pixel gap row {y}");
+    }
+    assert!(!on(14, 5), "corner notch");
+    // Nothing else changed.
+    let changed = out
+        .as_raw()
+        .iter()
+        .zip(mask.as_raw())
+        .filter(|(a, b)| a != b)
+        .count();
+    assert_eq!(changed, 4);
 }
