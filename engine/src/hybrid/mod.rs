@@ -471,6 +471,57 @@ fn chamfer_distance(mask: &GrayImage) -> Vec<f32> {
         .iter()
         .map(|&v| if v != 0 { 0 } else { FAR })
         .collect();
+    if w == 0 {
+        return Vec::new();
+    }
+    // Each pass takes a row's neighbours in the row before (already final, and the same for
+    // every pixel of the row, so branch-free and vectorised) and then its own neighbour
+    // along the row (a running minimum, in scan order): the raster scan's result.
+    let from_row = |cur: &mut [u32], prev: &[u32]| {
+        for (c, &p) in cur.iter_mut().zip(prev) {
+            *c = (*c).min(p + 3);
+        }
+        for (c, &p) in cur[1..].iter_mut().zip(prev) {
+            *c = (*c).min(p + 4);
+        }
+        for (c, &p) in cur.iter_mut().zip(&prev[1..]) {
+            *c = (*c).min(p + 4);
+        }
+    };
+    for y in 0..h {
+        let (before, rest) = d.split_at_mut(y * w);
+        let cur = &mut rest[..w];
+        if y > 0 {
+            from_row(cur, &before[(y - 1) * w..]);
+        }
+        for x in 1..w {
+            cur[x] = cur[x].min(cur[x - 1] + 3);
+        }
+    }
+    for y in (0..h).rev() {
+        let (head, after) = d.split_at_mut((y + 1) * w);
+        let cur = &mut head[y * w..];
+        if y + 1 < h {
+            from_row(cur, &after[..w]);
+        }
+        for x in (0..w - 1).rev() {
+            cur[x] = cur[x].min(cur[x + 1] + 3);
+        }
+    }
+    d.into_iter().map(|v| v as f32 / 3.0).collect()
+}
+
+/// The two raster scans of the 3-4 chamfer distance, pixel by pixel, for checking
+/// [`chamfer_distance`].
+#[cfg(test)]
+fn chamfer_distance_reference(mask: &GrayImage) -> Vec<f32> {
+    let (w, h) = (mask.width() as usize, mask.height() as usize);
+    const FAR: u32 = u32::MAX / 4;
+    let mut d: Vec<u32> = mask
+        .as_raw()
+        .iter()
+        .map(|&v| if v != 0 { 0 } else { FAR })
+        .collect();
     for y in 0..h {
         for x in 0..w {
             let i = y * w + x;
@@ -612,42 +663,95 @@ fn dilate3(mask: &GrayImage) -> GrayImage {
     morph3(mask, false)
 }
 
-/// Separable 3 × 3 erosion (`erode`) or dilation.
+/// Separable 3 × 3 erosion (`erode`) or dilation of a mask (any non-zero value is "on";
+/// the result is 0/255; outside the image counts as off).
 fn morph3(mask: &GrayImage, erode: bool) -> GrayImage {
+    if erode {
+        morph3_with::<true>(mask)
+    } else {
+        morph3_with::<false>(mask)
+    }
+}
+
+fn morph3_with<const ERODE: bool>(mask: &GrayImage) -> GrayImage {
     let (w, h) = (mask.width() as usize, mask.height() as usize);
-    let src = mask.as_raw();
-    let pick = |a: u8, b: u8, c: u8| {
-        let on = if erode {
-            a != 0 && b != 0 && c != 0
-        } else {
-            a != 0 || b != 0 || c != 0
-        };
-        if on {
-            ON
-        } else {
-            0
-        }
-    };
-    let get = |v: &[u8], i: Option<usize>| i.map_or(0, |i| v[i]);
+    if w == 0 || h == 0 {
+        return mask.clone();
+    }
+    // On 0/255 bytes AND is the minimum and OR the maximum; branch-free, so it vectorises.
+    let op = |a: u8, b: u8| if ERODE { a & b } else { a | b };
+    let src: Vec<u8> = mask
+        .as_raw()
+        .iter()
+        .map(|&v| if v != 0 { ON } else { 0 })
+        .collect();
     let mut rows = vec![0u8; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            let l = (x > 0).then(|| i - 1);
-            let r = (x + 1 < w).then_some(i + 1);
-            rows[i] = pick(get(src, l), src[i], get(src, r));
+    for (dst, s) in rows.chunks_exact_mut(w).zip(src.chunks_exact(w)) {
+        if w == 1 {
+            dst[0] = if ERODE { 0 } else { s[0] };
+            continue;
+        }
+        dst[0] = if ERODE { 0 } else { s[0] | s[1] };
+        dst[w - 1] = if ERODE { 0 } else { s[w - 2] | s[w - 1] };
+        for (((d, &a), &b), &c) in dst[1..w - 1]
+            .iter_mut()
+            .zip(&s[..w - 2])
+            .zip(&s[1..w - 1])
+            .zip(&s[2..])
+        {
+            *d = op(op(a, b), c);
         }
     }
     let mut out = vec![0u8; w * h];
     for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            let u = (y > 0).then(|| i - w);
-            let d = (y + 1 < h).then_some(i + w);
-            out[i] = pick(get(&rows, u), rows[i], get(&rows, d));
+        let dst = &mut out[y * w..(y + 1) * w];
+        let mid = &rows[y * w..(y + 1) * w];
+        let up = (y > 0).then(|| &rows[(y - 1) * w..y * w]);
+        let down = (y + 1 < h).then(|| &rows[(y + 1) * w..(y + 2) * w]);
+        match (up, down) {
+            (Some(u), Some(d)) => {
+                for (((o, &a), &b), &c) in dst.iter_mut().zip(u).zip(mid).zip(d) {
+                    *o = op(op(a, b), c);
+                }
+            }
+            // A missing row is off: erosion gives nothing, dilation the rows there are.
+            _ if ERODE => {}
+            (Some(n), None) | (None, Some(n)) => {
+                for ((o, &a), &b) in dst.iter_mut().zip(n).zip(mid) {
+                    *o = a | b;
+                }
+            }
+            (None, None) => dst.copy_from_slice(mid),
         }
     }
     GrayImage::from_raw(w as u32, h as u32, out).unwrap_or_else(|| mask.clone())
+}
+
+/// The obvious 3 × 3 erosion or dilation, pixel by pixel, for checking [`morph3`].
+#[cfg(test)]
+fn morph3_reference(mask: &GrayImage, erode: bool) -> GrayImage {
+    let (w, h) = mask.dimensions();
+    GrayImage::from_fn(w, h, |x, y| {
+        let mut all = true;
+        let mut any = false;
+        for dy in -1i64..=1 {
+            for dx in -1i64..=1 {
+                let (nx, ny) = (i64::from(x) + dx, i64::from(y) + dy);
+                let on = nx >= 0
+                    && ny >= 0
+                    && nx < i64::from(w)
+                    && ny < i64::from(h)
+                    && mask.get_pixel(nx as u32, ny as u32)[0] != 0;
+                all &= on;
+                any |= on;
+            }
+        }
+        Luma([if (erode && all) || (!erode && any) {
+            ON
+        } else {
+            0
+        }])
+    })
 }
 
 /// Clears in every mask of `targets` the blobs of `dim` with at least `min_area_px` pixels
@@ -1505,6 +1609,13 @@ pub trait ForegroundModel {
     /// # Errors
     /// Whatever the model cannot do with this frame.
     fn foreground(&mut self, frame: &Frame) -> Result<GrayImage, HybridError>;
+
+    /// The foregrounds of consecutive `frames`, in order. A model without state between
+    /// frames computes them at once on the rayon pool; the default calls
+    /// [`ForegroundModel::foreground`] for each in turn.
+    fn foregrounds(&mut self, frames: &[Frame]) -> Vec<Result<GrayImage, HybridError>> {
+        frames.iter().map(|f| self.foreground(f)).collect()
+    }
 }
 
 /// Foreground by difference from a picture of the empty scene ("clean plate").
@@ -1518,6 +1629,17 @@ pub struct StaticBackground {
 
 impl ForegroundModel for StaticBackground {
     fn foreground(&mut self, frame: &Frame) -> Result<GrayImage, HybridError> {
+        self.of(frame)
+    }
+
+    fn foregrounds(&mut self, frames: &[Frame]) -> Vec<Result<GrayImage, HybridError>> {
+        let this = &*self;
+        frames.par_iter().map(|f| this.of(f)).collect()
+    }
+}
+
+impl StaticBackground {
+    fn of(&self, frame: &Frame) -> Result<GrayImage, HybridError> {
         if frame.rgb.dimensions() != self.background.dimensions() {
             return Err(HybridError::MaskSize {
                 mask_width: self.background.width(),
@@ -1731,25 +1853,33 @@ pub fn measure_hybrid_trial(
 }
 
 /// Frames read ahead and analysed together in [`measure_hybrid_trial`].
-pub const TRIAL_BATCH_FRAMES: usize = 8;
+pub const TRIAL_BATCH_FRAMES: usize = 16;
 
-/// A frame as read: index, time, grey picture, foreground.
-type ReadFrame = (usize, f64, GrayImage, GrayImage);
+/// A frame as read and its foreground mask.
+type ReadFrame = (Frame, GrayImage);
 
 fn read_batch(
     source: &mut dyn FrameSource,
     foreground: &mut dyn ForegroundModel,
     indices: std::ops::Range<usize>,
 ) -> Result<Vec<ReadFrame>, HybridError> {
-    indices
-        .map(|index| {
-            let frame = source.frame(index).map_err(|source| HybridError::Video {
-                frame: index,
+    let first = indices.start;
+    let frames = source
+        .frames(indices)
+        .into_iter()
+        .enumerate()
+        .map(|(k, frame)| {
+            frame.map_err(|source| HybridError::Video {
+                frame: first + k,
                 source,
-            })?;
-            let mask = foreground.foreground(&frame)?;
-            Ok((index, frame.time_s, frame.gray(), mask))
+            })
         })
+        .collect::<Result<Vec<Frame>, HybridError>>()?;
+    let masks = foreground.foregrounds(&frames);
+    frames
+        .into_iter()
+        .zip(masks)
+        .map(|(frame, mask)| Ok((frame, mask?)))
         .collect()
 }
 
@@ -1771,10 +1901,12 @@ struct PreparedFrame {
 }
 
 fn prepare_frame(
-    (index, time_s, gray, mask): ReadFrame,
+    (frame, mask): ReadFrame,
     setup: &HybridSetup,
     params: &HybridParams,
 ) -> Result<PreparedFrame, HybridError> {
+    let (index, time_s, gray) = (frame.index, frame.time_s, frame.gray());
+    drop(frame);
     let analysis = analyse_frame(&gray, &mask, setup, params)?;
     let socks = analysis
         .socks

@@ -173,52 +173,100 @@ impl Labels {
     }
 }
 
-/// Labels the 8-connected components of `mask` (flood fill).
+/// Labels the 8-connected components of `mask`: its runs of "on" pixels per row, joined by
+/// union-find where a run touches one of the row above (8-connected: overlapping or
+/// diagonal), numbered by their first pixel in row-major order.
 pub fn label_components(mask: &GrayImage) -> Labels {
     let (w, h) = mask.dimensions();
     let (wu, hu) = (w as usize, h as usize);
     let raw = mask.as_raw();
-    let mut labels = vec![0u32; wu * hu];
-    let mut blobs = Vec::new();
-    let mut stack = Vec::new();
-    for start in 0..wu * hu {
-        if raw[start] == 0 || labels[start] != 0 {
-            continue;
+    // Runs as (y, first x, last x), row by row; `row_start[y]..row_start[y + 1]` are row y's.
+    let mut runs: Vec<(u32, u32, u32)> = Vec::new();
+    let mut row_start = Vec::with_capacity(hu + 1);
+    for y in 0..hu {
+        row_start.push(runs.len());
+        let row = &raw[y * wu..(y + 1) * wu];
+        let mut x = 0;
+        while x < wu {
+            if row[x] == 0 {
+                x += 1;
+                continue;
+            }
+            let x0 = x;
+            while x < wu && row[x] != 0 {
+                x += 1;
+            }
+            runs.push((y as u32, x0 as u32, x as u32 - 1));
         }
-        let label = blobs.len() as u32 + 1;
-        labels[start] = label;
-        stack.push(start);
-        let (mut n, mut sx, mut sy) = (0usize, 0f64, 0f64);
-        let mut bbox = [u32::MAX, u32::MAX, 0, 0];
-        while let Some(i) = stack.pop() {
-            let (x, y) = (i % wu, i / wu);
-            n += 1;
-            sx += x as f64;
-            sy += y as f64;
-            bbox = [
-                bbox[0].min(x as u32),
-                bbox[1].min(y as u32),
-                bbox[2].max(x as u32),
-                bbox[3].max(y as u32),
-            ];
-            for (dx, dy) in NEIGHBOURS_8 {
-                let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-                if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
-                    continue;
+    }
+    row_start.push(runs.len());
+    // Union-find over runs; a root is its component's first run.
+    let mut parent: Vec<usize> = (0..runs.len()).collect();
+    fn find(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for y in 1..hu {
+        let (prev_end, cur) = (row_start[y], row_start[y]..row_start[y + 1]);
+        let mut p = row_start[y - 1];
+        for c in cur {
+            let (_, x0, x1) = runs[c];
+            // Runs of the row above ending left of x0 - 1 touch neither this run nor any to
+            // its right.
+            while p < prev_end && runs[p].2 + 1 < x0 {
+                p += 1;
+            }
+            let mut q = p;
+            while q < prev_end && runs[q].1 <= x1 + 1 {
+                let (a, b) = (find(&mut parent, q), find(&mut parent, c));
+                if a != b {
+                    let (lo, hi) = (a.min(b), a.max(b));
+                    parent[hi] = lo;
                 }
-                let j = ny as usize * wu + nx as usize;
-                if raw[j] != 0 && labels[j] == 0 {
-                    labels[j] = label;
-                    stack.push(j);
-                }
+                q += 1;
             }
         }
-        blobs.push(Blob {
-            label,
-            area_px: n,
-            centroid: ImagePoint::new(sx / n as f64, sy / n as f64),
-            bbox_px: bbox,
-        });
+    }
+    let mut labels = vec![0u32; wu * hu];
+    let mut label_of_run = vec![0u32; runs.len()];
+    let mut blobs: Vec<Blob> = Vec::new();
+    let mut sums: Vec<(u64, u64)> = Vec::new();
+    for (r, &(y, x0, x1)) in runs.iter().enumerate() {
+        let root = find(&mut parent, r);
+        let label = if root == r {
+            blobs.push(Blob {
+                label: blobs.len() as u32 + 1,
+                area_px: 0,
+                centroid: ImagePoint::new(0.0, 0.0),
+                bbox_px: [u32::MAX, u32::MAX, 0, 0],
+            });
+            sums.push((0, 0));
+            blobs.len() as u32
+        } else {
+            label_of_run[root]
+        };
+        label_of_run[r] = label;
+        let start = y as usize * wu;
+        labels[start + x0 as usize..=start + x1 as usize].fill(label);
+        let n = u64::from(x1 - x0 + 1);
+        let b = &mut blobs[label as usize - 1];
+        b.area_px += n as usize;
+        b.bbox_px = [
+            b.bbox_px[0].min(x0),
+            b.bbox_px[1].min(y),
+            b.bbox_px[2].max(x1),
+            b.bbox_px[3].max(y),
+        ];
+        let s = &mut sums[label as usize - 1];
+        s.0 += (u64::from(x0) + u64::from(x1)) * n / 2;
+        s.1 += u64::from(y) * n;
+    }
+    for (b, &(sx, sy)) in blobs.iter_mut().zip(&sums) {
+        let n = b.area_px as f64;
+        b.centroid = ImagePoint::new(sx as f64 / n, sy as f64 / n);
     }
     Labels {
         width: w,
@@ -327,21 +375,34 @@ pub fn zhang_suen_thin(mask: &GrayImage) -> GrayImage {
 /// The last column and row reuse their neighbours inside the image (edge replication).
 /// On a 0/255 mask every pixel whose 2 × 2 block is mixed is non-zero: a one-pixel boundary.
 pub fn roberts_edges(gray: &GrayImage) -> GrayImage {
-    let (w, h) = gray.dimensions();
-    let mut out = GrayImage::new(w, h);
-    for y in 0..h {
-        let y1 = (y + 1).min(h - 1);
-        for x in 0..w {
-            let x1 = (x + 1).min(w - 1);
-            let a = i32::from(gray.get_pixel(x, y)[0]);
-            let d = i32::from(gray.get_pixel(x1, y1)[0]);
-            let b = i32::from(gray.get_pixel(x1, y)[0]);
-            let c = i32::from(gray.get_pixel(x, y1)[0]);
-            let m = (a - d).abs() + (b - c).abs();
-            out.put_pixel(x, y, Luma([m.min(255) as u8]));
-        }
+    let (w, h) = (gray.width() as usize, gray.height() as usize);
+    let mut out = vec![0u8; w * h];
+    if w == 0 || h == 0 {
+        return gray.clone();
     }
-    out
+    let src = gray.as_raw();
+    let cross = |a: u8, b: u8, c: u8, d: u8| {
+        (u16::from(a.abs_diff(d)) + u16::from(b.abs_diff(c))).min(255) as u8
+    };
+    for y in 0..h {
+        let r0 = &src[y * w..(y + 1) * w];
+        let y1 = (y + 1).min(h - 1);
+        let r1 = &src[y1 * w..(y1 + 1) * w];
+        let o = &mut out[y * w..(y + 1) * w];
+        // Interior columns, branch-free: a b over c d.
+        for ((((o, &a), &b), &c), &d) in o[..w - 1]
+            .iter_mut()
+            .zip(&r0[..w - 1])
+            .zip(&r0[1..])
+            .zip(&r1[..w - 1])
+            .zip(&r1[1..])
+        {
+            *o = cross(a, b, c, d);
+        }
+        // The last column repeats itself.
+        o[w - 1] = cross(r0[w - 1], r0[w - 1], r1[w - 1], r1[w - 1]);
+    }
+    GrayImage::from_raw(w as u32, h as u32, out).unwrap_or_else(|| gray.clone())
 }
 
 /// The pixels of a mask's boundary by [`roberts_edges`] that lie inside the mask, `(x, y)`.
@@ -349,19 +410,23 @@ pub fn roberts_edges(gray: &GrayImage) -> GrayImage {
 /// A mask pixel is on the boundary when one of the four 2 × 2 blocks that hold it is mixed.
 pub fn inner_boundary(mask: &GrayImage) -> Vec<(u32, u32)> {
     let (w, h) = mask.dimensions();
+    let wu = w as usize;
     let edges = roberts_edges(mask);
+    let (m, e) = (mask.as_raw(), edges.as_raw());
     let mut out = Vec::new();
     for y in 0..h {
+        let row = y as usize * wu;
         for x in 0..w {
-            if mask.get_pixel(x, y)[0] == 0 {
+            let i = row + x as usize;
+            if m[i] == 0 {
                 continue;
             }
-            let on_edge = [(0, 0), (-1, 0), (0, -1), (-1, -1)]
-                .iter()
-                .any(|&(dx, dy)| {
-                    let (bx, by) = (x as i64 + dx, y as i64 + dy);
-                    bx >= 0 && by >= 0 && edges.get_pixel(bx as u32, by as u32)[0] != 0
-                });
+            // The 2 x 2 blocks with this pixel at their top-left, top-right, bottom-left and
+            // bottom-right corner.
+            let on_edge = e[i] != 0
+                || (x > 0 && e[i - 1] != 0)
+                || (y > 0 && e[i - wu] != 0)
+                || (x > 0 && y > 0 && e[i - wu - 1] != 0);
             let at_border = x == 0 || y == 0 || x == w - 1 || y == h - 1;
             if on_edge || at_border {
                 out.push((x, y));
@@ -771,6 +836,114 @@ mod tests {
         rare[40] = 10;
         assert_eq!(darker_mode_valley(&rare, 2, 8, 0.5, 0.02), None);
         assert_eq!(darker_mode_valley(&[0; 256], 2, 8, 0.5, 0.02), None);
+    }
+
+    /// Roberts' cross by its definition, pixel by pixel (clamped at the last row and column).
+    fn roberts_reference(gray: &GrayImage) -> GrayImage {
+        let (w, h) = gray.dimensions();
+        GrayImage::from_fn(w, h, |x, y| {
+            let (x1, y1) = ((x + 1).min(w - 1), (y + 1).min(h - 1));
+            let p = |x, y| i32::from(gray.get_pixel(x, y)[0]);
+            let m = (p(x, y) - p(x1, y1)).abs() + (p(x1, y) - p(x, y1)).abs();
+            Luma([m.min(255) as u8])
+        })
+    }
+
+    #[test]
+    fn fast_roberts_equals_the_definition() {
+        let mut state = 0x1234_5678_9abc_def1u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for case in 0..200 {
+            let w = 1 + (next() % 30) as u32;
+            let h = 1 + (next() % 30) as u32;
+            let img = GrayImage::from_fn(w, h, |_, _| Luma([(next() % 256) as u8]));
+            assert_eq!(roberts_edges(&img), roberts_reference(&img), "case {case}");
+        }
+    }
+
+    /// The obvious flood fill, pixel by pixel, for checking [`label_components`].
+    fn label_components_by_flood_fill(mask: &GrayImage) -> Labels {
+        let (w, h) = mask.dimensions();
+        let (wu, hu) = (w as usize, h as usize);
+        let raw = mask.as_raw();
+        let mut labels = vec![0u32; wu * hu];
+        let mut blobs = Vec::new();
+        let mut stack = Vec::new();
+        for start in 0..wu * hu {
+            if raw[start] == 0 || labels[start] != 0 {
+                continue;
+            }
+            let label = blobs.len() as u32 + 1;
+            labels[start] = label;
+            stack.push(start);
+            let (mut n, mut sx, mut sy) = (0usize, 0f64, 0f64);
+            let mut bbox = [u32::MAX, u32::MAX, 0, 0];
+            while let Some(i) = stack.pop() {
+                let (x, y) = (i % wu, i / wu);
+                n += 1;
+                sx += x as f64;
+                sy += y as f64;
+                bbox = [
+                    bbox[0].min(x as u32),
+                    bbox[1].min(y as u32),
+                    bbox[2].max(x as u32),
+                    bbox[3].max(y as u32),
+                ];
+                for (dx, dy) in NEIGHBOURS_8 {
+                    let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                    if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                        continue;
+                    }
+                    let j = ny as usize * wu + nx as usize;
+                    if raw[j] != 0 && labels[j] == 0 {
+                        labels[j] = label;
+                        stack.push(j);
+                    }
+                }
+            }
+            blobs.push(Blob {
+                label,
+                area_px: n,
+                centroid: ImagePoint::new(sx / n as f64, sy / n as f64),
+                bbox_px: bbox,
+            });
+        }
+        Labels {
+            width: w,
+            height: h,
+            labels,
+            blobs,
+        }
+    }
+
+    /// Random masks of every density, sizes from 1 x 1: the run-based labelling gives the
+    /// flood fill's labels and blobs exactly.
+    #[test]
+    fn run_labelling_equals_the_flood_fill() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for case in 0..400 {
+            let w = 1 + (next() % 40) as u32;
+            let h = 1 + (next() % 30) as u32;
+            let density = next() % 100;
+            let mask = GrayImage::from_fn(w, h, |_, _| {
+                Luma([if next() % 100 < density { ON } else { 0 }])
+            });
+            let fast = label_components(&mask);
+            let slow = label_components_by_flood_fill(&mask);
+            assert_eq!(fast.labels, slow.labels, "case {case}: {w}x{h}");
+            assert_eq!(fast.blobs, slow.blobs, "case {case}: {w}x{h}");
+        }
     }
 
     #[test]

@@ -820,3 +820,57 @@ fn one_pixel_seams_are_bridged_and_nothing_else() {
         .count();
     assert_eq!(changed, 4);
 }
+
+/// Random masks from 1 x 1 up: the separable, vectorised 3 x 3 erosion and dilation equal
+/// the pixel-by-pixel definition.
+#[test]
+fn fast_morphology_equals_the_definition() {
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    for case in 0..300 {
+        let w = 1 + (next() % 24) as u32;
+        let h = 1 + (next() % 24) as u32;
+        let density = next() % 100;
+        let mask = GrayImage::from_fn(w, h, |_, _| {
+            Luma([if next() % 100 < density { ON } else { 0 }])
+        });
+        for erode in [true, false] {
+            assert_eq!(
+                morph3(&mask, erode),
+                morph3_reference(&mask, erode),
+                "case {case}: {w}x{h}, erode {erode}"
+            );
+        }
+    }
+}
+
+/// Random masks, sparse to dense: the row-vectorised chamfer distance equals the two
+/// pixel-by-pixel raster scans.
+#[test]
+fn fast_chamfer_equals_the_raster_scans() {
+    let mut state = 0x0dd_c0ff_ee12_3457u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    for case in 0..200 {
+        let w = 1 + (next() % 30) as u32;
+        let h = 1 + (next() % 30) as u32;
+        let density = next() % 20;
+        let mask = GrayImage::from_fn(w, h, |_, _| {
+            Luma([if next() % 100 < density { ON } else { 0 }])
+        });
+        assert_eq!(
+            chamfer_distance(&mask),
+            chamfer_distance_reference(&mask),
+            "case {case}: {w}x{h}"
+        );
+    }
+}

@@ -169,15 +169,42 @@ impl FrameSource for ImageFolderSource {
     }
 
     fn frame(&mut self, index: usize) -> Result<Frame, VideoError> {
+        if let Some(frame) = self.cache.get(index) {
+            return Ok(frame);
+        }
+        let frame = self.decode(index)?;
+        self.cache.insert(frame.clone());
+        Ok(frame)
+    }
+
+    fn frames(&mut self, indices: std::ops::Range<usize>) -> Vec<Result<Frame, VideoError>> {
+        use rayon::prelude::*;
+        let cached: Vec<Option<Frame>> = indices.clone().map(|i| self.cache.get(i)).collect();
+        let this = &*self;
+        let frames: Vec<Result<Frame, VideoError>> = indices
+            .into_par_iter()
+            .zip(cached)
+            .map(|(index, cached)| match cached {
+                Some(frame) => Ok(frame),
+                None => this.decode(index),
+            })
+            .collect();
+        for frame in frames.iter().flatten() {
+            self.cache.insert(frame.clone());
+        }
+        frames
+    }
+}
+
+impl ImageFolderSource {
+    /// Reads and decodes frame `index` from its file (no cache).
+    fn decode(&self, index: usize) -> Result<Frame, VideoError> {
         let Some(path) = self.files.get(index) else {
             return Err(VideoError::FrameOutOfRange {
                 index,
                 frame_count: self.files.len(),
             });
         };
-        if let Some(frame) = self.cache.get(index) {
-            return Ok(frame);
-        }
         let image = image::open(path).map_err(|e| VideoError::BadImage {
             reason: e.to_string(),
             path: path.clone(),
@@ -193,13 +220,11 @@ impl FrameSource for ImageFolderSource {
                 path: path.clone(),
             });
         }
-        let frame = Frame {
+        Ok(Frame {
             index,
             time_s: self.times_s[index],
             rgb: Arc::new(rgb),
-        };
-        self.cache.insert(frame.clone());
-        Ok(frame)
+        })
     }
 }
 
@@ -220,5 +245,51 @@ mod tests {
             natural_cmp("x99999999999999999999999", "x100000000000000000000000"),
             Ordering::Less
         );
+    }
+}
+
+#[cfg(test)]
+mod batch_tests {
+    use super::*;
+
+    /// Five 4 x 3 frames, frame k filled with grey 40 k.
+    fn folder() -> tempfile::TempDir {
+        let dir = tempfile::tempdir().expect("temp dir");
+        for k in 0..5u8 {
+            image::RgbImage::from_pixel(4, 3, image::Rgb([40 * k; 3]))
+                .save(dir.path().join(format!("f{k}.png")))
+                .expect("writes");
+        }
+        dir
+    }
+
+    #[test]
+    fn a_batch_of_frames_is_the_frames_one_by_one() {
+        let dir = folder();
+        let mut batch = ImageFolderSource::open(dir.path(), 25.0).expect("opens");
+        let mut single = ImageFolderSource::open(dir.path(), 25.0).expect("opens");
+        // Frame 2 cached first, so the batch mixes cached and decoded frames.
+        single.frame(2).expect("frame 2");
+        batch.frame(2).expect("frame 2");
+        let frames = batch.frames(1..5);
+        assert_eq!(frames.len(), 4);
+        for (k, f) in (1..5).zip(frames) {
+            let f = f.expect("decoded");
+            let one = single.frame(k).expect("decoded");
+            assert_eq!(f.index, k);
+            assert_eq!(f.time_s, one.time_s);
+            assert_eq!(*f.rgb, *one.rgb);
+            assert_eq!(f.rgb.get_pixel(0, 0)[0], 40 * k as u8);
+        }
+        // Past the end: an error in its place, the frames before still given.
+        let frames = batch.frames(3..7);
+        assert!(frames[0].is_ok() && frames[1].is_ok());
+        assert!(matches!(
+            frames[2],
+            Err(VideoError::FrameOutOfRange {
+                index: 5,
+                frame_count: 5
+            })
+        ));
     }
 }

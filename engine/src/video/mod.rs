@@ -97,6 +97,13 @@ pub trait FrameSource: Send {
     /// # Errors
     /// [`VideoError::FrameOutOfRange`] past the end; decoding errors as they come.
     fn frame(&mut self, index: usize) -> Result<Frame, VideoError>;
+
+    /// Frames `indices`, in order, each as [`FrameSource::frame`] gives it. A source whose
+    /// frames decode independently (a folder of images) decodes them at once on the rayon
+    /// pool; the default reads them one by one.
+    fn frames(&mut self, indices: std::ops::Range<usize>) -> Vec<Result<Frame, VideoError>> {
+        indices.map(|i| self.frame(i)).collect()
+    }
 }
 
 /// What can go wrong reading frames. The path, where there is one, is given last.
