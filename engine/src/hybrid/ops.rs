@@ -100,14 +100,22 @@ pub fn darker_mode_valley(
     let main = (0..256).max_by(|&a, &b| smooth[a].total_cmp(&smooth[b]))?;
     // For every level v below the main mode: the highest bin darker than v (prefix maximum)
     // and how deep v lies under it.
+    // Only levels with at least `min_share` of the pixels at or below them: a few stray
+    // dark pixels (an edge, a speck) leave an empty, hence deepest, valley above them that
+    // would hide the real one.
     let mut best: Option<(f64, usize)> = None;
     let (mut peak, mut peak_at) = (0.0f64, 0usize);
+    let mut below_v = hist[0];
     for v in 1..main {
+        below_v += hist[v];
         if smooth[v - 1] > peak {
             peak = smooth[v - 1];
             peak_at = v - 1;
         }
-        if peak <= 0.0 || peak_at + min_separation > main {
+        if peak <= 0.0
+            || peak_at + min_separation > main
+            || (below_v as f64) < min_share * total as f64
+        {
             continue;
         }
         let depth = smooth[v] / peak;
@@ -831,6 +839,15 @@ mod tests {
         assert_eq!(darker_mode_valley(&one, 2, 8, 0.5, 0.02), None);
         let near_and_wall = hist(&|v| bell(v, 90.0, 1000.0) + bell(v, 200.0, 300.0));
         assert_eq!(darker_mode_valley(&near_and_wall, 2, 8, 0.5, 0.02), None);
+        // Two stray dark pixels below a real darker population (noise-free spikes): the
+        // valley is the one between the populations, not the empty levels above the strays.
+        let mut spikes = [0u64; 256];
+        spikes[49] = 2;
+        spikes[74] = 3959;
+        spikes[86] = 1;
+        spikes[89] = 16089;
+        let valley = darker_mode_valley(&spikes, 4, 10, 0.6, 0.02).expect("darker mode");
+        assert!((75..=84).contains(&valley), "{valley}");
         // Too few dark pixels to be a population.
         let mut rare = one;
         rare[40] = 10;
