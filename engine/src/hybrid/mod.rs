@@ -1657,7 +1657,12 @@ impl StaticBackground {
 }
 
 /// Foreground (0/255) where a channel of `frame` differs from `background` by more than
-/// `threshold`, keeping only the largest 8-connected component (the subject).
+/// `threshold`, its one-pixel seams bridged, keeping only the largest 8-connected component
+/// (the subject).
+///
+/// The camera's exposure may drift from the background's: the background is first scaled by
+/// the frame's gain, a line across the picture ([`gain_across`]), wherever that gain is more
+/// than 1 % away from 1.
 ///
 /// # Panics
 /// If the two images differ in size.
@@ -1667,22 +1672,108 @@ pub fn foreground_from_background(
     threshold: u8,
 ) -> GrayImage {
     assert_eq!(frame.dimensions(), background.dimensions(), "image sizes");
+    let (w, _) = frame.dimensions();
     let mut mask = GrayImage::new(frame.width(), frame.height());
-    for (dst, (a, b)) in mask.iter_mut().zip(
-        frame
-            .as_raw()
-            .chunks_exact(3)
-            .zip(background.as_raw().chunks_exact(3)),
-    ) {
-        if a.iter().zip(b).any(|(p, q)| p.abs_diff(*q) > threshold) {
-            *dst = ON;
+    let (a, b) = gain_across(frame, background);
+    let drifted = (a - 1.0).abs() > 0.01 || (a + b * f64::from(w) - 1.0).abs() > 0.01;
+    if drifted && w > 0 {
+        let gains: Vec<f32> = (0..w).map(|x| (a + b * f64::from(x)) as f32).collect();
+        let t = f32::from(threshold);
+        for ((mrow, frow), brow) in mask
+            .as_mut()
+            .chunks_exact_mut(w as usize)
+            .zip(frame.as_raw().chunks_exact(3 * w as usize))
+            .zip(background.as_raw().chunks_exact(3 * w as usize))
+        {
+            for (((dst, p), q), &g) in mrow
+                .iter_mut()
+                .zip(frow.chunks_exact(3))
+                .zip(brow.chunks_exact(3))
+                .zip(&gains)
+            {
+                if p.iter()
+                    .zip(q)
+                    // A camera saturates: the background brightened past white is white.
+                    .any(|(&p, &q)| (f32::from(p) - (g * f32::from(q)).min(255.0)).abs() > t)
+                {
+                    *dst = ON;
+                }
+            }
+        }
+    } else {
+        for (dst, (p, q)) in mask.iter_mut().zip(
+            frame
+                .as_raw()
+                .chunks_exact(3)
+                .zip(background.as_raw().chunks_exact(3)),
+        ) {
+            if p.iter().zip(q).any(|(p, q)| p.abs_diff(*q) > threshold) {
+                *dst = ON;
+            }
         }
     }
+    // A one-pixel seam where the background matches the subject must not cut a limb off
+    // before the largest component is taken.
+    let mask = bridge_one_pixel_gaps(&mask);
     let labels = label_components(&mask);
     match labels.blobs.iter().max_by_key(|b| b.area_px) {
         Some(b) => labels.mask_of(&[b.label]),
         None => mask,
     }
+}
+
+/// Grid step, pixels, of the samples [`gain_across`] fits.
+const GAIN_SAMPLE_STEP_PX: usize = 8;
+
+/// The gain of `frame` against `background` as a line across the picture, `a + b x` (`x` in
+/// pixels): least squares on the ratio of their (R + G + B) on a grid of pixels, twice more
+/// without the samples over three median absolute deviations off (the subject, whose ratio
+/// is anything). `(1, 0)` where too few samples are bright enough to tell.
+pub fn gain_across(frame: &RgbImage, background: &RgbImage) -> (f64, f64) {
+    let (w, h) = frame.dimensions();
+    if background.dimensions() != (w, h) {
+        return (1.0, 0.0);
+    }
+    let (f, g) = (frame.as_raw(), background.as_raw());
+    let mut samples: Vec<(f64, f64)> = Vec::new();
+    for y in (GAIN_SAMPLE_STEP_PX / 2..h as usize).step_by(GAIN_SAMPLE_STEP_PX) {
+        for x in (GAIN_SAMPLE_STEP_PX / 2..w as usize).step_by(GAIN_SAMPLE_STEP_PX) {
+            let i = 3 * (y * w as usize + x);
+            let sum = |v: &[u8]| f64::from(v[i]) + f64::from(v[i + 1]) + f64::from(v[i + 2]);
+            let (sf, sb) = (sum(f), sum(g));
+            if sb >= 60.0 {
+                samples.push((x as f64, sf / sb));
+            }
+        }
+    }
+    if samples.len() < 20 {
+        return (1.0, 0.0);
+    }
+    let median = |mut v: Vec<f64>| {
+        let k = v.len() / 2;
+        *v.select_nth_unstable_by(k, f64::total_cmp).1
+    };
+    let (mut a, mut b) = (median(samples.iter().map(|s| s.1).collect()), 0.0);
+    for _ in 0..2 {
+        let residual = |s: &(f64, f64)| s.1 - (a + b * s.0);
+        let mad = median(samples.iter().map(|s| residual(s).abs()).collect());
+        let limit = 3.0 * mad.max(0.005);
+        let kept: Vec<&(f64, f64)> = samples
+            .iter()
+            .filter(|s| residual(s).abs() <= limit)
+            .collect();
+        if kept.len() < 20 {
+            break;
+        }
+        let n = kept.len() as f64;
+        let mx = kept.iter().map(|s| s.0).sum::<f64>() / n;
+        let my = kept.iter().map(|s| s.1).sum::<f64>() / n;
+        let sxx: f64 = kept.iter().map(|s| (s.0 - mx).powi(2)).sum();
+        let sxy: f64 = kept.iter().map(|s| (s.0 - mx) * (s.1 - my)).sum();
+        b = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+        a = my - b * mx;
+    }
+    (a, b)
 }
 
 /// One frame of a [`HybridRun`].

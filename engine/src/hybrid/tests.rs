@@ -874,3 +874,57 @@ fn fast_chamfer_equals_the_raster_scans() {
         );
     }
 }
+
+/// The exposure drifts (gain 1.15 on the left to 1.25 on the right): the gain line is
+/// recovered under the subject, and the foreground is the subject, not the brightened scene.
+#[test]
+fn a_drifting_exposure_is_taken_out_of_the_background() {
+    let scene = Scene {
+        far_leg: false,
+        cluttered: true,
+        ..Scene::default()
+    };
+    let dims = FigureDims::default();
+    let pose = render::FigurePose {
+        pelvis_theta_deg: 5.0,
+        near: render::LegPose {
+            hip_flexion_deg: 20.0,
+            knee_flexion_deg: 35.0,
+            ankle_dorsiflexion_deg: 5.0,
+        },
+        far: render::LegPose::default(),
+        arm_swing_deg: 0.0,
+        hip_x_px: 240.0,
+    };
+    let background = render::render_background(&scene);
+    let still = render::render_frame(&scene, &dims, &pose, &background, 0);
+    let w = f64::from(still.width());
+    let gain = |x: u32| 1.15 + 0.10 * f64::from(x) / w;
+    let mut bright = still.clone();
+    for (x, _, p) in bright.enumerate_pixels_mut() {
+        for c in p.0.iter_mut() {
+            *c = (f64::from(*c) * gain(x)).round().min(255.0) as u8;
+        }
+    }
+    let (a, b) = gain_across(&bright, &background);
+    assert!((a - 1.15).abs() < 0.01, "{a}");
+    assert!((b * w - 0.10).abs() < 0.01, "{b}");
+    let reference = foreground_from_background(&still, &background, 30);
+    let drifted = foreground_from_background(&bright, &background, 30);
+    let count = |m: &GrayImage| m.as_raw().iter().filter(|&&v| v != 0).count();
+    let differ = reference
+        .as_raw()
+        .iter()
+        .zip(drifted.as_raw())
+        .filter(|(a, b)| a != b)
+        .count();
+    // The subject's brightened edge pixels may flip; the scene does not come in.
+    assert!(
+        differ * 20 < count(&reference),
+        "{differ} of {} pixels differ",
+        count(&reference)
+    );
+    // No drift: the gain is 1 and the plain difference is used.
+    let (a, b) = gain_across(&still, &background);
+    assert!((a - 1.0).abs() < 0.005 && (b * w).abs() < 0.005, "{a} {b}");
+}
