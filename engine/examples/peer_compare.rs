@@ -16,7 +16,9 @@ use std::time::Instant;
 use image::GrayImage;
 use sagitta_engine::io::session::Session;
 use sagitta_engine::job::ignore_progress;
-use sagitta_engine::pipeline::{frames_to_process, open_trial_video, tracking_setup};
+use sagitta_engine::pipeline::{
+    frames_to_process, open_trial_video, tracking_setup, trial_tracker_params,
+};
 use sagitta_engine::segmentation::{MogModel, MogParams};
 use sagitta_engine::tracking::{track_trial, TrackerParams};
 use sagitta_engine::video::MemorySource;
@@ -62,18 +64,15 @@ fn run() -> Result<(), String> {
     }
     let fps = source.info().fps;
     let (setup, _) = tracking_setup(trial, &frames);
+    // As `sagitta run` tracks it: the defaults with the trial's own tracking settings.
+    let params = trial_tracker_params(trial, &TrackerParams::default());
     let n = frames.end() - frames.start() + 1;
     let mut track_ms = Vec::new();
     for _ in 0..repeats {
         let mut memory = MemorySource::from_shared(decoded.clone(), fps);
         let t0 = Instant::now();
-        track_trial(
-            &mut memory,
-            &setup,
-            &TrackerParams::default(),
-            &mut ignore_progress,
-        )
-        .map_err(|e| e.to_string())?;
+        track_trial(&mut memory, &setup, &params, &mut ignore_progress)
+            .map_err(|e| e.to_string())?;
         track_ms.push(t0.elapsed().as_secs_f64() * 1000.0 / n as f64);
     }
     // MoG: grey model (as the peer's), update + clean-up, per frame.

@@ -307,7 +307,8 @@ pub fn trial_mog_params(trial: &Trial, base: &MogParams) -> MogParams {
 /// The trial field, an extension of the session format like [`SEGMENTATION_FIELD`], that
 /// holds tracker settings an operator may tune for one trial:
 /// `"tracking": {"mask_background_samples": N, "min_score": s, "search_radius_px": r,
-/// "rotation_range_deg": d}`, each optional. `mask_background_samples` above 0 matches each
+/// "rotation_range_deg": d, "background_check": b}`, each optional; `background_check: false`
+/// turns off [`crate::tracking::BackgroundCheck`] (on by default). `mask_background_samples` above 0 matches each
 /// patch on its pixels on the subject only ([`TrackerParams::mask_background_samples`]):
 /// for a subject who walks through the view, so that the median of the clip is the
 /// background.
@@ -343,6 +344,12 @@ pub fn trial_tracker_params(trial: &Trial, base: &TrackerParams) -> TrackerParam
     }
     if let Some(d) = number("rotation_range_deg", 0.0, 45.0) {
         params.search.rotation_range_deg = d;
+    }
+    if let Some(on) = fields
+        .get("background_check")
+        .and_then(serde_json::Value::as_bool)
+    {
+        params.background_check = on.then(|| base.background_check.clone().unwrap_or_default());
     }
     params
 }
@@ -678,6 +685,20 @@ mod tests {
         assert_eq!(p.min_score, base.min_score);
         assert_eq!(p.search.radius_px, base.search.radius_px);
         assert_eq!(p.search.rotation_range_deg, base.search.rotation_range_deg);
+        assert!(base.background_check.is_some(), "on by default");
+        let off = trial(r#", "tracking": {"background_check": false}"#);
+        assert_eq!(trial_tracker_params(&off, &base).background_check, None);
+        let on = trial(r#", "tracking": {"background_check": true}"#);
+        let without = TrackerParams {
+            background_check: None,
+            ..base.clone()
+        };
+        assert_eq!(
+            trial_tracker_params(&on, &without).background_check,
+            Some(crate::tracking::BackgroundCheck::default())
+        );
+        let not_a_flag = trial(r#", "tracking": {"background_check": 0}"#);
+        assert_eq!(trial_tracker_params(&not_a_flag, &base), base);
     }
 }
 

@@ -535,16 +535,61 @@ fn check_sizes<'a>(
 }
 
 fn median_of(raws: &[&[u8]], len: usize) -> Vec<u8> {
-    let mut values = vec![0u8; raws.len()];
+    const CHUNK: usize = 4096;
     let mid = (raws.len() - 1) / 2;
-    (0..len)
-        .map(|i| {
-            for (v, raw) in values.iter_mut().zip(raws) {
-                *v = raw[i];
+    let mut out = vec![0u8; len];
+    // Rows of pixels on the pool: a 640 x 480 colour median of 25 frames took 0.2 s on one core.
+    out.par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(c, chunk)| {
+            let mut values = vec![0u8; raws.len()];
+            for (j, o) in chunk.iter_mut().enumerate() {
+                let i = c * CHUNK + j;
+                for (v, raw) in values.iter_mut().zip(raws) {
+                    *v = raw[i];
+                }
+                *o = *values.select_nth_unstable(mid).1;
             }
-            *values.select_nth_unstable(mid).1
+        });
+    out
+}
+
+/// Which frames [`background_from_source`] samples: `samples` spread evenly over `frames`,
+/// both ends included (the middle one for a single sample).
+fn sampled_frames(frames: &RangeInclusive<usize>, samples: usize) -> Vec<usize> {
+    let (first, last) = (*frames.start(), *frames.end());
+    let span = last - first;
+    let count = samples.min(span + 1);
+    (0..count)
+        .map(|s| {
+            if count == 1 {
+                first + span / 2
+            } else {
+                first + s * span / (count - 1)
+            }
         })
         .collect()
+}
+
+/// The clip's background in grey levels, as [`background_from_source`] samples it: the
+/// per-pixel median of the frames' luma. A third of the colour median's work.
+///
+/// # Errors
+/// As [`background_from_source`].
+pub fn background_gray_from_source(
+    source: &mut dyn FrameSource,
+    frames: RangeInclusive<usize>,
+    samples: usize,
+) -> Result<GrayImage, SegmentationError> {
+    if samples == 0 || frames.start() > frames.end() {
+        return Err(SegmentationError::NoFrames);
+    }
+    let mut picked = Vec::new();
+    for index in sampled_frames(&frames, samples) {
+        picked.push(source.frame(index)?.gray());
+    }
+    let refs: Vec<&GrayImage> = picked.iter().collect();
+    temporal_median_gray(&refs)
 }
 
 /// The clip's background: the per-pixel median of `samples` frames spread evenly over
@@ -558,19 +603,11 @@ pub fn background_from_source(
     frames: RangeInclusive<usize>,
     samples: usize,
 ) -> Result<RgbImage, SegmentationError> {
-    let (first, last) = (*frames.start(), *frames.end());
-    if samples == 0 || first > last {
+    if samples == 0 || frames.start() > frames.end() {
         return Err(SegmentationError::NoFrames);
     }
-    let span = last - first;
-    let count = samples.min(span + 1);
-    let mut picked = Vec::with_capacity(count);
-    for s in 0..count {
-        let index = if count == 1 {
-            first + span / 2
-        } else {
-            first + s * span / (count - 1)
-        };
+    let mut picked = Vec::new();
+    for index in sampled_frames(&frames, samples) {
         picked.push(source.frame(index)?.rgb);
     }
     let refs: Vec<&RgbImage> = picked.iter().map(|f| f.as_ref()).collect();

@@ -30,8 +30,9 @@ pub mod tracker;
 pub use search::{lk_refine, search_patch, Pose, Refinement, SearchParams, SearchScratch};
 pub use suggest::suggest_patches;
 pub use tracker::{
-    track_trial, AngleValue, FrameTracking, PatchPose, PatchRole, PatchSpec, RigidTransform,
-    SegmentPose, TemplatePolicy, TrackerParams, TrackingReport, TrackingRun, TrialSetup,
+    track_trial, AngleValue, BackgroundCheck, FrameTracking, PatchPose, PatchRole, PatchSpec,
+    RigidTransform, SegmentPose, TemplatePolicy, TrackerParams, TrackingReport, TrackingRun,
+    TrialSetup,
 };
 
 use image::{GrayImage, ImageBuffer, Luma};

@@ -9,7 +9,8 @@
 //!    [`TrackerParams::max_search_radius_px`]) for every frame in a row whose score was below
 //!    [`TrackerParams::widen_below_score`];
 //! 3. the [`TemplatePolicy`] decides what it is matched against and when the template changes;
-//! 4. a patch scoring below [`TrackerParams::min_score`] is inactive (occluded, lost).
+//! 4. a patch scoring below [`TrackerParams::min_score`] is inactive (occluded, lost), and so
+//!    is one that has settled on the static background ([`BackgroundCheck`]).
 //!
 //! A segment's pose is the rigid transform (rotation + translation) from the reference frame
 //! that best fits, by score-weighted least squares, the centres and corners of its active
@@ -27,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::{theta_deg, walk_from_image, ImagePoint, WalkingDirection};
 use crate::job::{Progress, ProgressFn};
 use crate::kinematics::{Angle, Protocol, Segment, SegmentThetas};
-use crate::segmentation::{background_from_source, MogModel, MogParams};
+use crate::segmentation::{background_from_source, temporal_median_gray, MogModel, MogParams};
 use crate::video::FrameSource;
 
 use super::ncc::Template;
@@ -136,6 +137,58 @@ pub struct TrackerParams {
     /// seen: the correlation coefficient ignores contrast, so a lost patch of faint texture
     /// scores highly on smooth background or on busy foliage. `None` turns the check off.
     pub max_contrast_ratio: Option<f64>,
+    /// A patch that has left the subject for the static background is not seen: see
+    /// [`BackgroundCheck`]. `None` turns the check off.
+    pub background_check: Option<BackgroundCheck>,
+}
+
+/// The background check of [`TrackerParams::background_check`]. The clip's background is the
+/// temporal median of frames spread over it; a patch's foreground fraction is the share of its
+/// pixels that differ from that background by more than
+/// [`BackgroundCheck::min_difference`]. A patch mostly on the subject in the reference frame
+/// (at least [`BackgroundCheck::min_reference_fraction`]) is not seen in a frame where that
+/// fraction falls below [`BackgroundCheck::min_fraction_of_reference`] of its reference value:
+/// on the real outdoor clip, patches that had lost a leg of plain trousers latched onto the
+/// grass with correlation scores of 0.6 to 0.8 and gave knee angles for 90 frames where the
+/// walker was far away. Only patches whose place is empty at the clip's start or end are
+/// checked ([`BackgroundCheck::max_empty_fraction`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BackgroundCheck {
+    /// Frames sampled over the whole clip for the median background.
+    pub samples: usize,
+    /// A pixel differs from the background when its grey level is farther than this, levels.
+    pub min_difference: f32,
+    /// Patches with less of their reference-frame area on the foreground are not checked.
+    pub min_reference_fraction: f64,
+    /// The least foreground fraction a seen patch keeps, as a fraction of its reference one.
+    pub min_fraction_of_reference: f64,
+    /// A match scoring above this is the subject whatever the background says: where the
+    /// subject spends much of the clip (a slow walker's trunk and thighs) the median holds
+    /// some of the subject, and right matches (0.98) there fell below the fraction, while the
+    /// real clip's patches on grass scored at most 0.89.
+    pub max_score: f64,
+    /// A patch is checked only if its reference place is empty (at most this foreground
+    /// fraction) in the clip's first or last frame: then the subject walks through the view
+    /// and the median there is the background. A subject who stays in view (a treadmill, a
+    /// zoomed foot, a limb turning in place) leaves itself in the median, and its patches
+    /// would fall below the fraction wherever they look like the median.
+    pub max_empty_fraction: f64,
+}
+
+impl Default for BackgroundCheck {
+    /// 25 frames; 15 grey levels (2.5 sigma of the noisiest renders); patches at least 30 %
+    /// on the foreground, and at most 10 % in the first or last frame, checked; seen while
+    /// they keep a third of it or score above 0.95.
+    fn default() -> Self {
+        Self {
+            samples: 25,
+            min_difference: 15.0,
+            min_reference_fraction: 0.3,
+            min_fraction_of_reference: 1.0 / 3.0,
+            max_score: 0.95,
+            max_empty_fraction: 0.1,
+        }
+    }
 }
 
 /// A joint gap this many times the tolerance that hinged re-matching cannot close leaves
@@ -145,6 +198,12 @@ const GROSS_JOINT_GAP: f64 = 2.0;
 /// [`TrackerParams::max_contrast_ratio`]'s default: lighting drift, noise and compression
 /// change a patch's contrast by tens of percent; a window of another texture, by a factor.
 pub const MAX_CONTRAST_RATIO: f64 = 2.5;
+
+/// A joint whose two segments carry its landmark farther apart than this fraction of the
+/// longer segment's axis leaves the angles of both unmeasured. On the real outdoor clip, patches
+/// lost in the foliage gave a "knee" from a thigh 1100 px away from its shank; on the renders a
+/// tracked joint stays within a pixel.
+const MAX_JOINT_GAP_FOR_ANGLES: f64 = 0.5;
 
 /// The smallest joint gap [`TrackerParams::max_joint_gap_fraction`] acts on, pixels.
 pub const MIN_JOINT_GAP_PX: f64 = 6.0;
@@ -178,6 +237,7 @@ impl Default for TrackerParams {
             max_covered_fraction: 0.5,
             max_joint_gap_fraction: None,
             max_contrast_ratio: Some(MAX_CONTRAST_RATIO),
+            background_check: Some(BackgroundCheck::default()),
         }
     }
 }
@@ -339,6 +399,9 @@ struct PatchState {
     current_template: Option<Template>,
     /// The patch's pixels on the subject in the reference frame, when masking is on.
     keep: Option<Vec<bool>>,
+    /// The patch's foreground fraction in the reference frame, when the background check
+    /// applies to it ([`BackgroundCheck`]).
+    reference_foreground: Option<f64>,
     misses: u32,
 }
 
@@ -382,6 +445,16 @@ pub fn track_trial(
     let mut gray = FloatImage::new(1, 1);
     let reference = source.frame(setup.reference_frame)?;
     float_from_gray(&reference.gray(), &mut gray);
+    // The clip's median background, for the background check, and the clip's first and
+    // last frames, where it asks whether the patches' places are empty at some time (the
+    // subject walks through the view).
+    let (background_gray, clip_ends) = match &params.background_check {
+        Some(check) if check.samples > 0 => {
+            let (background, ends) = coarse_background(source, frame_count, check.samples)?;
+            (Some(background), ends.to_vec())
+        }
+        _ => (None, Vec::new()),
+    };
     // The reference frame's foreground, from the clip's median background.
     let foreground = if params.mask_background_samples > 0 {
         let background =
@@ -412,11 +485,30 @@ pub fn track_trial(
             Some(keep) => Template::with_mask(&sample, keep).or_else(|_| Template::new(&sample)),
             None => Template::new(&sample),
         }?;
+        let reference_foreground = match (&background_gray, &params.background_check) {
+            (Some(bg), Some(check)) => {
+                let (w, h) = (spec.size_px[0], spec.size_px[1]);
+                let mut behind = FloatImage::new(w, h);
+                sample_patch(bg, spec.pose(), w, h, &mut behind);
+                let fraction = |image: &FloatImage| {
+                    let mut there = FloatImage::new(w, h);
+                    sample_patch(image, spec.pose(), w, h, &mut there);
+                    foreground_fraction(&there, &behind, check.min_difference)
+                };
+                let f = foreground_fraction(&sample, &behind, check.min_difference);
+                let empty_later = clip_ends
+                    .iter()
+                    .any(|end| fraction(end) <= check.max_empty_fraction);
+                (f >= check.min_reference_fraction && empty_later).then_some(f)
+            }
+            _ => None,
+        };
         states.push(PatchState {
             reference_pose: spec.pose(),
             reference_template,
             current_template: None,
             keep,
+            reference_foreground,
             misses: 0,
         });
     }
@@ -477,7 +569,14 @@ pub fn track_trial(
                 .zip(scratches.par_iter_mut())
                 .zip(predictions.par_iter())
                 .map(|((state, scratch), &predicted)| {
-                    match_patch(&gray, state, predicted, params, scratch)
+                    match_patch(
+                        &gray,
+                        background_gray.as_ref(),
+                        state,
+                        predicted,
+                        params,
+                        scratch,
+                    )
                 })
                 .collect();
             let mut matches = Vec::with_capacity(states.len());
@@ -497,6 +596,7 @@ pub fn track_trial(
             if let Some(fraction) = params.max_joint_gap_fraction {
                 repair_joints(
                     &gray,
+                    background_gray.as_ref(),
                     setup,
                     &states,
                     &mut scratches,
@@ -663,6 +763,7 @@ struct Matched {
 /// something covers ([`TrackerParams::cell_check`]).
 fn match_patch(
     frame: &FloatImage,
+    background: Option<&FloatImage>,
     state: &PatchState,
     predicted: Pose,
     params: &TrackerParams,
@@ -691,6 +792,22 @@ fn match_patch(
     if let Some(k) = params.max_contrast_ratio {
         let r = state.reference_template.contrast_ratio(sample.as_raw());
         if !(r <= k && r * k >= 1.0) {
+            return Ok(Matched {
+                found,
+                next: None,
+                covered_fraction: 1.0,
+            });
+        }
+    }
+    if let (Some(bg), Some(reference), Some(check)) = (
+        background,
+        state.reference_foreground,
+        params.background_check.as_ref(),
+    ) {
+        let mut behind = FloatImage::new(w, h);
+        sample_patch(bg, found.pose, w, h, &mut behind);
+        let f = foreground_fraction(&sample, &behind, check.min_difference);
+        if f < check.min_fraction_of_reference * reference && found.score <= check.max_score {
             return Ok(Matched {
                 found,
                 next: None,
@@ -922,6 +1039,68 @@ fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_re
     }
 }
 
+/// The clip's grey background for [`BackgroundCheck`], and its first and last frames: the
+/// temporal median of `samples` frames spread over the clip (both ends among them), taken at
+/// every other pixel of every other row and spread back over the 2 x 2 blocks. The check counts
+/// a patch's pixels that differ from the background, which the coarse grid answers as well, at
+/// a quarter of the work: the full median of 25 frames cost a 50-frame 640 x 480 trial 65 ms,
+/// a third of its tracking time.
+fn coarse_background(
+    source: &mut dyn FrameSource,
+    frame_count: usize,
+    samples: usize,
+) -> Result<(FloatImage, [FloatImage; 2]), TrackError> {
+    let count = samples.min(frame_count).max(2);
+    let mut coarse: Vec<GrayImage> = Vec::with_capacity(count);
+    let (mut w, mut h) = (0, 0);
+    for s in 0..count {
+        let index = (s * (frame_count - 1)) / (count - 1);
+        let rgb = source.frame(index)?.rgb;
+        (w, h) = rgb.dimensions();
+        let (cw, ch) = (w.div_ceil(2) as usize, h.div_ceil(2) as usize);
+        let (raw, row_len) = (rgb.as_raw(), w as usize * 3);
+        let mut luma = Vec::with_capacity(cw * ch);
+        for y in 0..ch {
+            let row = &raw[2 * y * row_len..(2 * y + 1) * row_len];
+            luma.extend((0..cw).map(|x| {
+                let p = &row[6 * x..6 * x + 3];
+                let y = 299 * u32::from(p[0]) + 587 * u32::from(p[1]) + 114 * u32::from(p[2]);
+                ((y + 500) / 1000) as u8
+            }));
+        }
+        coarse.push(GrayImage::from_raw(cw as u32, ch as u32, luma).expect("sized"));
+    }
+    let refs: Vec<&GrayImage> = coarse.iter().collect();
+    let median = temporal_median_gray(&refs)?;
+    let first = expand_2x(&coarse[0], w, h);
+    let last = expand_2x(&coarse[count - 1], w, h);
+    Ok((expand_2x(&median, w, h), [first, last]))
+}
+
+/// A half-size image spread back over `w` x `h` pixels, each value over its 2 x 2 block.
+fn expand_2x(coarse: &GrayImage, w: u32, h: u32) -> FloatImage {
+    let cw = coarse.width() as usize;
+    let mut out = Vec::with_capacity(w as usize * h as usize);
+    for y in 0..h as usize {
+        let row = &coarse.as_raw()[(y / 2) * cw..(y / 2 + 1) * cw];
+        out.extend((0..w as usize).map(|x| f32::from(row[x / 2])));
+    }
+    FloatImage::from_raw(w, h, out).expect("sized")
+}
+
+/// The share of a patch's pixels (`sample`) farther than `min_difference` grey levels from
+/// the background behind them (`behind`, sampled at the same pose).
+fn foreground_fraction(sample: &FloatImage, behind: &FloatImage, min_difference: f32) -> f64 {
+    let n = sample.as_raw().len().max(1);
+    let differing = sample
+        .as_raw()
+        .iter()
+        .zip(behind.as_raw())
+        .filter(|(a, b)| (*a - *b).abs() > min_difference)
+        .count();
+    differing as f64 / n as f64
+}
+
 fn template_at(
     frame: &FloatImage,
     pose: Pose,
@@ -1045,6 +1224,7 @@ fn axis_length_px(setup: &TrialSetup, segment: Segment) -> Option<f64> {
 #[allow(clippy::too_many_arguments)]
 fn repair_joints(
     frame: &FloatImage,
+    background: Option<&FloatImage>,
     setup: &TrialSetup,
     states: &[PatchState],
     scratches: &mut [SearchScratch],
@@ -1116,9 +1296,10 @@ fn repair_joints(
                 reference_template: state.reference_template.clone(),
                 current_template: None,
                 keep: state.keep.clone(),
+                reference_foreground: state.reference_foreground,
                 misses: 0,
             };
-            let m = match_patch(frame, &fresh, at, &search, &mut scratches[i])?;
+            let m = match_patch(frame, background, &fresh, at, &search, &mut scratches[i])?;
             again[i] = (
                 m.found,
                 m.found.score >= params.min_score
@@ -1237,7 +1418,22 @@ fn measure_frame(
             image_from_reference: segment_transform(setup, matches, segment),
         })
         .collect();
-    let angles = angles_from_segments(setup, &segment_poses);
+    // Two segments that carry their shared joint half a segment apart are not both right, and
+    // which one is wrong is not known: the angles that use either are not measured.
+    let mut for_angles = segment_poses.clone();
+    for (a, b, gap_px) in joint_gaps_px(setup, &segment_poses) {
+        let longer_px = axis_length_px(setup, a)
+            .unwrap_or(0.0)
+            .max(axis_length_px(setup, b).unwrap_or(0.0));
+        if gap_px > MAX_JOINT_GAP_FOR_ANGLES * longer_px.max(MIN_JOINT_GAP_PX) {
+            for pose in &mut for_angles {
+                if pose.segment == a || pose.segment == b {
+                    pose.image_from_reference = None;
+                }
+            }
+        }
+    }
+    let angles = angles_from_segments(setup, &for_angles);
     let quality = segments
         .iter()
         .map(|&segment| {
@@ -1628,6 +1824,7 @@ mod tests {
             reference_template: Template::new(&sample).expect("textured"),
             current_template: None,
             keep: None,
+            reference_foreground: None,
             misses: 0,
         };
         // Cover the patch's bottom-right cell (x 20..30, y 10..20 of the patch).
@@ -1870,5 +2067,176 @@ mod tests {
         assert!((fit.angle_deg - 23.0).abs() < 1e-9);
         assert!((fit.tx_px - 4.0).abs() < 1e-9 && (fit.ty_px + 7.5).abs() < 1e-9);
         assert_eq!(fit_rigid(&[]), None);
+    }
+
+    /// A walker who leaves the view while the static background holds a copy of her
+    /// texture just ahead of where she was last seen (the real clip's grass played that part): the patches
+    /// find the copy with a perfect score, and only the background check says they are not
+    /// on the subject.
+    #[test]
+    fn a_patch_left_on_the_static_background_is_not_seen() {
+        const N: usize = 16;
+        const GONE: usize = 11;
+        let (w, h) = (220u32, 140u32);
+        let thigh = texture_image(12, 30, 44, 90, 160.0);
+        let shank = texture_image(13, 30, 44, 90, 120.0);
+        // Thigh block's top-left corner at frame k; the shank block sits right below it.
+        let corner = |k: usize| (20 + 5 * k.min(GONE - 1) as u32, 20u32);
+        let paste = |img: &mut FloatImage, (x0, y0): (u32, u32)| {
+            for (tex, dy) in [(&thigh, 0u32), (&shank, 44)] {
+                for y in 0..44 {
+                    for x in 0..30 {
+                        img.put_pixel(x0 + x, y0 + dy + y, *tex.get_pixel(x, y));
+                    }
+                }
+            }
+        };
+        let mut background = texture_image(11, w, h, 500, 90.0);
+        // The copy two frames' walk ahead of where she was last seen, blended with another
+        // texture so that it scores as the grass did (0.7 to 0.9), not as a perfect match.
+        let (last_x, last_y) = corner(GONE - 1);
+        paste(&mut background, (last_x + 10, last_y));
+        let other = texture_image(14, 30, 88, 400, 140.0);
+        for y in 0..88 {
+            for x in 0..30 {
+                let at = (last_x + 10 + x, last_y + y);
+                let v = 0.5 * background.get_pixel(at.0, at.1)[0] + 0.5 * other.get_pixel(x, y)[0];
+                background.put_pixel(at.0, at.1, image::Luma([v]));
+            }
+        }
+        let frames: Vec<FloatImage> = (0..N)
+            .map(|k| {
+                let mut f = background.clone();
+                if k < GONE {
+                    paste(&mut f, corner(k));
+                }
+                f
+            })
+            .collect();
+        let reference = 4;
+        let (x0, y0) = corner(reference);
+        let (cx, top) = (f64::from(x0) + 14.5, f64::from(y0));
+        let landmarks: BTreeMap<String, ImagePoint> = [
+            ("GT", top + 2.0),
+            ("LE", top + 44.0),
+            ("HF", top + 46.0),
+            ("LM", top + 86.0),
+        ]
+        .into_iter()
+        .map(|(n, y)| (n.to_string(), ImagePoint::new(cx, y)))
+        .collect();
+        let patch = |segment, y| PatchSpec {
+            segment,
+            role: PatchRole::Main,
+            center: ImagePoint::new(cx, y),
+            size_px: [20, 30],
+            angle_deg: 0.0,
+        };
+        let setup = TrialSetup {
+            protocol: Protocol::Knee,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: reference,
+            frame_range: (0, N - 1),
+            landmarks,
+            patches: vec![
+                patch(Segment::Thigh, top + 22.0),
+                patch(Segment::Shank, top + 66.0),
+            ],
+        };
+        let knees = |params: &TrackerParams| -> Vec<Option<f64>> {
+            let mut source = VecSource::from_float(frames.clone());
+            let run = knee_run(&mut source, &setup, params).expect("tracks");
+            run.frames.iter().map(|f| f.angles[0].value_deg).collect()
+        };
+        let without = knees(&TrackerParams {
+            background_check: None,
+            ..TrackerParams::default()
+        });
+        assert!(
+            without[GONE..].iter().all(Option::is_some),
+            "the copy on the background is matched: {without:?}"
+        );
+        let scores = {
+            let mut source = VecSource::from_float(frames.clone());
+            let run = knee_run(&mut source, &setup, &TrackerParams::default()).expect("tracks");
+            run.frames[GONE..]
+                .iter()
+                .flat_map(|f| f.patches.iter().map(|p| p.score))
+                .collect::<Vec<_>>()
+        };
+        assert!(
+            scores.iter().all(|&s| (0.6..0.95).contains(&s)),
+            "the copy scores as grass did: {scores:?}"
+        );
+        let with = knees(&TrackerParams::default());
+        for (k, knee) in with.iter().enumerate() {
+            if k < GONE {
+                let knee = knee.unwrap_or_else(|| panic!("frame {k}: the walker is in view"));
+                assert!(knee.abs() < 0.5, "frame {k}: knee {knee}");
+            } else {
+                assert_eq!(*knee, None, "frame {k}: only the background is there");
+            }
+        }
+    }
+
+    /// The coarse background is the full-resolution median at every other pixel of every
+    /// other row, spread over its 2 x 2 block; odd sizes keep their last row and column.
+    #[test]
+    fn coarse_background_is_the_median_on_the_even_grid() {
+        let mut rng = Lcg::new(31);
+        let (w, h, n) = (37u32, 22u32, 9usize);
+        let frames: Vec<image::RgbImage> = (0..n)
+            .map(|_| {
+                image::RgbImage::from_fn(w, h, |_, _| {
+                    image::Rgb([0, 1, 2].map(|_| (rng.unit() * 255.0) as u8))
+                })
+            })
+            .collect();
+        let mut source = VecSource::from_rgb(frames.clone());
+        let full = crate::segmentation::background_gray_from_source(&mut source, 0..=n - 1, 5)
+            .expect("median");
+        let (coarse, [first, last]) = coarse_background(&mut source, n, 5).expect("coarse");
+        let luma = crate::video::gray_from_rgb;
+        let (f0, fl) = (luma(&frames[0]), luma(&frames[n - 1]));
+        for y in 0..h {
+            for x in 0..w {
+                let (ex, ey) = (x & !1, y & !1);
+                assert_eq!(
+                    coarse.get_pixel(x, y)[0],
+                    f32::from(full.get_pixel(ex, ey)[0])
+                );
+                assert_eq!(first.get_pixel(x, y)[0], f32::from(f0.get_pixel(ex, ey)[0]));
+                assert_eq!(last.get_pixel(x, y)[0], f32::from(fl.get_pixel(ex, ey)[0]));
+            }
+        }
+    }
+
+    /// A shank carried 2 px off its thigh at the knee still gives the knee angle; one carried
+    /// half a segment away (its patches lost elsewhere) gives none.
+    #[test]
+    fn a_joint_pulled_apart_leaves_its_angles_unmeasured() {
+        let setup = knee_setup();
+        let knee_with_shank_moved = |dx: f64| {
+            let matches: Vec<(Match, bool)> = setup
+                .patches
+                .iter()
+                .map(|p| {
+                    let mut pose = p.pose();
+                    if p.segment == Segment::Shank {
+                        pose.center.x += dx;
+                    }
+                    (Match { pose, score: 0.9 }, true)
+                })
+                .collect();
+            measure_frame(&setup, &setup.protocol.segments(), 0, 0.0, &matches).angles[0].value_deg
+        };
+        let reference = knee_with_shank_moved(0.0).expect("measured");
+        let same = |k: Option<f64>| k.is_some_and(|k| (k - reference).abs() < 1e-9);
+        assert!(same(knee_with_shank_moved(2.0)));
+        // The thigh (GT to LE, 70 px) is the longer axis: the limit is 35 px.
+        let half_thigh = 0.5 * THIGH_LEN;
+        assert!(same(knee_with_shank_moved(half_thigh - 1.0)));
+        assert_eq!(knee_with_shank_moved(half_thigh + 1.0), None);
+        assert_eq!(knee_with_shank_moved(-300.0), None);
     }
 }
