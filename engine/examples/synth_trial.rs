@@ -41,8 +41,17 @@ fn main() -> ExitCode {
 }
 
 fn run() -> Result<(), String> {
+    const USAGE: &str = "usage: synth_trial OUT_DIR [--protocol P] [--c3d FILE] [--side S] \
+        [--direction D] [--mm-per-px X] [--size WxH] [--realistic] [--noise SIGMA] [--drift F] \
+        [--jpeg Q] [--clutter] [--arm] [--child] [--jpeg-files] [--crouch DEG] [--frames N] \
+        [--seed N]";
     let mut args = std::env::args().skip(1);
-    let out = PathBuf::from(args.next().ok_or("usage: synth_trial OUT_DIR [options]")?);
+    let out = args.next().ok_or(USAGE)?;
+    // `synth_trial --help` once rendered a trial into a folder named `--help`.
+    if out.starts_with('-') {
+        return Err(USAGE.into());
+    }
+    let out = PathBuf::from(out);
     let mut scene = SceneParams::default();
     let mut c3d: Option<PathBuf> = None;
     let mut crouch = 0.0;
