@@ -394,10 +394,11 @@ pub fn fit_suggested_patches(
     else {
         return;
     };
-    let Ok(mut model) = MogModel::from_background_rgb(&background, params.mog.clone()) else {
+    let Ok(reference) = source.frame(setup.reference_frame) else {
         return;
     };
-    let Ok(reference) = source.frame(setup.reference_frame) else {
+    let background = at_exposure_of(&background, &reference.rgb);
+    let Ok(mut model) = MogModel::from_background_rgb(&background, params.mog.clone()) else {
         return;
     };
     let mut mask = GrayImage::new(1, 1);
@@ -405,6 +406,30 @@ pub fn fit_suggested_patches(
         return;
     }
     fit_patches_to_mask(&mut setup.patches, setup.protocol, &setup.landmarks, &mask);
+}
+
+/// `background` brightened or darkened to the exposure of `frame`: scaled by the frame's
+/// gain against it, a line across the picture ([`crate::hybrid::gain_across`]). With the
+/// camera's exposure drifting by ±20 % over a clip, the whole reference frame differed from
+/// the clip's median, the silhouette was the picture, and the suggested patches stayed where
+/// the landmarks alone put them, straddling the leg's edges: knee RMSD 15.8° instead of 0.1°.
+fn at_exposure_of(background: &RgbImage, frame: &RgbImage) -> RgbImage {
+    let (a, b) = crate::hybrid::gain_across(frame, background);
+    let mut scaled = background.clone();
+    let w = scaled.width() as usize;
+    let drifted = (a - 1.0).abs() > 0.01 || (a + b * w as f64 - 1.0).abs() > 0.01;
+    if w == 0 || !drifted {
+        return scaled;
+    }
+    for row in scaled.as_mut().chunks_exact_mut(3 * w) {
+        for (x, pixel) in row.chunks_exact_mut(3).enumerate() {
+            let gain = a + b * x as f64;
+            for v in pixel {
+                *v = (f64::from(*v) * gain).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    scaled
 }
 
 /// Millimetres per pixel in the walking plane from the session's calibration, if it has one.

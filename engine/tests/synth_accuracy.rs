@@ -254,6 +254,23 @@ fn suggested_patches_knee() {
     check("knee suggested patches", &trial, &s, 1.5, 1.5, 0.98);
 }
 
+/// The camera's exposure drifting by ±20 % over the clip: the reference frame is segmented
+/// against the median background brought to its exposure, else the whole frame is foreground
+/// and the suggested patches are not fitted to the leg (knee RMSD 15.8°).
+#[test]
+fn suggested_patches_knee_lighting_drift() {
+    let scene = SceneParams {
+        clutter: true,
+        lighting_drift: 0.2,
+        seed: 3,
+        ..SceneParams::default()
+    };
+    let trial =
+        render_trial(&normative(80, BodyDims::default(), 0.0), FPS, &scene).expect("render");
+    let s = run(&trial, false);
+    check("knee suggested patches, drift", &trial, &s, 1.5, 1.5, 0.98);
+}
+
 /// An overlay or an edit drawn after `sagitta run` rebuilds the suggested patches with
 /// `prepared_setup`: they must be the ones that were tracked (fitted to the silhouette).
 #[test]
