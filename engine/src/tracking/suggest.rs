@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use image::GrayImage;
 
 use crate::geometry::{ImagePoint, WalkingDirection};
-use crate::kinematics::Protocol;
+use crate::kinematics::{Protocol, Segment};
 
 use super::{PatchRole, PatchSpec};
 
@@ -22,6 +22,9 @@ const ALONG_FRACTION: f64 = 0.3;
 const ACROSS_FRACTION: f64 = 0.12;
 /// Offset of the patch centre from the axis, as a fraction of the axis length.
 const OFFSET_FRACTION: f64 = 0.06;
+/// How far from the pelvis line its fitted patches reach on either side, as a fraction of the
+/// line's length: beyond are the trunk and the top of the thigh.
+const PELVIS_DEPTH_FRACTION: f64 = 0.15;
 /// Smallest and largest patch side, pixels.
 const SIDE_RANGE_PX: (f64, f64) = (12.0, 96.0);
 
@@ -88,8 +91,10 @@ pub fn suggest_patches(
 /// half-width on either side of the axis is measured in `mask` (the reference frame's
 /// foreground) at several points along the patch, and the patches are fitted inside it with a
 /// margin (front and rear each in their half; one main patch when the segment is too narrow
-/// for two). A segment whose axis is not on the foreground (a wrong mask) keeps the
-/// landmark-only suggestion. Returns how many segments were fitted.
+/// for two). The pelvis keeps its patches at the two ends of its line, on it, only as thick as
+/// the pelvis: moved to the middle of the line and across it, one had lain on the trunk and
+/// one on the thigh, and the hip of the suggested lower-limb setup was 14° off. A segment whose axis is
+/// not on the foreground (a wrong mask) keeps the landmark-only suggestion. Returns how many segments were fitted.
 pub fn fit_patches_to_mask(
     patches: &mut Vec<PatchSpec>,
     protocol: Protocol,
@@ -182,15 +187,34 @@ pub fn fit_patches_to_mask(
             ..template.clone()
         };
         let mut new = Vec::new();
-        let (fp, fm) = (wp - margin(wp), wm - margin(wm));
-        if fp - margin(wp) >= 7.0 && fm - margin(wm) >= 7.0 {
-            let (lo_p, lo_m) = (margin(wp).min(0.25 * wp), margin(wm).min(0.25 * wm));
-            new.push(make(PatchRole::Front, 0.5 * (lo_p + fp), fp - lo_p));
-            new.push(make(PatchRole::Rear, -0.5 * (lo_m + fm), fm - lo_m));
-        } else if fp + fm >= 5.0 {
-            new.push(make(PatchRole::Main, 0.5 * (fp - fm), fp + fm));
+        if axis.segment == Segment::Pelvis {
+            // The pelvis line (PSIS to ASIS) has the trunk on one side and the top of the thigh
+            // on the other, both on the subject, attached near its middle: the patches stay at
+            // the line's two ends, where the suggestion put them, on the line, no thicker than
+            // the pelvis itself.
+            let depth = PELVIS_DEPTH_FRACTION * length;
+            let half = wp.min(wm).min(depth);
+            let half = half - margin(half);
+            if half < 3.0 {
+                continue;
+            }
+            for &i in &mine {
+                new.push(PatchSpec {
+                    size_px: [along, (2.0 * half).round() as u32],
+                    ..patches[i].clone()
+                });
+            }
         } else {
-            continue;
+            let (fp, fm) = (wp - margin(wp), wm - margin(wm));
+            if fp - margin(wp) >= 7.0 && fm - margin(wm) >= 7.0 {
+                let (lo_p, lo_m) = (margin(wp).min(0.25 * wp), margin(wm).min(0.25 * wm));
+                new.push(make(PatchRole::Front, 0.5 * (lo_p + fp), fp - lo_p));
+                new.push(make(PatchRole::Rear, -0.5 * (lo_m + fm), fm - lo_m));
+            } else if fp + fm >= 5.0 {
+                new.push(make(PatchRole::Main, 0.5 * (fp - fm), fp + fm));
+            } else {
+                continue;
+            }
         }
         patches.retain(|p| p.segment != axis.segment);
         let at = first.min(patches.len());
@@ -320,5 +344,50 @@ mod tests {
             0
         );
         assert_eq!(before, after);
+    }
+
+    /// The pelvis: a trunk above the PSIS-ASIS line and hips below it, all foreground. Both
+    /// patches stay at the line's two ends, on it, within 0.15 of its length either side.
+    #[test]
+    fn pelvis_patches_stay_at_the_ends_of_the_line() {
+        // Foreground: a block 100 px wide from y 0 (trunk) down to the thighs.
+        let mask = GrayImage::from_fn(300, 300, |x, _| {
+            image::Luma([if (100..200).contains(&x) { 255 } else { 0 }])
+        });
+        let lm = landmarks(&[
+            ("PSIS", 110.0, 100.0),
+            ("ASIS", 190.0, 100.0),
+            ("GT", 150.0, 130.0),
+            ("LE", 160.0, 250.0),
+            ("HF", 160.0, 258.0),
+            ("LM", 165.0, 290.0),
+            ("CA", 150.0, 296.0),
+            ("TOE", 200.0, 296.0),
+        ]);
+        let suggested = suggest_patches(Protocol::LowerLimb, WalkingDirection::LeftToRight, &lm);
+        let mut patches = suggested.clone();
+        fit_patches_to_mask(&mut patches, Protocol::LowerLimb, &lm, &mask);
+        let pelvis = |ps: &[PatchSpec]| -> Vec<PatchSpec> {
+            ps.iter()
+                .filter(|p| p.segment == Segment::Pelvis)
+                .cloned()
+                .collect()
+        };
+        let (before, after) = (pelvis(&suggested), pelvis(&patches));
+        assert_eq!(after.len(), 2);
+        for (b, a) in before.iter().zip(&after) {
+            assert_eq!(
+                (a.role, a.center, a.angle_deg),
+                (b.role, b.center, b.angle_deg)
+            );
+            let half = f64::from(a.size_px[1]) / 2.0;
+            assert!((a.center.y - 100.0).abs() < 1e-9, "{a:?}");
+            assert!((5.0..=0.15 * 80.0).contains(&half), "{a:?}");
+            match a.role {
+                PatchRole::Front => assert!(a.center.x > 150.0, "{a:?}"),
+                PatchRole::Rear => assert!(a.center.x < 150.0, "{a:?}"),
+                PatchRole::Main => unreachable!(),
+            }
+        }
     }
 }
