@@ -13,8 +13,7 @@ pub mod mog;
 
 pub use cleanup::{clean_mask, fill_holes, remove_small_blobs};
 pub use mog::{
-    background_from_source, background_gray_from_source, temporal_median_gray, temporal_median_rgb,
-    MogModel, MogParams,
+    background_from_source, temporal_median_gray, temporal_median_rgb, MogModel, MogParams,
 };
 
 use crate::video::VideoError;

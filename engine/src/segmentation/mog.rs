@@ -556,7 +556,7 @@ fn median_of(raws: &[&[u8]], len: usize) -> Vec<u8> {
 
 /// Which frames [`background_from_source`] samples: `samples` spread evenly over `frames`,
 /// both ends included (the middle one for a single sample).
-fn sampled_frames(frames: &RangeInclusive<usize>, samples: usize) -> Vec<usize> {
+pub(crate) fn sampled_frames(frames: &RangeInclusive<usize>, samples: usize) -> Vec<usize> {
     let (first, last) = (*frames.start(), *frames.end());
     let span = last - first;
     let count = samples.min(span + 1);
@@ -569,27 +569,6 @@ fn sampled_frames(frames: &RangeInclusive<usize>, samples: usize) -> Vec<usize> 
             }
         })
         .collect()
-}
-
-/// The clip's background in grey levels, as [`background_from_source`] samples it: the
-/// per-pixel median of the frames' luma. A third of the colour median's work.
-///
-/// # Errors
-/// As [`background_from_source`].
-pub fn background_gray_from_source(
-    source: &mut dyn FrameSource,
-    frames: RangeInclusive<usize>,
-    samples: usize,
-) -> Result<GrayImage, SegmentationError> {
-    if samples == 0 || frames.start() > frames.end() {
-        return Err(SegmentationError::NoFrames);
-    }
-    let mut picked = Vec::new();
-    for index in sampled_frames(&frames, samples) {
-        picked.push(source.frame(index)?.gray());
-    }
-    let refs: Vec<&GrayImage> = picked.iter().collect();
-    temporal_median_gray(&refs)
 }
 
 /// The clip's background: the per-pixel median of `samples` frames spread evenly over

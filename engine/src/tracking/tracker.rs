@@ -28,8 +28,9 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::{theta_deg, walk_from_image, ImagePoint, WalkingDirection};
 use crate::job::{Progress, ProgressFn};
 use crate::kinematics::{Angle, Protocol, Segment, SegmentThetas};
+use crate::segmentation::mog::sampled_frames;
 use crate::segmentation::{background_from_source, temporal_median_gray, MogModel, MogParams};
-use crate::video::FrameSource;
+use crate::video::{luma_bt601, FrameSource};
 
 use super::ncc::Template;
 use super::occlusion::{cell_index, cell_scores, CellCheck};
@@ -1050,11 +1051,10 @@ fn coarse_background(
     frame_count: usize,
     samples: usize,
 ) -> Result<(FloatImage, [FloatImage; 2]), TrackError> {
-    let count = samples.min(frame_count).max(2);
-    let mut coarse: Vec<GrayImage> = Vec::with_capacity(count);
+    let indices = sampled_frames(&(0..=frame_count - 1), samples.max(2));
+    let mut coarse: Vec<GrayImage> = Vec::with_capacity(indices.len());
     let (mut w, mut h) = (0, 0);
-    for s in 0..count {
-        let index = (s * (frame_count - 1)) / (count - 1);
+    for index in indices {
         let rgb = source.frame(index)?.rgb;
         (w, h) = rgb.dimensions();
         let (cw, ch) = (w.div_ceil(2) as usize, h.div_ceil(2) as usize);
@@ -1062,18 +1062,14 @@ fn coarse_background(
         let mut luma = Vec::with_capacity(cw * ch);
         for y in 0..ch {
             let row = &raw[2 * y * row_len..(2 * y + 1) * row_len];
-            luma.extend((0..cw).map(|x| {
-                let p = &row[6 * x..6 * x + 3];
-                let y = 299 * u32::from(p[0]) + 587 * u32::from(p[1]) + 114 * u32::from(p[2]);
-                ((y + 500) / 1000) as u8
-            }));
+            luma.extend((0..cw).map(|x| luma_bt601(&row[6 * x..6 * x + 3])));
         }
         coarse.push(GrayImage::from_raw(cw as u32, ch as u32, luma).expect("sized"));
     }
     let refs: Vec<&GrayImage> = coarse.iter().collect();
     let median = temporal_median_gray(&refs)?;
     let first = expand_2x(&coarse[0], w, h);
-    let last = expand_2x(&coarse[count - 1], w, h);
+    let last = expand_2x(&coarse[coarse.len() - 1], w, h);
     Ok((expand_2x(&median, w, h), [first, last]))
 }
 
@@ -1461,6 +1457,7 @@ mod tests {
     use crate::kinematics::thetas_from_landmarks;
     use crate::tracking::search::bilinear;
     use crate::tracking::test_util::{Lcg, Texture, VecSource};
+    use crate::video::gray_from_rgb;
 
     /// A leg seen from the side: a textured thigh hanging from the hip and a textured shank
     /// from the knee, in front of it, over a textured static background.
@@ -2193,11 +2190,11 @@ mod tests {
             })
             .collect();
         let mut source = VecSource::from_rgb(frames.clone());
-        let full = crate::segmentation::background_gray_from_source(&mut source, 0..=n - 1, 5)
-            .expect("median");
+        // The slow reference: the full-size median of the luma of frames 0, 2, 4, 6 and 8.
+        let grays: Vec<GrayImage> = frames.iter().step_by(2).map(gray_from_rgb).collect();
+        let full = temporal_median_gray(&grays.iter().collect::<Vec<_>>()).expect("median");
         let (coarse, [first, last]) = coarse_background(&mut source, n, 5).expect("coarse");
-        let luma = crate::video::gray_from_rgb;
-        let (f0, fl) = (luma(&frames[0]), luma(&frames[n - 1]));
+        let (f0, fl) = (gray_from_rgb(&frames[0]), gray_from_rgb(&frames[n - 1]));
         for y in 0..h {
             for x in 0..w {
                 let (ex, ey) = (x & !1, y & !1);

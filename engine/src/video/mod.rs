@@ -61,10 +61,15 @@ impl Frame {
 pub fn gray_from_rgb(rgb: &RgbImage) -> GrayImage {
     let mut gray = GrayImage::new(rgb.width(), rgb.height());
     for (dst, src) in gray.as_mut().iter_mut().zip(rgb.as_raw().chunks_exact(3)) {
-        let y = 299 * u32::from(src[0]) + 587 * u32::from(src[1]) + 114 * u32::from(src[2]);
-        *dst = ((y + 500) / 1000) as u8;
+        *dst = luma_bt601(src);
     }
     gray
+}
+
+/// The luma of one RGB pixel (its first three bytes), BT.601 weights, rounded.
+pub fn luma_bt601(rgb: &[u8]) -> u8 {
+    let y = 299 * u32::from(rgb[0]) + 587 * u32::from(rgb[1]) + 114 * u32::from(rgb[2]);
+    ((y + 500) / 1000) as u8
 }
 
 /// What is known about a source before decoding it.
