@@ -307,8 +307,9 @@ pub fn trial_mog_params(trial: &Trial, base: &MogParams) -> MogParams {
 /// The trial field, an extension of the session format like [`SEGMENTATION_FIELD`], that
 /// holds tracker settings an operator may tune for one trial:
 /// `"tracking": {"mask_background_samples": N, "min_score": s, "search_radius_px": r,
-/// "rotation_range_deg": d, "background_check": b}`, each optional; `background_check: false`
-/// turns off [`crate::tracking::BackgroundCheck`] (on by default). `mask_background_samples` above 0 matches each
+/// "rotation_range_deg": d, "background_check": b, "reacquire_at_joints": b}`, each optional;
+/// `background_check: false` turns off [`crate::tracking::BackgroundCheck`] and
+/// `reacquire_at_joints: false` [`TrackerParams::reacquire_at_joints`] (both on by default). `mask_background_samples` above 0 matches each
 /// patch on its pixels on the subject only ([`TrackerParams::mask_background_samples`]):
 /// for a subject who walks through the view, so that the median of the clip is the
 /// background.
@@ -350,6 +351,12 @@ pub fn trial_tracker_params(trial: &Trial, base: &TrackerParams) -> TrackerParam
         .and_then(serde_json::Value::as_bool)
     {
         params.background_check = on.then(|| base.background_check.clone().unwrap_or_default());
+    }
+    if let Some(on) = fields
+        .get("reacquire_at_joints")
+        .and_then(serde_json::Value::as_bool)
+    {
+        params.reacquire_at_joints = on;
     }
     params
 }
@@ -723,6 +730,11 @@ mod tests {
             Some(crate::tracking::BackgroundCheck::default())
         );
         let not_a_flag = trial(r#", "tracking": {"background_check": 0}"#);
+        assert_eq!(trial_tracker_params(&not_a_flag, &base), base);
+        assert!(base.reacquire_at_joints, "on by default");
+        let off = trial(r#", "tracking": {"reacquire_at_joints": false}"#);
+        assert!(!trial_tracker_params(&off, &base).reacquire_at_joints);
+        let not_a_flag = trial(r#", "tracking": {"reacquire_at_joints": "no"}"#);
         assert_eq!(trial_tracker_params(&not_a_flag, &base), base);
     }
 }

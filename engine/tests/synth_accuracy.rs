@@ -254,6 +254,40 @@ fn suggested_patches_knee() {
     check("knee suggested patches", &trial, &s, 1.5, 1.5, 0.98);
 }
 
+/// The lower-limb setup with the program's own patches: the pelvis's lies above the middle of
+/// its line, clear of the top of the thigh (two at the line's ends, half on the thigh, had read
+/// the hip 2.5-4.7 degrees off).
+#[test]
+fn suggested_patches_lower_limb() {
+    let scene = SceneParams {
+        mm_per_px: 3.0,
+        jpeg_quality: None,
+        seed: 4,
+        ..lower_limb_scene(false)
+    };
+    let trial =
+        render_trial(&normative(90, BodyDims::default(), 0.0), FPS, &scene).expect("render");
+    let s = run(&trial, false);
+    check("lower-limb suggested patches", &trial, &s, 1.5, 1.5, 0.98);
+}
+
+/// The zoomed ankle-foot view with the program's own patches.
+#[test]
+fn suggested_patches_ankle_foot() {
+    let scene = SceneParams {
+        protocol: Protocol::AnkleFoot,
+        mm_per_px: 1.1,
+        noise_sigma: 3.0,
+        clutter: true,
+        seed: 9,
+        ..SceneParams::default()
+    };
+    let trial =
+        render_trial(&normative(80, BodyDims::default(), 0.0), FPS, &scene).expect("render");
+    let s = run(&trial, false);
+    check("ankle-foot suggested patches", &trial, &s, 1.5, 1.5, 0.98);
+}
+
 /// The camera's exposure drifting by ±20 % over the clip: the reference frame is segmented
 /// against the median background brought to its exposure, else the whole frame is foreground
 /// and the suggested patches are not fitted to the leg (knee RMSD 15.8°).

@@ -24,7 +24,12 @@ const ACROSS_FRACTION: f64 = 0.12;
 const OFFSET_FRACTION: f64 = 0.06;
 /// How far from the pelvis line its fitted patches reach on either side, as a fraction of the
 /// line's length: beyond are the trunk and the top of the thigh.
-const PELVIS_DEPTH_FRACTION: f64 = 0.15;
+const PELVIS_DEPTH_FRACTION: f64 = 0.4;
+/// Length along the axis of a fitted single patch on a segment that runs along the walk (the
+/// pelvis, a foot), as a fraction of the axis length: the longer a patch, the finer its angle
+/// (a foot's patch at 0.3 of its length read the ankle 1.8 degrees off under drift, noise and
+/// compression; at 0.45, 0.9). A limb's keeps [`ALONG_FRACTION`], clear of both joints.
+const MAIN_ALONG_FRACTION: f64 = 0.45;
 /// Smallest and largest patch side, pixels.
 const SIDE_RANGE_PX: (f64, f64) = (12.0, 96.0);
 
@@ -139,7 +144,7 @@ pub fn fit_patches_to_mask(
         }
         // No limb is wider than this either side of its axis; beyond it is another segment.
         let max_px = 0.22 * length;
-        let reach = |p: ImagePoint, sx: f64, sy: f64| -> f64 {
+        let reach_to = |p: ImagePoint, sx: f64, sy: f64, max_px: f64| -> f64 {
             let mut d = 0.0;
             let mut misses = 0;
             let mut last_on = 0.0;
@@ -157,6 +162,7 @@ pub fn fit_patches_to_mask(
             }
             last_on
         };
+        let reach = |p: ImagePoint, sx: f64, sy: f64| reach_to(p, sx, sy, max_px);
         let (mut plus, mut minus, mut on_axis) = (Vec::new(), Vec::new(), 0usize);
         let samples = 9;
         for k in 0..samples {
@@ -177,41 +183,62 @@ pub fn fit_patches_to_mask(
         };
         let (wp, wm) = (low(&mut plus), low(&mut minus));
         let margin = |w: f64| (0.15 * w).max(2.0);
-        let along = (ALONG_FRACTION * length)
-            .clamp(SIDE_RANGE_PX.0, SIDE_RANGE_PX.1)
-            .round() as u32;
+        // A foot runs along the walk, between no joints; a limb's patch stays clear of both.
+        let along_the_walk = ux.abs() > uy.abs();
+        let along = |fraction: f64| {
+            (fraction * length)
+                .clamp(SIDE_RANGE_PX.0, SIDE_RANGE_PX.1)
+                .round() as u32
+        };
         let make = |role, offset: f64, across: f64| PatchSpec {
             role,
             center: ImagePoint::new(mid.x + nx * offset, mid.y + ny * offset),
-            size_px: [along, across.round().max(5.0) as u32],
+            size_px: [
+                along(if role == PatchRole::Main && along_the_walk {
+                    MAIN_ALONG_FRACTION
+                } else {
+                    ALONG_FRACTION
+                }),
+                across.round().max(5.0) as u32,
+            ],
             ..template.clone()
         };
         let mut new = Vec::new();
         if axis.segment == Segment::Pelvis {
-            // The pelvis line (PSIS to ASIS) has the trunk on one side and the top of the thigh
-            // on the other, both on the subject, attached near its middle: the patches stay at
-            // the line's two ends, where the suggestion put them, on the line, no thicker than
-            // the pelvis itself.
-            let depth = PELVIS_DEPTH_FRACTION * length;
-            let half = wp.min(wm).min(depth);
-            let half = half - margin(half);
-            if half < 3.0 {
+            // The pelvis line (PSIS to ASIS) has the top of the thigh below its middle, where
+            // the hip is: the patch lies above the line, from it up to the silhouette's edge
+            // (or the trunk, PELVIS_DEPTH_FRACTION of the line up), over the line's middle.
+            let (upx, upy) = if ny < 0.0 { (nx, ny) } else { (-nx, -ny) };
+            let mut ups: Vec<f64> = (0..samples)
+                .map(|k| {
+                    let t = 0.3 + 0.4 * k as f64 / (samples - 1) as f64;
+                    let p = ImagePoint::new(a.x + v.dx * t, a.y + v.dy * t);
+                    reach_to(p, upx, upy, PELVIS_DEPTH_FRACTION * length)
+                })
+                .collect();
+            let up = low(&mut ups);
+            let across = up - margin(up);
+            if across < 6.0 {
                 continue;
             }
-            for &i in &mine {
-                new.push(PatchSpec {
-                    size_px: [along, (2.0 * half).round() as u32],
-                    ..patches[i].clone()
-                });
-            }
+            let offset = 0.5 * across;
+            new.push(PatchSpec {
+                role: PatchRole::Main,
+                center: ImagePoint::new(mid.x + upx * offset, mid.y + upy * offset),
+                size_px: [along(MAIN_ALONG_FRACTION), across.round() as u32],
+                ..template.clone()
+            });
         } else {
             let (fp, fm) = (wp - margin(wp), wm - margin(wm));
             if fp - margin(wp) >= 7.0 && fm - margin(wm) >= 7.0 {
                 let (lo_p, lo_m) = (margin(wp).min(0.25 * wp), margin(wm).min(0.25 * wm));
                 new.push(make(PatchRole::Front, 0.5 * (lo_p + fp), fp - lo_p));
                 new.push(make(PatchRole::Rear, -0.5 * (lo_m + fm), fm - lo_m));
-            } else if fp + fm >= 5.0 {
-                new.push(make(PatchRole::Main, 0.5 * (fp - fm), fp + fm));
+            } else if fp.min(fm) >= 2.5 {
+                // One patch, as wide as the narrower side allows on both: the wider side is
+                // where another segment touches this one (the far foot resting on the near
+                // one in double support), and a patch reaching into it leaves with it.
+                new.push(make(PatchRole::Main, 0.0, 2.0 * fp.min(fm)));
             } else {
                 continue;
             }
@@ -346,10 +373,11 @@ mod tests {
         assert_eq!(before, after);
     }
 
-    /// The pelvis: a trunk above the PSIS-ASIS line and hips below it, all foreground. Both
-    /// patches stay at the line's two ends, on it, within 0.15 of its length either side.
+    /// The pelvis: a trunk above the PSIS-ASIS line and hips below it, all foreground. One
+    /// patch over the line's middle, above it (the thigh's top is below, at the hip), no
+    /// deeper than PELVIS_DEPTH_FRACTION of the line, and longer than a limb's front patch.
     #[test]
-    fn pelvis_patches_stay_at_the_ends_of_the_line() {
+    fn the_pelvis_patch_lies_above_its_line_clear_of_the_hip() {
         // Foreground: a block 100 px wide from y 0 (trunk) down to the thighs.
         let mask = GrayImage::from_fn(300, 300, |x, _| {
             image::Luma([if (100..200).contains(&x) { 255 } else { 0 }])
@@ -364,30 +392,55 @@ mod tests {
             ("CA", 150.0, 296.0),
             ("TOE", 200.0, 296.0),
         ]);
-        let suggested = suggest_patches(Protocol::LowerLimb, WalkingDirection::LeftToRight, &lm);
-        let mut patches = suggested.clone();
+        let mut patches = suggest_patches(Protocol::LowerLimb, WalkingDirection::LeftToRight, &lm);
         fit_patches_to_mask(&mut patches, Protocol::LowerLimb, &lm, &mask);
-        let pelvis = |ps: &[PatchSpec]| -> Vec<PatchSpec> {
-            ps.iter()
-                .filter(|p| p.segment == Segment::Pelvis)
-                .cloned()
-                .collect()
-        };
-        let (before, after) = (pelvis(&suggested), pelvis(&patches));
-        assert_eq!(after.len(), 2);
-        for (b, a) in before.iter().zip(&after) {
-            assert_eq!(
-                (a.role, a.center, a.angle_deg),
-                (b.role, b.center, b.angle_deg)
-            );
-            let half = f64::from(a.size_px[1]) / 2.0;
-            assert!((a.center.y - 100.0).abs() < 1e-9, "{a:?}");
-            assert!((5.0..=0.15 * 80.0).contains(&half), "{a:?}");
-            match a.role {
-                PatchRole::Front => assert!(a.center.x > 150.0, "{a:?}"),
-                PatchRole::Rear => assert!(a.center.x < 150.0, "{a:?}"),
-                PatchRole::Main => unreachable!(),
-            }
-        }
+        let pelvis: Vec<&PatchSpec> = patches
+            .iter()
+            .filter(|p| p.segment == Segment::Pelvis)
+            .collect();
+        assert_eq!(pelvis.len(), 1, "{pelvis:?}");
+        let p = pelvis[0];
+        assert_eq!(p.role, PatchRole::Main);
+        assert!((p.center.x - 150.0).abs() < 1e-9, "{p:?}");
+        assert!(p.angle_deg.abs() < 1e-9, "{p:?}");
+        let (along, across) = (f64::from(p.size_px[0]), f64::from(p.size_px[1]));
+        assert_eq!(along, (MAIN_ALONG_FRACTION * 80.0).round());
+        let (top, bottom) = (p.center.y - across / 2.0, p.center.y + across / 2.0);
+        assert!((bottom - 100.0).abs() <= 0.5, "{p:?}");
+        assert!(top >= 100.0 - PELVIS_DEPTH_FRACTION * 80.0, "{p:?}");
+        assert!(across >= 20.0, "{p:?}");
+    }
+
+    /// The near foot with the far foot resting on it (double support): the foreground reaches
+    /// three times as far above the foot's axis as below it. The foot's one patch stays on
+    /// the axis, as thick as the side below allows, instead of reaching into the far foot.
+    #[test]
+    fn a_narrow_segment_s_patch_does_not_reach_into_what_touches_it() {
+        // Near foot 20 px thick about y = 200 (x 100-200); the far foot on top, y 160-190.
+        let mask = GrayImage::from_fn(300, 300, |x, y| {
+            let near = (100..200).contains(&x) && (190..=210).contains(&y);
+            let far = (110..190).contains(&x) && (160..190).contains(&y);
+            image::Luma([if near || far { 255 } else { 0 }])
+        });
+        let lm = landmarks(&[
+            ("PSIS", 60.0, 20.0),
+            ("ASIS", 140.0, 20.0),
+            ("GT", 100.0, 40.0),
+            ("LE", 115.0, 110.0),
+            ("HF", 115.0, 115.0),
+            ("LM", 120.0, 185.0),
+            ("CA", 100.0, 200.0),
+            ("TOE", 200.0, 200.0),
+        ]);
+        let mut patches = suggest_patches(Protocol::LowerLimb, WalkingDirection::LeftToRight, &lm);
+        fit_patches_to_mask(&mut patches, Protocol::LowerLimb, &lm, &mask);
+        let foot = Segment::Foot;
+        let mine: Vec<&PatchSpec> = patches.iter().filter(|p| p.segment == foot).collect();
+        assert_eq!(mine.len(), 1, "{mine:?}");
+        let p = mine[0];
+        assert_eq!(p.role, PatchRole::Main);
+        assert!((p.center.y - 200.0).abs() < 1e-9, "{p:?}");
+        let half = f64::from(p.size_px[1]) / 2.0;
+        assert!((5.0..=10.0).contains(&half), "{p:?}");
     }
 }

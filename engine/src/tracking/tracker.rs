@@ -141,6 +141,15 @@ pub struct TrackerParams {
     /// A patch that has left the subject for the static background is not seen: see
     /// [`BackgroundCheck`]. `None` turns the check off.
     pub background_check: Option<BackgroundCheck>,
+    /// A segment left with no active patch (or carrying a joint too far from its neighbour
+    /// for an angle, the less seen of the two) while its neighbour across a joint of the chain
+    /// (`GT`, `LE`, `LM`, `VM`) is seen whole (every patch active, scoring
+    /// [`TrackerParams::widen_below_score`] on average) is searched again hinged at that neighbour's joint,
+    /// at the joint angle it last had, within ±[`REACQUIRE_ROTATION_DEG`]; it is taken back only where its
+    /// patches score at least [`TrackerParams::widen_below_score`] and it carries the joint within [`REACQUIRE_GAP_FRACTION`] of
+    /// the longer axis, within [`REACQUIRE_WITHIN_FRAMES`] of the joint last seen closed. A foot that leaves at push-off faster than the search window moves
+    /// with its shank, and a segment once lost is found again where the chain says it is.
+    pub reacquire_at_joints: bool,
 }
 
 /// The background check of [`TrackerParams::background_check`]. The clip's background is the
@@ -206,6 +215,18 @@ pub const MAX_CONTRAST_RATIO: f64 = 2.5;
 /// tracked joint stays within a pixel.
 const MAX_JOINT_GAP_FOR_ANGLES: f64 = 0.5;
 
+/// The rotation search, either way, of a segment searched again at its joint
+/// ([`TrackerParams::reacquire_at_joints`]), degrees.
+pub const REACQUIRE_ROTATION_DEG: f64 = 20.0;
+
+/// A segment is searched again at a joint only within this many frames of the last frame
+/// the joint was seen closed (with its angle measured).
+pub const REACQUIRE_WITHIN_FRAMES: usize = 5;
+
+/// The joint gap a segment searched again at its joint may leave, as a fraction of the longer
+/// axis (at least [`MIN_JOINT_GAP_PX`]).
+pub const REACQUIRE_GAP_FRACTION: f64 = 0.15;
+
 /// The smallest joint gap [`TrackerParams::max_joint_gap_fraction`] acts on, pixels.
 pub const MIN_JOINT_GAP_PX: f64 = 6.0;
 
@@ -239,6 +260,7 @@ impl Default for TrackerParams {
             max_joint_gap_fraction: None,
             max_contrast_ratio: Some(MAX_CONTRAST_RATIO),
             background_check: Some(BackgroundCheck::default()),
+            reacquire_at_joints: true,
         }
     }
 }
@@ -552,6 +574,13 @@ pub fn track_trial(
             state.misses = 0;
         }
         let mut history: BTreeMap<Segment, SegmentHistory> = BTreeMap::new();
+        // Per joint of the chain, its angle (the second segment's turn less the first's) when
+        // it was last seen closed, and that frame: where a lost segment is searched again. In
+        // the reference frame every pose is the identity.
+        let mut joint_turns: BTreeMap<(Segment, Segment), (f64, usize)> = JOINTS
+            .iter()
+            .map(|&(a, b, _)| ((a, b), (0.0, setup.reference_frame)))
+            .collect();
         for frame_index in pass {
             let frame = source.frame(frame_index)?;
             float_from_gray(&frame.gray(), &mut gray);
@@ -608,6 +637,20 @@ pub fn track_trial(
                     &mut next_templates,
                 )?;
             }
+            if params.reacquire_at_joints {
+                reacquire_at_joints(
+                    &gray,
+                    background_gray.as_ref(),
+                    setup,
+                    &states,
+                    &mut scratches,
+                    &joint_turns,
+                    frame_index,
+                    params,
+                    &mut matches,
+                    &mut next_templates,
+                )?;
+            }
             for ((state, (m, active)), next) in states.iter_mut().zip(&matches).zip(next_templates)
             {
                 if *active {
@@ -622,6 +665,7 @@ pub fn track_trial(
                 };
             }
             let measured = measure_frame(setup, &segments, frame_index, frame.time_s, &matches);
+            record_joint_turns(setup, &measured, frame_index, &mut joint_turns);
             for seg in &measured.segments {
                 if let Some(t) = seg.image_from_reference {
                     let previous = history.get(&seg.segment).map(|h| h.last);
@@ -1323,6 +1367,188 @@ fn repair_joints(
     Ok(())
 }
 
+/// [`TrackerParams::reacquire_at_joints`] on this frame's matches, along the chain in order
+/// (a thigh found again from the pelvis lends its knee to a lost shank).
+#[allow(clippy::too_many_arguments)]
+fn reacquire_at_joints(
+    frame: &FloatImage,
+    background: Option<&FloatImage>,
+    setup: &TrialSetup,
+    states: &[PatchState],
+    scratches: &mut [SearchScratch],
+    joint_turns: &BTreeMap<(Segment, Segment), (f64, usize)>,
+    frame_index: usize,
+    params: &TrackerParams,
+    matches: &mut [(Match, bool)],
+    next_templates: &mut [Option<Template>],
+) -> Result<(), TrackError> {
+    let search = TrackerParams {
+        search: SearchParams {
+            rotation_range_deg: params.search.rotation_range_deg.max(REACQUIRE_ROTATION_DEG),
+            ..params.search.clone()
+        },
+        ..params.clone()
+    };
+    for &(a, b, name) in JOINTS {
+        let Some(&joint) = setup.landmarks.get(name) else {
+            continue;
+        };
+        let (Some(la), Some(lb)) = (axis_length_px(setup, a), axis_length_px(setup, b)) else {
+            continue;
+        };
+        let (lost, found) = match (
+            segment_transform(setup, matches, a),
+            segment_transform(setup, matches, b),
+        ) {
+            (Some(ta), None) => (b, ta),
+            (None, Some(tb)) => (a, tb),
+            // Both posed, but too far apart for an angle: the weaker is lost.
+            (Some(ta), Some(tb))
+                if ta.apply(joint).to(tb.apply(joint)).length_px()
+                    > MAX_JOINT_GAP_FOR_ANGLES * la.max(lb).max(MIN_JOINT_GAP_PX) =>
+            {
+                if support(setup, matches, a) < support(setup, matches, b) {
+                    (a, tb)
+                } else {
+                    (b, ta)
+                }
+            }
+            _ => continue,
+        };
+        let indices: Vec<usize> = (0..setup.patches.len())
+            .filter(|&i| setup.patches[i].segment == lost)
+            .collect();
+        // The neighbour lends its joint only when all of it is seen, and well: on the real
+        // outdoor clip a thigh half slid onto the other leg had found that leg's shank.
+        let anchor = if lost == a { b } else { a };
+        let (seen, score_sum) = support(setup, matches, anchor);
+        let anchor_patches = setup.patches.iter().filter(|p| p.segment == anchor).count();
+        if indices.is_empty()
+            || seen < anchor_patches
+            || score_sum < params.widen_below_score * seen as f64
+        {
+            continue;
+        }
+        let tolerance = (REACQUIRE_GAP_FRACTION * la.max(lb)).max(MIN_JOINT_GAP_PX);
+        // Turned with its neighbour, at the joint's angle when it was last seen closed (a joint
+        // turns by a few degrees a frame, a segment by the sum of its own and its neighbour's
+        // turns; the last poses may be the wrong ones that opened the joint).
+        // Only a joint seen closed lately: after a long loss its angle is not known.
+        let Some(&(turn, seen_at)) = joint_turns.get(&(a, b)) else {
+            continue;
+        };
+        if frame_index.abs_diff(seen_at) > REACQUIRE_WITHIN_FRAMES {
+            continue;
+        }
+        let angle_deg = if lost == b {
+            found.angle_deg + turn
+        } else {
+            found.angle_deg - turn
+        };
+        let turned = RigidTransform {
+            angle_deg,
+            ..RigidTransform::default()
+        }
+        .apply(joint);
+        let target = found.apply(joint);
+        let hinged = RigidTransform {
+            angle_deg,
+            tx_px: target.x - turned.x,
+            ty_px: target.y - turned.y,
+        };
+        let mut again = matches.to_vec();
+        for &i in &indices {
+            // The reference template, in the usual window around the hinged pose.
+            let state = &states[i];
+            let fresh = PatchState {
+                current_template: None,
+                misses: 0,
+                reference_template: state.reference_template.clone(),
+                keep: state.keep.clone(),
+                ..*state
+            };
+            let m = match_patch(
+                frame,
+                background,
+                &fresh,
+                hinged.apply_pose(state.reference_pose),
+                &search,
+                &mut scratches[i],
+            )?;
+            // Taken back only on a match as good as one that keeps the usual window.
+            again[i] = (
+                m.found,
+                m.found.score >= params.min_score.max(params.widen_below_score)
+                    && m.covered_fraction <= params.max_covered_fraction,
+            );
+        }
+        let Some(t) = segment_transform(setup, &again, lost) else {
+            continue;
+        };
+        if t.apply(joint).to(target).length_px() > tolerance {
+            continue;
+        }
+        for &i in &indices {
+            matches[i] = again[i];
+            next_templates[i] = None;
+        }
+    }
+    Ok(())
+}
+
+/// Stores, for each joint of the chain whose two segments carry it within
+/// [`REACQUIRE_GAP_FRACTION`] of the longer axis and whose angle (where the protocol has one)
+/// was measured, the second segment's turn less the first's.
+fn record_joint_turns(
+    setup: &TrialSetup,
+    measured: &FrameTracking,
+    frame_index: usize,
+    joint_turns: &mut BTreeMap<(Segment, Segment), (f64, usize)>,
+) {
+    let pose = |s: Segment| {
+        measured
+            .segments
+            .iter()
+            .find(|p| p.segment == s)
+            .and_then(|p| p.image_from_reference)
+    };
+    let unmeasured = |angle: Angle| {
+        measured
+            .angles
+            .iter()
+            .any(|v| v.angle == angle && v.value_deg.is_none())
+    };
+    for &(a, b, name) in JOINTS {
+        let (Some(ta), Some(tb), Some(&joint)) = (pose(a), pose(b), setup.landmarks.get(name))
+        else {
+            continue;
+        };
+        let (Some(la), Some(lb)) = (axis_length_px(setup, a), axis_length_px(setup, b)) else {
+            continue;
+        };
+        let angle = match b {
+            Segment::Thigh => Angle::HipFlexion,
+            Segment::Shank => Angle::KneeFlexion,
+            Segment::Forefoot => Angle::ForefootDorsiflexion,
+            _ => Angle::AnkleDorsiflexion,
+        };
+        let tolerance = (REACQUIRE_GAP_FRACTION * la.max(lb)).max(MIN_JOINT_GAP_PX);
+        if !unmeasured(angle) && ta.apply(joint).to(tb.apply(joint)).length_px() <= tolerance {
+            joint_turns.insert((a, b), (tb.angle_deg - ta.angle_deg, frame_index));
+        }
+    }
+}
+
+/// How well a segment is seen in this frame: its active patches, then their summed score.
+fn support(setup: &TrialSetup, matches: &[(Match, bool)], segment: Segment) -> (usize, f64) {
+    setup
+        .patches
+        .iter()
+        .zip(matches)
+        .filter(|(spec, (_, active))| spec.segment == segment && *active)
+        .fold((0, 0.0), |(n, sum), (_, (m, _))| (n + 1, sum + m.score))
+}
+
 /// The segment's pose from its active patches (centres and corners, weighted by score²).
 fn segment_transform(
     setup: &TrialSetup,
@@ -1520,7 +1746,17 @@ mod tests {
         }
 
         fn render(&self, k: usize, occluder: Option<(ImagePoint, f64)>) -> FloatImage {
-            let (hip, thigh_deg, shank_deg) = motion(k);
+            self.render_at(motion(k), occluder, true)
+        }
+
+        /// The leg with its hip at `.0` and its thigh and shank turned by `.1` and `.2`; with
+        /// `shank` false, the shank is not drawn (hidden behind something like the background).
+        fn render_at(
+            &self,
+            (hip, thigh_deg, shank_deg): (ImagePoint, f64, f64),
+            occluder: Option<(ImagePoint, f64)>,
+            shank: bool,
+        ) -> FloatImage {
             let (knee, _) = knee_ankle(hip, thigh_deg, shank_deg);
             FloatImage::from_fn(130, 180, |x, y| {
                 let p = ImagePoint::new(f64::from(x), f64::from(y));
@@ -1530,7 +1766,7 @@ mod tests {
                     }
                 }
                 let (u, v) = Self::local(p, knee, shank_deg);
-                if u.abs() <= SHANK_HALF_W && (0.0..=SHANK_LEN).contains(&v) {
+                if shank && u.abs() <= SHANK_HALF_W && (0.0..=SHANK_LEN).contains(&v) {
                     return image::Luma([bilinear(&self.shank, u + 20.0, v + 6.0)]);
                 }
                 let (u, v) = Self::local(p, hip, thigh_deg);
@@ -1543,7 +1779,12 @@ mod tests {
     }
 
     fn true_landmarks(k: usize) -> BTreeMap<String, ImagePoint> {
-        let (hip, thigh_deg, shank_deg) = motion(k);
+        landmarks_at(motion(k))
+    }
+
+    fn landmarks_at(
+        (hip, thigh_deg, shank_deg): (ImagePoint, f64, f64),
+    ) -> BTreeMap<String, ImagePoint> {
         let (knee, ankle) = knee_ankle(hip, thigh_deg, shank_deg);
         let head_of_fibula = Pose {
             center: knee,
@@ -1572,7 +1813,12 @@ mod tests {
 
     /// Patches in body coordinates `(u, v)` of their segment, placed in the reference frame.
     fn knee_setup() -> TrialSetup {
-        let (hip, thigh_deg, shank_deg) = motion(REF);
+        knee_setup_at(motion(REF))
+    }
+
+    /// [`knee_setup`] for a leg posed as `pose` in the reference frame.
+    fn knee_setup_at(pose: (ImagePoint, f64, f64)) -> TrialSetup {
+        let (hip, thigh_deg, shank_deg) = pose;
         let (knee, _) = knee_ankle(hip, thigh_deg, shank_deg);
         let at = |origin: ImagePoint, angle_deg: f64, u: f64, v: f64| {
             Pose {
@@ -1593,7 +1839,7 @@ mod tests {
             direction: WalkingDirection::LeftToRight,
             reference_frame: REF,
             frame_range: (0, FRAMES - 1),
-            landmarks: true_landmarks(REF),
+            landmarks: landmarks_at(pose),
             patches: vec![
                 patch(
                     Segment::Thigh,
@@ -2235,5 +2481,74 @@ mod tests {
         assert!(same(knee_with_shank_moved(half_thigh - 1.0)));
         assert_eq!(knee_with_shank_moved(half_thigh + 1.0), None);
         assert_eq!(knee_with_shank_moved(-300.0), None);
+    }
+    /// The whole leg swings fast (thigh and shank 5 degrees a frame, the knee fixed at 2
+    /// degrees) and the shank is hidden for two frames after the reference: when it shows
+    /// again it has turned 15 degrees from where it was lost, beyond the usual rotation
+    /// search, but not from its thigh. Searched again at the knee it is found at once; without
+    /// that it stays lost for the rest of the pass.
+    #[test]
+    fn a_lost_segment_is_found_again_hinged_at_its_neighbour() {
+        const LAST: usize = 10;
+        let pose = |k: usize| {
+            let (hip, _, _) = motion(k);
+            let thigh_deg = -20.0 + 5.0 * k as f64;
+            (hip, thigh_deg, thigh_deg - 2.0)
+        };
+        let hidden = |k: usize| (REF + 1..=REF + 2).contains(&k);
+        let leg = Leg::new();
+        // Hidden: the shank walks behind a low wall of grain whose top is just under the knee.
+        let frames = (0..=LAST)
+            .map(|k| {
+                let mut frame = leg.render_at(pose(k), None, true);
+                if hidden(k) {
+                    let (hip, thigh_deg, shank_deg) = pose(k);
+                    let (knee, _) = knee_ankle(hip, thigh_deg, shank_deg);
+                    let mut rng = Lcg::new(k as u64);
+                    for (_, y, p) in frame.enumerate_pixels_mut() {
+                        if f64::from(y) > knee.y + 2.0 {
+                            p.0[0] = 40.0 + 80.0 * rng.unit() as f32;
+                        }
+                    }
+                }
+                frame
+            })
+            .collect();
+        let mut source = VecSource::from_float(frames);
+        let setup = TrialSetup {
+            frame_range: (0, LAST),
+            ..knee_setup_at(pose(REF))
+        };
+        let truth = |k: usize| {
+            let lm = landmarks_at(pose(k));
+            thetas_from_landmarks(Protocol::Knee, WalkingDirection::LeftToRight, |n| {
+                lm.get(n).copied()
+            })
+            .angle_deg(Angle::KneeFlexion)
+            .expect("all landmarks")
+        };
+        let mut knees = |params: &TrackerParams| -> Vec<Option<f64>> {
+            let run = knee_run(&mut source, &setup, params).expect("tracks");
+            run.frames.iter().map(|f| f.angles[0].value_deg).collect()
+        };
+        let with = knees(&TrackerParams::default());
+        let without = knees(&TrackerParams {
+            reacquire_at_joints: false,
+            ..TrackerParams::default()
+        });
+        for (k, &knee) in with.iter().enumerate() {
+            if hidden(k) {
+                assert_eq!(knee, None, "frame {k}: the shank is hidden");
+                continue;
+            }
+            let got = knee.unwrap_or_else(|| panic!("frame {k}: no knee"));
+            assert!(
+                (got - truth(k)).abs() < 0.5,
+                "frame {k}: {got:.2} vs {:.2}",
+                truth(k)
+            );
+        }
+        let found_without = (REF + 3..=LAST).filter(|&k| without[k].is_some()).count();
+        assert_eq!(found_without, 0, "without: {without:?}");
     }
 }
