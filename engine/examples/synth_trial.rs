@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! cargo run -p sagitta_engine --example synth_trial -- OUT_DIR [--protocol knee]
-//!     [--c3d FILE] [--side right] [--direction left-to-right] [--mm-per-px 2.2]
+//!     [--c3d FILE] [--side right] [--direction left-to-right] [--mm-per-px 2.2, lower-limb 3.0]
 //!     [--size 640x480] [--noise 3] [--drift 0.15] [--jpeg 80] [--clutter] [--arm]
 //!     [--crouch 25] [--child] [--frames 90] [--seed 1] [--jpeg-files]
 //! ```
@@ -119,6 +119,11 @@ fn run() -> Result<(), String> {
             other => return Err(format!("unknown option {other}")),
         }
         i += 1;
+    }
+    if scene.protocol == Protocol::LowerLimb && mm_per_px.is_none() {
+        // The whole leg and the pelvis in view: at the knee's 2.2 mm/px in 480 rows the top
+        // of the pelvis is cut off.
+        scene.mm_per_px = 3.0 * 480.0 / f64::from(scene.height_px);
     }
     if scene.protocol == Protocol::Hybrid {
         if c3d.is_some() || child || jpeg_files || scene.jpeg_quality.is_some() {
