@@ -230,7 +230,10 @@ pub fn fit_patches_to_mask(
             });
         } else {
             let (fp, fm) = (wp - margin(wp), wm - margin(wm));
-            if fp - margin(wp) >= 7.0 && fm - margin(wm) >= 7.0 {
+            // A segment along the walk (a foot) gets one long patch rather than two side by
+            // side over its middle: they turned it no better than one and were half as long
+            // (zoomed rearfoot under JPEG 40: ankle RMSD 1.15 -> 0.48 deg).
+            if !along_the_walk && fp - margin(wp) >= 7.0 && fm - margin(wm) >= 7.0 {
                 let (lo_p, lo_m) = (margin(wp).min(0.25 * wp), margin(wm).min(0.25 * wm));
                 new.push(make(PatchRole::Front, 0.5 * (lo_p + fp), fp - lo_p));
                 new.push(make(PatchRole::Rear, -0.5 * (lo_m + fm), fm - lo_m));
