@@ -1430,9 +1430,6 @@ fn reacquire_at_joints(
             continue;
         }
         let tolerance = (REACQUIRE_GAP_FRACTION * la.max(lb)).max(MIN_JOINT_GAP_PX);
-        // Turned with its neighbour, at the joint's angle when it was last seen closed (a joint
-        // turns by a few degrees a frame, a segment by the sum of its own and its neighbour's
-        // turns; the last poses may be the wrong ones that opened the joint).
         // Only a joint seen closed lately: after a long loss its angle is not known.
         let Some(&(turn, seen_at)) = joint_turns.get(&(a, b)) else {
             continue;
@@ -1440,6 +1437,9 @@ fn reacquire_at_joints(
         if frame_index.abs_diff(seen_at) > REACQUIRE_WITHIN_FRAMES {
             continue;
         }
+        // Turned with its neighbour, at the joint's angle when it was last seen closed (a joint
+        // turns by a few degrees a frame, a segment by the sum of its own and its neighbour's
+        // turns; the last poses may be the wrong ones that opened the joint).
         let angle_deg = if lost == b {
             found.angle_deg + turn
         } else {
