@@ -142,9 +142,11 @@ pub fn fit_patches_to_mask(
                 (nx, ny) = (-nx, -ny);
             }
         }
-        // No limb is wider than this either side of its axis; beyond it is another segment.
-        let max_px = 0.22 * length;
-        let reach_to = |p: ImagePoint, sx: f64, sy: f64, max_px: f64| -> f64 {
+        let pelvis = axis.segment == Segment::Pelvis;
+        // No limb is wider than this either side of its axis; beyond it is another segment
+        // (for the pelvis, the trunk above and the thigh below).
+        let max_px = if pelvis { PELVIS_DEPTH_FRACTION } else { 0.22 } * length;
+        let reach = |p: ImagePoint, sx: f64, sy: f64| -> f64 {
             let mut d = 0.0;
             let mut misses = 0;
             let mut last_on = 0.0;
@@ -162,7 +164,6 @@ pub fn fit_patches_to_mask(
             }
             last_on
         };
-        let reach = |p: ImagePoint, sx: f64, sy: f64| reach_to(p, sx, sy, max_px);
         let (mut plus, mut minus, mut on_axis) = (Vec::new(), Vec::new(), 0usize);
         let samples = 9;
         for k in 0..samples {
@@ -183,8 +184,9 @@ pub fn fit_patches_to_mask(
         };
         let (wp, wm) = (low(&mut plus), low(&mut minus));
         let margin = |w: f64| (0.15 * w).max(2.0);
-        // A foot runs along the walk, between no joints; a limb's patch stays clear of both.
-        let along_the_walk = ux.abs() > uy.abs();
+        // A foot (or the pelvis) runs along the walk, between no joints; a limb's patch stays
+        // clear of both.
+        let along_the_walk = pelvis || ux.abs() > uy.abs();
         let along = |fraction: f64| {
             (fraction * length)
                 .clamp(SIDE_RANGE_PX.0, SIDE_RANGE_PX.1)
@@ -204,30 +206,16 @@ pub fn fit_patches_to_mask(
             ..template.clone()
         };
         let mut new = Vec::new();
-        if axis.segment == Segment::Pelvis {
+        if pelvis {
             // The pelvis line (PSIS to ASIS) has the top of the thigh below its middle, where
             // the hip is: the patch lies above the line, from it up to the silhouette's edge
             // (or the trunk, PELVIS_DEPTH_FRACTION of the line up), over the line's middle.
-            let (upx, upy) = if ny < 0.0 { (nx, ny) } else { (-nx, -ny) };
-            let mut ups: Vec<f64> = (0..samples)
-                .map(|k| {
-                    let t = 0.3 + 0.4 * k as f64 / (samples - 1) as f64;
-                    let p = ImagePoint::new(a.x + v.dx * t, a.y + v.dy * t);
-                    reach_to(p, upx, upy, PELVIS_DEPTH_FRACTION * length)
-                })
-                .collect();
-            let up = low(&mut ups);
+            let (up, up_sign) = if ny < 0.0 { (wp, 1.0) } else { (wm, -1.0) };
             let across = up - margin(up);
             if across < 6.0 {
                 continue;
             }
-            let offset = 0.5 * across;
-            new.push(PatchSpec {
-                role: PatchRole::Main,
-                center: ImagePoint::new(mid.x + upx * offset, mid.y + upy * offset),
-                size_px: [along(MAIN_ALONG_FRACTION), across.round() as u32],
-                ..template.clone()
-            });
+            new.push(make(PatchRole::Main, up_sign * 0.5 * across, across));
         } else {
             let (fp, fm) = (wp - margin(wp), wm - margin(wm));
             // A segment along the walk (a foot) gets one long patch rather than two side by

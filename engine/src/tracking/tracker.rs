@@ -145,7 +145,7 @@ pub struct TrackerParams {
     /// for an angle, the less seen of the two) while its neighbour across a joint of the chain
     /// (`GT`, `LE`, `LM`, `VM`) is seen whole (every patch active, scoring
     /// [`TrackerParams::widen_below_score`] on average) is searched again hinged at that neighbour's joint,
-    /// at the joint angle it last had, within ±[`REACQUIRE_ROTATION_DEG`]; it is taken back only where its
+    /// at the joint angle it last had, within ±[`HINGED_ROTATION_DEG`]; it is taken back only where its
     /// patches score at least [`TrackerParams::widen_below_score`] and it carries the joint within [`REACQUIRE_GAP_FRACTION`] of
     /// the longer axis, within [`REACQUIRE_WITHIN_FRAMES`] of the joint last seen closed. A foot that leaves at push-off faster than the search window moves
     /// with its shank, and a segment once lost is found again where the chain says it is.
@@ -215,9 +215,10 @@ pub const MAX_CONTRAST_RATIO: f64 = 2.5;
 /// tracked joint stays within a pixel.
 const MAX_JOINT_GAP_FOR_ANGLES: f64 = 0.5;
 
-/// The rotation search, either way, of a segment searched again at its joint
-/// ([`TrackerParams::reacquire_at_joints`]), degrees.
-pub const REACQUIRE_ROTATION_DEG: f64 = 20.0;
+/// The least rotation search, either way, of a segment searched again hinged at a joint
+/// ([`TrackerParams::reacquire_at_joints`], [`TrackerParams::max_joint_gap_fraction`]),
+/// degrees.
+pub const HINGED_ROTATION_DEG: f64 = 20.0;
 
 /// A segment is searched again at a joint only within this many frames of the last frame
 /// the joint was seen closed (with its angle measured).
@@ -1200,12 +1201,7 @@ pub fn joint_gaps_px(
     setup: &TrialSetup,
     segment_poses: &[SegmentPose],
 ) -> Vec<(Segment, Segment, f64)> {
-    let pose = |s: Segment| {
-        segment_poses
-            .iter()
-            .find(|p| p.segment == s)
-            .and_then(|p| p.image_from_reference)
-    };
+    let pose = |s: Segment| pose_of(segment_poses, s);
     JOINTS
         .iter()
         .filter_map(|&(a, b, name)| {
@@ -1213,6 +1209,14 @@ pub fn joint_gaps_px(
             Some((a, b, ta.apply(point).to(tb.apply(point)).length_px()))
         })
         .collect()
+}
+
+/// `segment`'s pose in `segment_poses`, if it has one.
+fn pose_of(segment_poses: &[SegmentPose], segment: Segment) -> Option<RigidTransform> {
+    segment_poses
+        .iter()
+        .find(|p| p.segment == segment)
+        .and_then(|p| p.image_from_reference)
 }
 
 /// The segment's transform predicted from its history (constant velocity), as [`predict`]
@@ -1306,46 +1310,22 @@ fn repair_joints(
         };
         // Hinged at the other segment's joint, turned as predicted.
         let predicted = predict_transform(history.get(&wrong), params);
-        let rotation = RigidTransform {
-            angle_deg: predicted.angle_deg,
-            ..RigidTransform::default()
-        };
-        let target = right.apply(joint);
-        let turned = rotation.apply(joint);
-        let hinged = RigidTransform {
-            angle_deg: predicted.angle_deg,
-            tx_px: target.x - turned.x,
-            ty_px: target.y - turned.y,
-        };
-        let search = TrackerParams {
-            search: SearchParams {
-                rotation_range_deg: params.search.rotation_range_deg.max(20.0),
-                ..params.search.clone()
+        let (again, indices) = rematch_hinged(
+            frame,
+            background,
+            setup,
+            states,
+            scratches,
+            params,
+            matches,
+            Hinge {
+                segment: wrong,
+                joint,
+                angle_deg: predicted.angle_deg,
+                target: right.apply(joint),
             },
-            ..params.clone()
-        };
-        let indices: Vec<usize> = (0..setup.patches.len())
-            .filter(|&i| setup.patches[i].segment == wrong)
-            .collect();
-        let mut again = matches.to_vec();
-        for &i in &indices {
-            let state = &states[i];
-            let at = hinged.apply_pose(state.reference_pose);
-            let fresh = PatchState {
-                reference_pose: state.reference_pose,
-                reference_template: state.reference_template.clone(),
-                current_template: None,
-                keep: state.keep.clone(),
-                reference_foreground: state.reference_foreground,
-                misses: 0,
-            };
-            let m = match_patch(frame, background, &fresh, at, &search, &mut scratches[i])?;
-            again[i] = (
-                m.found,
-                m.found.score >= params.min_score
-                    && m.covered_fraction <= params.max_covered_fraction,
-            );
-        }
+            params.min_score,
+        )?;
         let fixed = segment_transform(setup, &again, wrong).filter(|&t| {
             gap(
                 if wrong == a { t } else { ta },
@@ -1367,6 +1347,80 @@ fn repair_joints(
     Ok(())
 }
 
+/// Whether two segments carrying their joint `gap_px` apart, the longer of them
+/// `longer_px`, are too far apart for the angles that use either ([`MAX_JOINT_GAP_FOR_ANGLES`]).
+fn too_open_for_angles(gap_px: f64, longer_px: f64) -> bool {
+    gap_px > MAX_JOINT_GAP_FOR_ANGLES * longer_px.max(MIN_JOINT_GAP_PX)
+}
+
+/// Where a segment is searched again: turned by `angle_deg` from its reference pose and
+/// moved so that its `joint` landmark lies on `target`.
+struct Hinge {
+    segment: Segment,
+    joint: ImagePoint,
+    angle_deg: f64,
+    target: ImagePoint,
+}
+
+/// A frame's matches with one segment's patches matched again, and those patches' indices.
+type Rematched = (Vec<(Match, bool)>, Vec<usize>);
+
+/// `matches` with the hinge's segment's patches matched again from the hinged pose: each from
+/// its reference template, in the usual window, with the rotation search at least
+/// ±[`HINGED_ROTATION_DEG`]; active when it scores `min_score` or more and is not covered.
+/// Also returns the indices of those patches.
+#[allow(clippy::too_many_arguments)]
+fn rematch_hinged(
+    frame: &FloatImage,
+    background: Option<&FloatImage>,
+    setup: &TrialSetup,
+    states: &[PatchState],
+    scratches: &mut [SearchScratch],
+    params: &TrackerParams,
+    matches: &[(Match, bool)],
+    hinge: Hinge,
+    min_score: f64,
+) -> Result<Rematched, TrackError> {
+    let turned = RigidTransform {
+        angle_deg: hinge.angle_deg,
+        ..RigidTransform::default()
+    }
+    .apply(hinge.joint);
+    let hinged = RigidTransform {
+        angle_deg: hinge.angle_deg,
+        tx_px: hinge.target.x - turned.x,
+        ty_px: hinge.target.y - turned.y,
+    };
+    let search = TrackerParams {
+        search: SearchParams {
+            rotation_range_deg: params.search.rotation_range_deg.max(HINGED_ROTATION_DEG),
+            ..params.search.clone()
+        },
+        ..params.clone()
+    };
+    let indices: Vec<usize> = (0..setup.patches.len())
+        .filter(|&i| setup.patches[i].segment == hinge.segment)
+        .collect();
+    let mut again = matches.to_vec();
+    for &i in &indices {
+        let state = &states[i];
+        let fresh = PatchState {
+            current_template: None,
+            misses: 0,
+            reference_template: state.reference_template.clone(),
+            keep: state.keep.clone(),
+            ..*state
+        };
+        let at = hinged.apply_pose(state.reference_pose);
+        let m = match_patch(frame, background, &fresh, at, &search, &mut scratches[i])?;
+        again[i] = (
+            m.found,
+            m.found.score >= min_score && m.covered_fraction <= params.max_covered_fraction,
+        );
+    }
+    Ok((again, indices))
+}
+
 /// [`TrackerParams::reacquire_at_joints`] on this frame's matches, along the chain in order
 /// (a thigh found again from the pelvis lends its knee to a lost shank).
 #[allow(clippy::too_many_arguments)]
@@ -1382,13 +1436,6 @@ fn reacquire_at_joints(
     matches: &mut [(Match, bool)],
     next_templates: &mut [Option<Template>],
 ) -> Result<(), TrackError> {
-    let search = TrackerParams {
-        search: SearchParams {
-            rotation_range_deg: params.search.rotation_range_deg.max(REACQUIRE_ROTATION_DEG),
-            ..params.search.clone()
-        },
-        ..params.clone()
-    };
     for &(a, b, name) in JOINTS {
         let Some(&joint) = setup.landmarks.get(name) else {
             continue;
@@ -1404,8 +1451,10 @@ fn reacquire_at_joints(
             (None, Some(tb)) => (a, tb),
             // Both posed, but too far apart for an angle: the weaker is lost.
             (Some(ta), Some(tb))
-                if ta.apply(joint).to(tb.apply(joint)).length_px()
-                    > MAX_JOINT_GAP_FOR_ANGLES * la.max(lb).max(MIN_JOINT_GAP_PX) =>
+                if too_open_for_angles(
+                    ta.apply(joint).to(tb.apply(joint)).length_px(),
+                    la.max(lb),
+                ) =>
             {
                 if support(setup, matches, a) < support(setup, matches, b) {
                     (a, tb)
@@ -1415,16 +1464,13 @@ fn reacquire_at_joints(
             }
             _ => continue,
         };
-        let indices: Vec<usize> = (0..setup.patches.len())
-            .filter(|&i| setup.patches[i].segment == lost)
-            .collect();
         // The neighbour lends its joint only when all of it is seen, and well: on the real
         // outdoor clip a thigh half slid onto the other leg had found that leg's shank.
         let anchor = if lost == a { b } else { a };
         let (seen, score_sum) = support(setup, matches, anchor);
-        let anchor_patches = setup.patches.iter().filter(|p| p.segment == anchor).count();
-        if indices.is_empty()
-            || seen < anchor_patches
+        let patches_of = |s: Segment| setup.patches.iter().filter(|p| p.segment == s).count();
+        if patches_of(lost) == 0
+            || seen < patches_of(anchor)
             || score_sum < params.widen_below_score * seen as f64
         {
             continue;
@@ -1445,43 +1491,24 @@ fn reacquire_at_joints(
         } else {
             found.angle_deg - turn
         };
-        let turned = RigidTransform {
-            angle_deg,
-            ..RigidTransform::default()
-        }
-        .apply(joint);
         let target = found.apply(joint);
-        let hinged = RigidTransform {
-            angle_deg,
-            tx_px: target.x - turned.x,
-            ty_px: target.y - turned.y,
-        };
-        let mut again = matches.to_vec();
-        for &i in &indices {
-            // The reference template, in the usual window around the hinged pose.
-            let state = &states[i];
-            let fresh = PatchState {
-                current_template: None,
-                misses: 0,
-                reference_template: state.reference_template.clone(),
-                keep: state.keep.clone(),
-                ..*state
-            };
-            let m = match_patch(
-                frame,
-                background,
-                &fresh,
-                hinged.apply_pose(state.reference_pose),
-                &search,
-                &mut scratches[i],
-            )?;
-            // Taken back only on a match as good as one that keeps the usual window.
-            again[i] = (
-                m.found,
-                m.found.score >= params.min_score.max(params.widen_below_score)
-                    && m.covered_fraction <= params.max_covered_fraction,
-            );
-        }
+        // Taken back only on matches as good as ones that keep the usual window.
+        let (again, indices) = rematch_hinged(
+            frame,
+            background,
+            setup,
+            states,
+            scratches,
+            params,
+            matches,
+            Hinge {
+                segment: lost,
+                joint,
+                angle_deg,
+                target,
+            },
+            params.min_score.max(params.widen_below_score),
+        )?;
         let Some(t) = segment_transform(setup, &again, lost) else {
             continue;
         };
@@ -1505,13 +1532,7 @@ fn record_joint_turns(
     frame_index: usize,
     joint_turns: &mut BTreeMap<(Segment, Segment), (f64, usize)>,
 ) {
-    let pose = |s: Segment| {
-        measured
-            .segments
-            .iter()
-            .find(|p| p.segment == s)
-            .and_then(|p| p.image_from_reference)
-    };
+    let pose = |s: Segment| pose_of(&measured.segments, s);
     let unmeasured = |angle: Angle| {
         measured
             .angles
@@ -1647,7 +1668,7 @@ fn measure_frame(
         let longer_px = axis_length_px(setup, a)
             .unwrap_or(0.0)
             .max(axis_length_px(setup, b).unwrap_or(0.0));
-        if gap_px > MAX_JOINT_GAP_FOR_ANGLES * longer_px.max(MIN_JOINT_GAP_PX) {
+        if too_open_for_angles(gap_px, longer_px) {
             for pose in &mut for_angles {
                 if pose.segment == a || pose.segment == b {
                     pose.image_from_reference = None;
