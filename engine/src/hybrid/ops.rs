@@ -9,6 +9,7 @@
 use image::{GrayImage, Luma};
 
 use crate::geometry::{ImagePoint, ImageVector};
+use crate::segmentation::runs::{label_runs, Run};
 
 /// The value of an "on" pixel in the masks this module returns.
 pub const ON: u8 = 255;
@@ -181,95 +182,36 @@ impl Labels {
     }
 }
 
-/// Labels the 8-connected components of `mask`: its runs of "on" pixels per row, joined by
-/// union-find where a run touches one of the row above (8-connected: overlapping or
-/// diagonal), numbered by their first pixel in row-major order.
+/// Labels the 8-connected components of `mask` (its "on" pixels), by runs
+/// (`segmentation::runs`), numbered by their first pixel in row-major order.
 pub fn label_components(mask: &GrayImage) -> Labels {
     let (w, h) = mask.dimensions();
-    let (wu, hu) = (w as usize, h as usize);
-    let raw = mask.as_raw();
-    // Runs as (y, first x, last x), row by row; `row_start[y]..row_start[y + 1]` are row y's.
-    let mut runs: Vec<(u32, u32, u32)> = Vec::new();
-    let mut row_start = Vec::with_capacity(hu + 1);
-    for y in 0..hu {
-        row_start.push(runs.len());
-        let row = &raw[y * wu..(y + 1) * wu];
-        let mut x = 0;
-        while x < wu {
-            if row[x] == 0 {
-                x += 1;
-                continue;
-            }
-            let x0 = x;
-            while x < wu && row[x] != 0 {
-                x += 1;
-            }
-            runs.push((y as u32, x0 as u32, x as u32 - 1));
-        }
-    }
-    row_start.push(runs.len());
-    // Union-find over runs; a root is its component's first run.
-    let mut parent: Vec<usize> = (0..runs.len()).collect();
-    fn find(parent: &mut [usize], mut i: usize) -> usize {
-        while parent[i] != i {
-            parent[i] = parent[parent[i]];
-            i = parent[i];
-        }
-        i
-    }
-    for y in 1..hu {
-        let (prev_end, cur) = (row_start[y], row_start[y]..row_start[y + 1]);
-        let mut p = row_start[y - 1];
-        for c in cur {
-            let (_, x0, x1) = runs[c];
-            // Runs of the row above ending left of x0 - 1 touch neither this run nor any to
-            // its right.
-            while p < prev_end && runs[p].2 + 1 < x0 {
-                p += 1;
-            }
-            let mut q = p;
-            while q < prev_end && runs[q].1 <= x1 + 1 {
-                let (a, b) = (find(&mut parent, q), find(&mut parent, c));
-                if a != b {
-                    let (lo, hi) = (a.min(b), a.max(b));
-                    parent[hi] = lo;
-                }
-                q += 1;
-            }
-        }
-    }
-    let mut labels = vec![0u32; wu * hu];
-    let mut label_of_run = vec![0u32; runs.len()];
-    let mut blobs: Vec<Blob> = Vec::new();
-    let mut sums: Vec<(u64, u64)> = Vec::new();
-    for (r, &(y, x0, x1)) in runs.iter().enumerate() {
-        let root = find(&mut parent, r);
-        let label = if root == r {
-            blobs.push(Blob {
-                label: blobs.len() as u32 + 1,
-                area_px: 0,
-                centroid: ImagePoint::new(0.0, 0.0),
-                bbox_px: [u32::MAX, u32::MAX, 0, 0],
-            });
-            sums.push((0, 0));
-            blobs.len() as u32
-        } else {
-            label_of_run[root]
-        };
-        label_of_run[r] = label;
-        let start = y as usize * wu;
-        labels[start + x0 as usize..=start + x1 as usize].fill(label);
-        let n = u64::from(x1 - x0 + 1);
-        let b = &mut blobs[label as usize - 1];
+    let labelled = label_runs(mask, |v| v != 0, true);
+    let mut labels = vec![0u32; w as usize * h as usize];
+    let mut blobs: Vec<Blob> = (0..labelled.count)
+        .map(|i| Blob {
+            label: i as u32 + 1,
+            area_px: 0,
+            centroid: ImagePoint::new(0.0, 0.0),
+            bbox_px: [u32::MAX, u32::MAX, 0, 0],
+        })
+        .collect();
+    let mut sums = vec![(0u64, 0u64); labelled.count];
+    for (run, &c) in labelled.runs.iter().zip(&labelled.component) {
+        let Run { y, x0, x1 } = *run;
+        let start = y as usize * w as usize;
+        labels[start + x0 as usize..start + x1 as usize].fill(c + 1);
+        let n = u64::from(x1 - x0);
+        let b = &mut blobs[c as usize];
         b.area_px += n as usize;
         b.bbox_px = [
             b.bbox_px[0].min(x0),
             b.bbox_px[1].min(y),
-            b.bbox_px[2].max(x1),
+            b.bbox_px[2].max(x1 - 1),
             b.bbox_px[3].max(y),
         ];
-        let s = &mut sums[label as usize - 1];
-        s.0 += (u64::from(x0) + u64::from(x1)) * n / 2;
+        let s = &mut sums[c as usize];
+        s.0 += (u64::from(x0) + u64::from(x1 - 1)) * n / 2;
         s.1 += u64::from(y) * n;
     }
     for (b, &(sx, sy)) in blobs.iter_mut().zip(&sums) {

@@ -5,14 +5,14 @@
 
 use image::GrayImage;
 
+use super::runs::label_runs;
 use super::{MogParams, BACKGROUND, FOREGROUND};
 
 /// Labels the connected components of the pixels where `inside` holds; calls `decide` with
 /// each component's area and whether it touches the border, and sets its pixels to `value`
 /// when `decide` returns true.
 ///
-/// Two-pass labelling with union-find (one scan to label and merge, one to count, one to
-/// rewrite); checked against a breadth-first reference in the tests.
+/// Labelled by runs ([`label_runs`]); checked against a breadth-first reference in the tests.
 fn rewrite_components(
     mask: &mut GrayImage,
     inside: impl Fn(u8) -> bool,
@@ -20,83 +20,24 @@ fn rewrite_components(
     decide: impl Fn(usize, bool) -> bool,
     value: u8,
 ) {
-    const NONE: u32 = u32::MAX;
-    let (w, h) = (mask.width() as usize, mask.height() as usize);
-    let pixels = mask.as_raw();
-    let mut labels = vec![NONE; w * h];
-    let mut parent: Vec<u32> = Vec::new();
-    fn find(parent: &mut [u32], mut a: u32) -> u32 {
-        while parent[a as usize] != a {
-            let up = parent[parent[a as usize] as usize];
-            parent[a as usize] = up;
-            a = up;
-        }
-        a
-    }
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            if !inside(pixels[i]) {
-                continue;
-            }
-            let mut label = NONE;
-            let mut neighbours = [NONE; 4];
-            if x > 0 {
-                neighbours[0] = labels[i - 1];
-            }
-            if y > 0 {
-                neighbours[1] = labels[i - w];
-                if eight_connected {
-                    if x > 0 {
-                        neighbours[2] = labels[i - w - 1];
-                    }
-                    if x + 1 < w {
-                        neighbours[3] = labels[i - w + 1];
-                    }
-                }
-            }
-            for n in neighbours.into_iter().filter(|&n| n != NONE) {
-                let root = find(&mut parent, n);
-                if label == NONE {
-                    label = root;
-                } else if root != label {
-                    let (lo, hi) = (root.min(label), root.max(label));
-                    parent[hi as usize] = lo;
-                    label = lo;
-                }
-            }
-            if label == NONE {
-                label = parent.len() as u32;
-                parent.push(label);
-            }
-            labels[i] = label;
-        }
-    }
-    let mut area = vec![0usize; parent.len()];
-    let mut border = vec![false; parent.len()];
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            if labels[i] == NONE {
-                continue;
-            }
-            let root = find(&mut parent, labels[i]);
-            labels[i] = root;
-            area[root as usize] += 1;
-            if x == 0 || y == 0 || x == w - 1 || y == h - 1 {
-                border[root as usize] = true;
-            }
-        }
+    let (w, h) = mask.dimensions();
+    let labelled = label_runs(mask, inside, eight_connected);
+    let mut area = vec![0usize; labelled.count];
+    let mut border = vec![false; labelled.count];
+    for (run, &c) in labelled.runs.iter().zip(&labelled.component) {
+        area[c as usize] += run.len();
+        border[c as usize] |= run.y == 0 || run.y + 1 == h || run.x0 == 0 || run.x1 == w;
     }
     let rewrite: Vec<bool> = area
         .iter()
         .zip(&border)
-        .map(|(&a, &b)| a > 0 && decide(a, b))
+        .map(|(&a, &b)| decide(a, b))
         .collect();
     let out: &mut [u8] = mask.as_mut();
-    for (o, &l) in out.iter_mut().zip(&labels) {
-        if l != NONE && rewrite[l as usize] {
-            *o = value;
+    for (run, &c) in labelled.runs.iter().zip(&labelled.component) {
+        if rewrite[c as usize] {
+            let start = run.y as usize * w as usize;
+            out[start + run.x0 as usize..start + run.x1 as usize].fill(value);
         }
     }
 }
@@ -231,9 +172,9 @@ mod tests {
     }
 
     #[test]
-    fn union_find_labelling_equals_breadth_first_reference() {
+    fn run_labelling_equals_breadth_first_reference() {
         let mut rng = Lcg::new(31);
-        for case in 0..30 {
+        for case in 0..300 {
             let (w, h) = (1 + rng.below(24) as u32, 1 + rng.below(24) as u32);
             let density = rng.unit();
             let mask = GrayImage::from_fn(w, h, |_, _| {

@@ -10,6 +10,7 @@
 
 pub mod cleanup;
 pub mod mog;
+pub(crate) mod runs;
 
 pub use cleanup::{clean_mask, fill_holes, remove_small_blobs};
 pub use mog::{
