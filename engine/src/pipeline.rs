@@ -307,9 +307,12 @@ pub fn trial_mog_params(trial: &Trial, base: &MogParams) -> MogParams {
 /// The trial field, an extension of the session format like [`SEGMENTATION_FIELD`], that
 /// holds tracker settings an operator may tune for one trial:
 /// `"tracking": {"mask_background_samples": N, "min_score": s, "search_radius_px": r,
-/// "rotation_range_deg": d, "background_check": b, "reacquire_at_joints": b}`, each optional;
+/// "rotation_range_deg": d, "background_check": b, "reacquire_at_joints": b,
+/// "joint_anchor_weight": w}`, each optional;
 /// `background_check: false` turns off [`crate::tracking::BackgroundCheck`] and
-/// `reacquire_at_joints: false` [`TrackerParams::reacquire_at_joints`] (both on by default). `mask_background_samples` above 0 matches each
+/// `reacquire_at_joints: false` [`TrackerParams::reacquire_at_joints`] (both on by default);
+/// `joint_anchor_weight` (0 to 100, 0 off, 8 by default) is
+/// [`TrackerParams::joint_anchor_weight`]. `mask_background_samples` above 0 matches each
 /// patch on its pixels on the subject only ([`TrackerParams::mask_background_samples`]):
 /// for a subject who walks through the view, so that the median of the clip is the
 /// background.
@@ -357,6 +360,9 @@ pub fn trial_tracker_params(trial: &Trial, base: &TrackerParams) -> TrackerParam
         .and_then(serde_json::Value::as_bool)
     {
         params.reacquire_at_joints = on;
+    }
+    if let Some(w) = number("joint_anchor_weight", 0.0, 100.0) {
+        params.joint_anchor_weight = w;
     }
     params
 }
@@ -736,6 +742,11 @@ mod tests {
         assert!(!trial_tracker_params(&off, &base).reacquire_at_joints);
         let not_a_flag = trial(r#", "tracking": {"reacquire_at_joints": "no"}"#);
         assert_eq!(trial_tracker_params(&not_a_flag, &base), base);
+        assert_eq!(base.joint_anchor_weight, 8.0, "anchored by default");
+        let off = trial(r#", "tracking": {"joint_anchor_weight": 0}"#);
+        assert_eq!(trial_tracker_params(&off, &base).joint_anchor_weight, 0.0);
+        let out_of_range = trial(r#", "tracking": {"joint_anchor_weight": -1}"#);
+        assert_eq!(trial_tracker_params(&out_of_range, &base), base);
     }
 }
 

@@ -240,6 +240,35 @@ fn ankle_foot_zoomed() {
     check("ankle-foot zoomed", &trial, &s, 1.0, 1.0, 0.98);
 }
 
+/// The zoomed ankle-foot view under strong compression (JPEG 40 and 30): the forefoot's small
+/// patch of faint texture finds its place better than its orientation (forefoot RMSD 1.2° and
+/// 1.4° read from the patch alone); anchored at the rearfoot's VM
+/// (`TrackerParams::joint_anchor_weight`) its place gives the orientation (0.4° and 0.9°).
+#[test]
+fn ankle_foot_zoomed_jpeg() {
+    for (side, quality, seed) in [(Side::Right, 40, 1), (Side::Left, 30, 5)] {
+        let scene = SceneParams {
+            protocol: Protocol::AnkleFoot,
+            mm_per_px: 1.1,
+            jpeg_quality: Some(quality),
+            side,
+            seed,
+            ..SceneParams::default()
+        };
+        let trial =
+            render_trial(&normative(90, BodyDims::default(), 0.0), FPS, &scene).expect("render");
+        let s = run(&trial, true);
+        check(
+            &format!("ankle-foot zoomed, JPEG {quality}, {side:?} leg"),
+            &trial,
+            &s,
+            1.0,
+            1.0,
+            0.98,
+        );
+    }
+}
+
 #[test]
 fn suggested_patches_knee() {
     let scene = SceneParams {

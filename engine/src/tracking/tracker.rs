@@ -150,6 +150,17 @@ pub struct TrackerParams {
     /// the longer axis, within [`REACQUIRE_WITHIN_FRAMES`] of the joint last seen closed. A foot that leaves at push-off faster than the search window moves
     /// with its shank, and a segment once lost is found again where the chain says it is.
     pub reacquire_at_joints: bool,
+    /// The kinematic chain as a soft constraint when a frame's segment poses are fitted (they
+    /// are measured, and predict the next frame): of two segments
+    /// that carry the ankle's `LM` or the forefoot's `VM` ([`ANCHORED_JOINTS`]) within
+    /// [`ANCHOR_GAP_FRACTION`] of the longer axis, the less seen (the smaller sum of its active
+    /// patches' scores: a forefoot's one small patch against the rearfoot's two) is fitted
+    /// again with the other's joint as one more point, weighing this times
+    /// `(1 − s) / s` all its patches' points together (`s` their mean score: 0.9 gives 0.89,
+    /// 0.7 gives 3.4, 0.99 gives 0.08). A small patch of faint texture finds its place better
+    /// than its orientation; hinged at the joint, its place gives the orientation. 0 turns it
+    /// off.
+    pub joint_anchor_weight: f64,
 }
 
 /// The background check of [`TrackerParams::background_check`]. The clip's background is the
@@ -231,6 +242,11 @@ pub const REACQUIRE_GAP_FRACTION: f64 = 0.15;
 /// The smallest joint gap [`TrackerParams::max_joint_gap_fraction`] acts on, pixels.
 pub const MIN_JOINT_GAP_PX: f64 = 6.0;
 
+/// [`TrackerParams::joint_anchor_weight`] acts on joints carried within this fraction of the
+/// longer axis (at least [`MIN_JOINT_GAP_PX`]): a joint farther open has a segment on the
+/// wrong leg or an occluder, which an anchor would pull the other segment towards.
+pub const ANCHOR_GAP_FRACTION: f64 = 0.15;
+
 impl Default for TrackerParams {
     /// Search ±16 px and ±10° ([`SearchParams::default`]), widened up to ±128 px when the
     /// score falls below 0.8; patches inactive below 0.6; drift-corrected templates with
@@ -262,6 +278,7 @@ impl Default for TrackerParams {
             max_contrast_ratio: Some(MAX_CONTRAST_RATIO),
             background_check: Some(BackgroundCheck::default()),
             reacquire_at_joints: true,
+            joint_anchor_weight: 8.0,
         }
     }
 }
@@ -558,6 +575,7 @@ pub fn track_trial(
         setup.reference_frame,
         reference.time_s,
         &reference_patches,
+        0.0,
     ));
     done += 1;
     report(done)?;
@@ -665,7 +683,14 @@ pub fn track_trial(
                     0
                 };
             }
-            let measured = measure_frame(setup, &segments, frame_index, frame.time_s, &matches);
+            let measured = measure_frame(
+                setup,
+                &segments,
+                frame_index,
+                frame.time_s,
+                &matches,
+                params.joint_anchor_weight,
+            );
             record_joint_turns(setup, &measured, frame_index, &mut joint_turns);
             for seg in &measured.segments {
                 if let Some(t) = seg.image_from_reference {
@@ -1576,6 +1601,16 @@ fn segment_transform(
     matches: &[(Match, bool)],
     segment: Segment,
 ) -> Option<RigidTransform> {
+    fit_rigid(&segment_points(setup, matches, segment))
+}
+
+/// The points [`segment_transform`] fits: each active patch's centre and corners in the
+/// reference frame and where this frame's match puts them, weighted by its score².
+fn segment_points(
+    setup: &TrialSetup,
+    matches: &[(Match, bool)],
+    segment: Segment,
+) -> Vec<(ImagePoint, ImagePoint, f64)> {
     let mut pairs = Vec::new();
     for (spec, (m, active)) in setup.patches.iter().zip(matches) {
         if spec.segment != segment || !*active {
@@ -1594,7 +1629,88 @@ fn segment_transform(
             ));
         }
     }
-    fit_rigid(&pairs)
+    pairs
+}
+
+/// The joints [`TrackerParams::joint_anchor_weight`] anchors: those whose landmark lies on
+/// the joint's axis, the lateral malleolus (the ankle's) and the fifth metatarsal head (the
+/// metatarsophalangeal joints'). The greater trochanter lies centimetres from the hip's
+/// centre, and on the real outdoor clip a knee anchored at the lateral epicondyle jumped by
+/// 5-10° between neighbouring stance frames that its patches alone read smoothly.
+const ANCHORED_JOINTS: &[&str] = &["LM", "VM"];
+
+/// The segments' poses from their active patches, with [`TrackerParams::joint_anchor_weight`]
+/// `weight` at the [`ANCHORED_JOINTS`]: along the chain, the less seen segment of each such
+/// joint its two segments carry within [`ANCHOR_GAP_FRACTION`] of the longer axis is fitted
+/// again with the other's joint as one more point (a segment anchored at two joints keeps
+/// both), weighing `weight (1 − s) / s` times all its patches' points together, `s` the mean
+/// score of its active patches.
+fn anchored_segment_poses(
+    setup: &TrialSetup,
+    segments: &[Segment],
+    matches: &[(Match, bool)],
+    weight: f64,
+) -> Vec<SegmentPose> {
+    let mut points: BTreeMap<Segment, Vec<(ImagePoint, ImagePoint, f64)>> = segments
+        .iter()
+        .map(|&s| (s, segment_points(setup, matches, s)))
+        .collect();
+    let mut poses: Vec<SegmentPose> = segments
+        .iter()
+        .map(|&segment| SegmentPose {
+            segment,
+            image_from_reference: fit_rigid(&points[&segment]),
+        })
+        .collect();
+    if weight <= 0.0 {
+        return poses;
+    }
+    // Each segment's patches' weight in all, before any anchor.
+    let own_weight: BTreeMap<Segment, f64> = points
+        .iter()
+        .map(|(&s, pairs)| (s, pairs.iter().map(|p| p.2).sum()))
+        .collect();
+    for &(a, b, name) in JOINTS.iter().filter(|j| ANCHORED_JOINTS.contains(&j.2)) {
+        let (Some(&centre), Some(la), Some(lb)) = (
+            setup.landmarks.get(name),
+            axis_length_px(setup, a),
+            axis_length_px(setup, b),
+        ) else {
+            continue;
+        };
+        let (Some(ta), Some(tb)) = (pose_of(&poses, a), pose_of(&poses, b)) else {
+            continue;
+        };
+        let tolerance = (ANCHOR_GAP_FRACTION * la.max(lb)).max(MIN_JOINT_GAP_PX);
+        if ta.apply(centre).to(tb.apply(centre)).length_px() > tolerance {
+            continue;
+        }
+        // The less seen: fewer active patches' scores in all (a forefoot's one small patch of
+        // faint texture against the rearfoot's two).
+        let (weak, strong) = if support(setup, matches, a).1 < support(setup, matches, b).1 {
+            (a, tb)
+        } else {
+            (b, ta)
+        };
+        // A patch's pose scatters about as (1 − s) / s, s its correlation coefficient (the
+        // noise-to-signal ratio of the match); the anchor's error, the joint's own slack, does
+        // not.
+        let (n, score_sum) = support(setup, matches, weak);
+        let s = (score_sum / n.max(1) as f64).clamp(0.05, 1.0);
+        let Some(pairs) = points.get_mut(&weak) else {
+            continue;
+        };
+        pairs.push((
+            centre,
+            strong.apply(centre),
+            weight * (1.0 - s) / s * own_weight[&weak],
+        ));
+        let refit = fit_rigid(pairs);
+        if let Some(pose) = poses.iter_mut().find(|p| p.segment == weak) {
+            pose.image_from_reference = refit;
+        }
+    }
+    poses
 }
 
 /// The protocol's angles from the segments' poses: each axis's reference-frame landmarks
@@ -1639,6 +1755,7 @@ fn measure_frame(
     frame: usize,
     time_s: f64,
     matches: &[(Match, bool)],
+    anchor_weight: f64,
 ) -> FrameTracking {
     let patches = setup
         .patches
@@ -1654,13 +1771,7 @@ fn measure_frame(
             active: *active,
         })
         .collect::<Vec<_>>();
-    let segment_poses: Vec<SegmentPose> = segments
-        .iter()
-        .map(|&segment| SegmentPose {
-            segment,
-            image_from_reference: segment_transform(setup, matches, segment),
-        })
-        .collect();
+    let segment_poses = anchored_segment_poses(setup, segments, matches, anchor_weight);
     // Two segments that carry their shared joint half a segment apart are not both right, and
     // which one is wrong is not known: the angles that use either are not measured.
     let mut for_angles = segment_poses.clone();
@@ -2492,7 +2603,8 @@ mod tests {
                     (Match { pose, score: 0.9 }, true)
                 })
                 .collect();
-            measure_frame(&setup, &setup.protocol.segments(), 0, 0.0, &matches).angles[0].value_deg
+            measure_frame(&setup, &setup.protocol.segments(), 0, 0.0, &matches, 0.0).angles[0]
+                .value_deg
         };
         let reference = knee_with_shank_moved(0.0).expect("measured");
         let same = |k: Option<f64>| k.is_some_and(|k| (k - reference).abs() < 1e-9);
@@ -2503,6 +2615,165 @@ mod tests {
         assert_eq!(knee_with_shank_moved(half_thigh + 1.0), None);
         assert_eq!(knee_with_shank_moved(-300.0), None);
     }
+    /// The stance foot seen close: two long patches on the shank and on the rearfoot, one small
+    /// one on the forefoot. The forefoot's patch is found in its right place but turned 3
+    /// degrees too far (a small patch of faint texture under compression); anchored at the
+    /// rearfoot's VM it is read within a degree, and nothing else moves. A forefoot found
+    /// far from the joint (on something else) is left as its patch says.
+    #[test]
+    fn a_weak_segment_anchored_at_its_neighbour_s_joint_reads_its_turn_from_its_place() {
+        let p = ImagePoint::new;
+        let landmarks: BTreeMap<String, ImagePoint> = [
+            ("HF", p(200.0, 100.0)),
+            ("LM", p(205.0, 300.0)),
+            ("CA", p(180.0, 330.0)),
+            ("VM", p(280.0, 335.0)),
+            ("TOE", p(320.0, 333.0)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let patch = |segment, role, center: ImagePoint, size_px, angle_deg| PatchSpec {
+            segment,
+            role,
+            center,
+            size_px,
+            angle_deg,
+        };
+        let setup = TrialSetup {
+            protocol: Protocol::AnkleFoot,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: 0,
+            frame_range: (0, 0),
+            landmarks,
+            patches: vec![
+                patch(
+                    Segment::Shank,
+                    PatchRole::Front,
+                    p(210.0, 170.0),
+                    [14, 50],
+                    88.0,
+                ),
+                patch(
+                    Segment::Shank,
+                    PatchRole::Rear,
+                    p(203.0, 240.0),
+                    [14, 50],
+                    88.0,
+                ),
+                patch(
+                    Segment::Rearfoot,
+                    PatchRole::Front,
+                    p(250.0, 330.0),
+                    [40, 12],
+                    3.0,
+                ),
+                patch(
+                    Segment::Rearfoot,
+                    PatchRole::Rear,
+                    p(212.0, 332.0),
+                    [40, 12],
+                    3.0,
+                ),
+                patch(
+                    Segment::Forefoot,
+                    PatchRole::Main,
+                    p(300.0, 334.0),
+                    [12, 8],
+                    -2.0,
+                ),
+            ],
+        };
+        // Turn by `deg` about `q`, after `then`.
+        let about = |q: ImagePoint, deg: f64, then: RigidTransform| {
+            let turn = RigidTransform {
+                angle_deg: deg,
+                ..RigidTransform::default()
+            };
+            let moved = turn.apply(q);
+            let t = RigidTransform {
+                angle_deg: deg,
+                tx_px: q.x - moved.x,
+                ty_px: q.y - moved.y,
+            };
+            let o = t.apply(then.apply(ImagePoint::new(0.0, 0.0)));
+            RigidTransform {
+                angle_deg: deg + then.angle_deg,
+                tx_px: o.x,
+                ty_px: o.y,
+            }
+        };
+        let (lm, vm) = (setup.landmarks["LM"], setup.landmarks["VM"]);
+        let shank = about(lm, 5.0, RigidTransform::default());
+        let rearfoot = about(lm, -10.0, RigidTransform::default());
+        let forefoot = about(rearfoot.apply(vm), 8.0, rearfoot);
+        let matches =
+            |forefoot_turn_error_deg: f64, forefoot_shift_px: f64| -> Vec<(Match, bool)> {
+                setup
+                    .patches
+                    .iter()
+                    .map(|spec| {
+                        let t = match spec.segment {
+                            Segment::Shank => shank,
+                            Segment::Rearfoot => rearfoot,
+                            _ => forefoot,
+                        };
+                        let mut pose = t.apply_pose(spec.pose());
+                        if spec.segment == Segment::Forefoot {
+                            pose.angle_deg += forefoot_turn_error_deg;
+                            pose.center.y += forefoot_shift_px;
+                        }
+                        (Match { pose, score: 0.9 }, true)
+                    })
+                    .collect()
+            };
+        // Weight 9: the anchor as heavy as the patches' points, 9 (1 − 0.9) / 0.9 = 1.
+        let angles = |m: &[(Match, bool)], weight: f64| -> Vec<f64> {
+            measure_frame(&setup, &setup.protocol.segments(), 0, 0.0, m, weight)
+                .angles
+                .iter()
+                .map(|a| a.value_deg.expect("measured"))
+                .collect()
+        };
+        let still: Vec<(Match, bool)> = setup
+            .patches
+            .iter()
+            .map(|spec| {
+                let pose = spec.pose();
+                (Match { pose, score: 0.9 }, true)
+            })
+            .collect();
+        let truth = angles(&matches(0.0, 0.0), 0.0);
+        let turn = truth[1] - angles(&still, 0.0)[1];
+        assert!((turn.abs() - 8.0).abs() < 1e-9, "forefoot turned {turn}");
+        let close =
+            |a: &[f64], b: &[f64], tol: f64| a.iter().zip(b).all(|(x, y)| (x - y).abs() < tol);
+        let exact_anchored = angles(&matches(0.0, 0.0), 9.0);
+        assert!(
+            close(&truth, &exact_anchored, 1e-9),
+            "exact poses stay: {exact_anchored:?}"
+        );
+        let turned = matches(3.0, 0.0);
+        let free = angles(&turned, 0.0);
+        let anchored = angles(&turned, 9.0);
+        assert!(
+            ((free[1] - truth[1]).abs() - 3.0).abs() < 1e-6,
+            "free {free:?}"
+        );
+        assert!(
+            (anchored[1] - truth[1]).abs() < 1.0,
+            "anchored {anchored:?}"
+        );
+        assert!(
+            (anchored[0] - truth[0]).abs() < 1e-9,
+            "the ankle does not move"
+        );
+        // 20 px off the joint: beyond 0.15 of the rearfoot's 100 px axis, no anchor.
+        let elsewhere = matches(3.0, 20.0);
+        let (free, anchored) = (angles(&elsewhere, 0.0), angles(&elsewhere, 9.0));
+        assert!(close(&free, &anchored, 1e-9), "{free:?} {anchored:?}");
+    }
+
     /// The whole leg swings fast (thigh and shank 5 degrees a frame, the knee fixed at 2
     /// degrees) and the shank is hidden for two frames after the reference: when it shows
     /// again it has turned 15 degrees from where it was lost, beyond the usual rotation
