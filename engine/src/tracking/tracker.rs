@@ -151,15 +151,14 @@ pub struct TrackerParams {
     /// with its shank, and a segment once lost is found again where the chain says it is.
     pub reacquire_at_joints: bool,
     /// The kinematic chain as a soft constraint when a frame's segment poses are fitted (they
-    /// are measured, and predict the next frame): of two segments
-    /// that carry the ankle's `LM` or the forefoot's `VM` ([`ANCHORED_JOINTS`]) within
-    /// [`ANCHOR_GAP_FRACTION`] of the longer axis, the less seen (the smaller sum of its active
-    /// patches' scores: a forefoot's one small patch against the rearfoot's two) is fitted
-    /// again with the other's joint as one more point, weighing this times
-    /// `(1 − s) / s` all its patches' points together (`s` their mean score: 0.9 gives 0.89,
-    /// 0.7 gives 3.4, 0.99 gives 0.08). A small patch of faint texture finds its place better
-    /// than its orientation; hinged at the joint, its place gives the orientation. 0 turns it
-    /// off.
+    /// are measured, and predict the next frame): of two segments that carry the ankle's `LM`
+    /// or the forefoot's `VM` ([`ANCHORED_JOINTS`]) within [`ANCHOR_GAP_FRACTION`] of the
+    /// longer axis, the less seen (the smaller sum of its active patches' scores: a forefoot's
+    /// one small patch against the rearfoot's two) is fitted again with the other's joint as
+    /// one more point, weighing this times `(1 − s) / s` all its patches' points together (`s`
+    /// their mean score; with the default 8, 0.9 gives 0.89, 0.7 gives 3.4, 0.99 gives 0.08).
+    /// A small patch of faint texture finds its place better than its orientation; hinged at
+    /// the joint, its place gives the orientation. 0 turns it off.
     pub joint_anchor_weight: f64,
 }
 
@@ -1637,7 +1636,7 @@ fn segment_points(
 /// metatarsophalangeal joints'). The greater trochanter lies centimetres from the hip's
 /// centre, and on the real outdoor clip a knee anchored at the lateral epicondyle jumped by
 /// 5-10° between neighbouring stance frames that its patches alone read smoothly.
-const ANCHORED_JOINTS: &[&str] = &["LM", "VM"];
+pub const ANCHORED_JOINTS: &[&str] = &["LM", "VM"];
 
 /// The segments' poses from their active patches, with [`TrackerParams::joint_anchor_weight`]
 /// `weight` at the [`ANCHORED_JOINTS`]: along the chain, the less seen segment of each such
