@@ -22,7 +22,7 @@
 //!    the skeleton runs along, not an arm's branch); shank: where a circle of radius M2 about
 //!    the ankle meets the skeleton, to the ankle; each one's direction is then a consensus
 //!    line through the skeleton's straight middle part, away from the knee's bend; pelvis:
-//!    a consensus line through the underwear hull's upper edge; foot: a line fitted to the
+//!    a consensus line through the underwear's own upper edge; foot: a line fitted to the
 //!    rear part of the sock's lower edge;
 //! 6. the spec's angles from [`SegmentThetas::angle_deg`]; over a trial, a segment angle
 //!    that jumps away from its neighbours in time ([`OUTLIER_MAX_DEVIATION_DEG`]) is left
@@ -383,7 +383,7 @@ fn analyse_frame(
     }
     // Opened by the 3 x 3 square: a line of bright pixels one or two wide (a lit edge of the
     // torso against a light background) is not garment, and joined to the underwear it would
-    // pull the hull's upper edge, hence the pelvis, towards its end.
+    // pull the upper edge, hence the pelvis, towards its end.
     let mut garments = dilate3(&erode3(&bright));
     let foreground = if params.separate_far_leg {
         near_silhouette(
@@ -1084,9 +1084,16 @@ fn measure_leg(
                 |&(x, y): &(u32, u32)| dot(axis.point.to(ImagePoint::new(x.into(), y.into())), n);
             let lower_cut: Vec<(u32, u32)> =
                 cut.iter().copied().filter(|p| side(p) < 0.0).collect();
-            // Pelvis: line through the upper edge, posterior to anterior. The hull's top per
-            // column spans the gaps an arm leaves in the garment's own edge.
-            let upper = hull_top_edge(&hull_mask, PELVIS_END_TRIM_FRACTION);
+            // Pelvis: the consensus line through the garment's own upper edge (the top of
+            // each of its columns), posterior to anterior. Under an arm a column's top is the
+            // arm's lower edge, and a bright blob joined above the edge rises above it: both
+            // are outliers to the line. The hull's top had bridged the arm's gaps, but it also
+            // ran from the edge's back end to the top of such a blob (a pale clutter box made
+            // foreground by the drifting light), and the whole edge tilted with it.
+            let upper = top_edge(
+                &analysis.labels.mask_of(&underwear_labels),
+                PELVIS_END_TRIM_FRACTION,
+            );
             if upper.len() >= 6 {
                 if let Some(line) = ops::fit_line_consensus(&to_points(&upper), PELVIS_INLIER_PX) {
                     let mut d = line.direction;
@@ -1344,14 +1351,14 @@ pub const MAX_PELVIS_TILT_DEG: f64 = 35.0;
 /// edge; the rest is an arm crossing it, pixels.
 const PELVIS_INLIER_PX: f64 = 1.5;
 
-/// Share of the underwear hull's width left out at each end of its top edge (the corners).
+/// Share of the underwear's width left out at each end of its top edge (the corners).
 const PELVIS_END_TRIM_FRACTION: f64 = 0.1;
 
-/// The topmost pixel of every column of a convex mask, without `trim` of the columns at
+/// The topmost pixel of every column of a mask that has one, without `trim` of those columns at
 /// each end.
-fn hull_top_edge(hull: &GrayImage, trim: f64) -> Vec<(u32, u32)> {
-    let (w, h) = hull.dimensions();
-    let raw = hull.as_raw();
+fn top_edge(mask: &GrayImage, trim: f64) -> Vec<(u32, u32)> {
+    let (w, h) = mask.dimensions();
+    let raw = mask.as_raw();
     let tops: Vec<(u32, u32)> = (0..w)
         .filter_map(|x| {
             (0..h)

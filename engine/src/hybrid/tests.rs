@@ -365,6 +365,69 @@ fn a_thin_bright_line_at_the_underwear_does_not_tilt_the_pelvis() {
     );
 }
 
+/// A bright blob joined to the underwear above the front of its upper edge (on the synthetic
+/// trials: a pale clutter box the drifting light had made foreground, next to the hip): the
+/// pelvis follows the garment's own edge, where the convex hull's top had run from the back
+/// of the edge to the blob's top (pelvis 21-31° instead of 5°, hip left empty on 11 frames).
+#[test]
+fn a_bright_blob_above_the_underwear_does_not_tilt_the_pelvis() {
+    let scene = Scene {
+        far_leg: false,
+        ..Scene::default()
+    };
+    let dims = FigureDims::default();
+    let pose = render::FigurePose {
+        pelvis_theta_deg: 5.0,
+        near: render::LegPose {
+            hip_flexion_deg: 20.0,
+            knee_flexion_deg: 35.0,
+            ankle_dorsiflexion_deg: 5.0,
+        },
+        far: render::LegPose::default(),
+        arm_swing_deg: 0.0,
+        hip_x_px: 240.0,
+    };
+    let background = render::render_background(&scene);
+    let setup = setup_for(&dims, scene.direction);
+    let measure = |rgb: &image::RgbImage| {
+        let fg = foreground_from_background(rgb, &background, 30);
+        let gray = crate::video::gray_from_rgb(rgb);
+        measure_hybrid_frame(&gray, &fg, &setup, &HybridParams::default(), None).expect("frame")
+    };
+    let mut rgb = render::render_frame(&scene, &dims, &pose, &background, 0);
+    let clean = measure(&rgb);
+    let hull = clean.overlay.underwear.as_ref().expect("underwear found");
+    let on: Vec<(u32, u32)> = hull
+        .enumerate_pixels()
+        .filter(|p| p.2[0] != 0)
+        .map(|p| (p.0, p.1))
+        .collect();
+    let (x0, x1) = (
+        on.iter().map(|p| p.0).min().expect("pixels"),
+        on.iter().map(|p| p.0).max().expect("pixels"),
+    );
+    // A fifth of the width at the front (walking left to right: the right end), 10 px tall,
+    // standing on the edge.
+    let bx = x1 - (x1 - x0) / 5;
+    for x in bx..=x1 {
+        let top = on
+            .iter()
+            .filter(|p| p.0 == x)
+            .map(|p| p.1)
+            .min()
+            .expect("column");
+        for y in top.saturating_sub(10)..=top + 1 {
+            rgb.put_pixel(x, y, image::Rgb([250, 250, 250]));
+        }
+    }
+    let blob = measure(&rgb);
+    let truth = 5.0;
+    let clean_deg = clean.measurement.thetas.pelvis_deg.expect("pelvis");
+    let blob_deg = blob.measurement.thetas.pelvis_deg.expect("pelvis");
+    assert!((clean_deg - truth).abs() <= 1.0, "clean {clean_deg}");
+    assert!((blob_deg - truth).abs() <= 1.0, "with the blob {blob_deg}");
+}
+
 #[test]
 fn one_frame_gives_the_rendered_angles() {
     let scene = Scene {
