@@ -1835,6 +1835,52 @@ impl SockTrack {
 /// Frames a sock track may go unseen and still be continued.
 const MAX_SOCK_GAP_FRAMES: usize = 5;
 
+/// A track of the leg in focus that broke ([`join_fragments`]) is at least this bright,
+/// relative to the chosen track, grey levels: the far leg's sock, in the shade, was 11 to 52
+/// levels darker on the renders.
+const FRAGMENT_MAX_DARKER: f64 = 5.0;
+
+/// The chosen track's frames, with those of the other tracks that are the same sock's before
+/// or after a break: seen only where the chosen one is not, starting or ending within
+/// `2 MAX_SOCK_GAP_FRAMES` of it, and not darker by more than [`FRAGMENT_MAX_DARKER`]. On a
+/// 320 × 240 render the near sock's ankle went unfound for five frames, one more than a
+/// track may miss, and the 23 frames before the break were dropped as another track's.
+/// Joined, a track never overlaps the chosen one, so no frame is measured twice; the far
+/// sock's track is darker, or seen at the same time as the near one.
+fn join_fragments(chosen: SockTrack, others: &[SockTrack]) -> Vec<Option<HybridMeasurement>> {
+    let seen_frames = |frames: &[Option<HybridMeasurement>]| -> Vec<usize> {
+        frames
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| m.is_some())
+            .map(|(i, _)| i)
+            .collect()
+    };
+    let grey = chosen.mean_grey();
+    let mut frames = chosen.frames;
+    let mut by_seen: Vec<&SockTrack> = others.iter().collect();
+    by_seen.sort_by_key(|t| std::cmp::Reverse(t.seen()));
+    for other in by_seen {
+        let mine = seen_frames(&frames);
+        let theirs = seen_frames(&other.frames);
+        let (Some(&first), Some(&last)) = (theirs.first(), theirs.last()) else {
+            continue;
+        };
+        let overlaps = theirs.iter().any(|&i| frames[i].is_some());
+        let near = mine.iter().any(|&i| {
+            i.abs_diff(first) <= 2 * MAX_SOCK_GAP_FRAMES
+                || i.abs_diff(last) <= 2 * MAX_SOCK_GAP_FRAMES
+        });
+        if overlaps || !near || other.mean_grey() < grey - FRAGMENT_MAX_DARKER {
+            continue;
+        }
+        for &i in &theirs {
+            frames[i] = other.frames[i].clone();
+        }
+    }
+    frames
+}
+
 /// Measures every frame of `source` (or of `frame_range`, `[first, end)`), and reports the
 /// leg whose sock is seen in the most frames: the contralateral sock is hidden behind the
 /// near leg for part of each stride. Socks are followed frame to frame by their ankle point
@@ -1924,15 +1970,16 @@ pub fn measure_hybrid_trial(
             a.mean_grey().total_cmp(&b.mean_grey())
         }
     });
-    let (visible, chosen) = match best {
-        Some((i, t)) => (t.seen(), Some(i)),
-        None => (0, None),
-    };
+    let chosen = best.map(|(i, _)| i);
     let track_count = tracks.len();
     let mut chosen_frames = match chosen {
-        Some(i) => tracks.swap_remove(i).frames,
+        Some(i) => {
+            let track = tracks.swap_remove(i);
+            join_fragments(track, &tracks)
+        }
         None => vec![None; n],
     };
+    let visible = chosen_frames.iter().filter(|m| m.is_some()).count();
     reject_outliers(&mut chosen_frames);
     let frames = times
         .into_iter()

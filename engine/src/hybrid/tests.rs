@@ -991,3 +991,47 @@ fn a_drifting_exposure_is_taken_out_of_the_background() {
     let (a, b) = gain_across(&still, &background);
     assert!((a - 1.0).abs() < 0.005 && (b * w).abs() < 0.005, "{a} {b}");
 }
+
+/// A sock track seen on `frames` of 40, with mean grey `grey`.
+fn sock_track(frames: std::ops::Range<usize>, grey: f64) -> SockTrack {
+    let mut seen = vec![None; 40];
+    for i in frames.clone() {
+        seen[i] = Some(HybridMeasurement {
+            quality: grey,
+            ..HybridMeasurement::default()
+        });
+    }
+    SockTrack {
+        last_pos: frames.end - 1,
+        last_ankle: ImagePoint::new(0.0, 0.0),
+        frames: seen,
+        grey_sum: grey * frames.len() as f64,
+        own_frames: frames.len(),
+        foot_prior: None,
+    }
+}
+
+/// The near sock's track broke at frame 12 (its ankle unfound for longer than a track may
+/// miss): the piece before the break is joined back. The far sock's tracks are not: one is
+/// seen while the near one is, the other is in the shade, darker.
+#[test]
+fn a_broken_track_of_the_sock_in_focus_is_joined_and_the_far_sock_is_not() {
+    let chosen = sock_track(18..40, 228.0);
+    let before = sock_track(0..12, 239.0);
+    let far_at_the_same_time = sock_track(20..30, 240.0);
+    let far_in_the_shade = sock_track(12..17, 212.0);
+    let joined = join_fragments(chosen, &[before, far_at_the_same_time, far_in_the_shade]);
+    let source = |i: usize| joined[i].as_ref().map(|m| m.quality);
+    for i in 0..12 {
+        assert_eq!(source(i), Some(239.0), "frame {i} from the piece before");
+    }
+    for i in 12..18 {
+        assert_eq!(source(i), None, "frame {i}: no sock of this leg");
+    }
+    for i in 18..40 {
+        assert_eq!(source(i), Some(228.0), "frame {i} from the chosen track");
+    }
+    // Too far from the chosen track in time: not the same sock's.
+    let late = join_fragments(sock_track(30..40, 228.0), &[sock_track(0..12, 239.0)]);
+    assert!(late[..12].iter().all(Option::is_none));
+}
