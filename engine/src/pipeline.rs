@@ -471,7 +471,7 @@ pub fn session_mm_per_px(session: &Session) -> Result<Option<f64>, String> {
 }
 
 /// Temporal-median frames sampled for the hybrid protocol's background.
-const BACKGROUND_SAMPLES: usize = 25;
+pub const BACKGROUND_SAMPLES: usize = 25;
 /// A channel differing from the background by more than this is foreground (grey levels).
 const FOREGROUND_THRESHOLD: u8 = 30;
 
