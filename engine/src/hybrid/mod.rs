@@ -1847,7 +1847,7 @@ const FRAGMENT_MAX_DARKER: f64 = 5.0;
 /// track may miss, and the 23 frames before the break were dropped as another track's.
 /// Joined, a track never overlaps the chosen one, so no frame is measured twice; the far
 /// sock's track is darker, or seen at the same time as the near one.
-fn join_fragments(chosen: SockTrack, others: &[SockTrack]) -> Vec<Option<HybridMeasurement>> {
+fn join_fragments(chosen: SockTrack, others: Vec<SockTrack>) -> Vec<Option<HybridMeasurement>> {
     let seen_frames = |frames: &[Option<HybridMeasurement>]| -> Vec<usize> {
         frames
             .iter()
@@ -1858,9 +1858,9 @@ fn join_fragments(chosen: SockTrack, others: &[SockTrack]) -> Vec<Option<HybridM
     };
     let grey = chosen.mean_grey();
     let mut frames = chosen.frames;
-    let mut by_seen: Vec<&SockTrack> = others.iter().collect();
+    let mut by_seen = others;
     by_seen.sort_by_key(|t| std::cmp::Reverse(t.seen()));
-    for other in by_seen {
+    for mut other in by_seen {
         let mine = seen_frames(&frames);
         let theirs = seen_frames(&other.frames);
         let (Some(&first), Some(&last)) = (theirs.first(), theirs.last()) else {
@@ -1875,7 +1875,7 @@ fn join_fragments(chosen: SockTrack, others: &[SockTrack]) -> Vec<Option<HybridM
             continue;
         }
         for &i in &theirs {
-            frames[i] = other.frames[i].clone();
+            frames[i] = other.frames[i].take();
         }
     }
     frames
@@ -1975,7 +1975,7 @@ pub fn measure_hybrid_trial(
     let mut chosen_frames = match chosen {
         Some(i) => {
             let track = tracks.swap_remove(i);
-            join_fragments(track, &tracks)
+            join_fragments(track, tracks)
         }
         None => vec![None; n],
     };

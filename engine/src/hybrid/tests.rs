@@ -313,18 +313,17 @@ fn realistic_c3d_trial() {
     check(name, &scores, None);
 }
 
-/// A one-pixel line of garment-bright pixels touching the underwear's corner (the lit edge of
-/// the torso against a light background did this in a realistic render) is not garment: the
-/// pelvis stays on the underwear's upper edge instead of the hull's chord to the line's end.
-#[test]
-fn a_thin_bright_line_at_the_underwear_does_not_tilt_the_pelvis() {
+/// The pelvis tilt of a single leg walker drawn with the pelvis at [`PAINTED_PELVIS_DEG`], as
+/// measured on the clean frame and after `paint` has drawn on it (given the clean frame's
+/// underwear hull).
+fn pelvis_before_and_after(paint: impl FnOnce(&mut image::RgbImage, &GrayImage)) -> (f64, f64) {
     let scene = Scene {
         far_leg: false,
         ..Scene::default()
     };
     let dims = FigureDims::default();
     let pose = render::FigurePose {
-        pelvis_theta_deg: 5.0,
+        pelvis_theta_deg: PAINTED_PELVIS_DEG,
         near: render::LegPose {
             hip_flexion_deg: 20.0,
             knee_flexion_deg: 35.0,
@@ -343,21 +342,38 @@ fn a_thin_bright_line_at_the_underwear_does_not_tilt_the_pelvis() {
     };
     let mut rgb = render::render_frame(&scene, &dims, &pose, &background, 0);
     let clean = measure(&rgb);
-    let hull = clean.overlay.underwear.as_ref().expect("underwear found");
-    // The hull's leftmost column's top pixel: the upper edge's end.
-    let (x0, y0) = hull
-        .enumerate_pixels()
-        .filter(|p| p.2[0] != 0)
-        .map(|p| (p.0, p.1))
-        .min_by_key(|&(x, y)| (x, y))
-        .expect("hull pixels");
-    for y in y0.saturating_sub(14)..=y0 {
-        rgb.put_pixel(x0, y, image::Rgb([255, 255, 255]));
-    }
-    let lined = measure(&rgb);
-    let truth = 5.0;
-    let clean_deg = clean.measurement.thetas.pelvis_deg.expect("pelvis");
-    let lined_deg = lined.measurement.thetas.pelvis_deg.expect("pelvis");
+    paint(
+        &mut rgb,
+        clean.overlay.underwear.as_ref().expect("underwear found"),
+    );
+    let painted = measure(&rgb);
+    (
+        clean.measurement.thetas.pelvis_deg.expect("pelvis"),
+        painted.measurement.thetas.pelvis_deg.expect("pelvis"),
+    )
+}
+
+/// The pelvis tilt [`pelvis_before_and_after`] draws, degrees.
+const PAINTED_PELVIS_DEG: f64 = 5.0;
+
+/// A one-pixel line of garment-bright pixels touching the underwear's corner (the lit edge of
+/// the torso against a light background did this in a realistic render) is not garment: the
+/// pelvis stays on the underwear's upper edge instead of the hull's chord to the line's end.
+#[test]
+fn a_thin_bright_line_at_the_underwear_does_not_tilt_the_pelvis() {
+    let (clean_deg, lined_deg) = pelvis_before_and_after(|rgb, hull| {
+        // The hull's leftmost column's top pixel: the upper edge's end.
+        let (x0, y0) = hull
+            .enumerate_pixels()
+            .filter(|p| p.2[0] != 0)
+            .map(|p| (p.0, p.1))
+            .min_by_key(|&(x, y)| (x, y))
+            .expect("hull pixels");
+        for y in y0.saturating_sub(14)..=y0 {
+            rgb.put_pixel(x0, y, image::Rgb([255, 255, 255]));
+        }
+    });
+    let truth = PAINTED_PELVIS_DEG;
     assert!((clean_deg - truth).abs() <= 1.0, "clean {clean_deg}");
     assert!(
         (lined_deg - truth).abs() <= 1.0,
@@ -371,59 +387,32 @@ fn a_thin_bright_line_at_the_underwear_does_not_tilt_the_pelvis() {
 /// of the edge to the blob's top (pelvis 21-31° instead of 5°, hip left empty on 11 frames).
 #[test]
 fn a_bright_blob_above_the_underwear_does_not_tilt_the_pelvis() {
-    let scene = Scene {
-        far_leg: false,
-        ..Scene::default()
-    };
-    let dims = FigureDims::default();
-    let pose = render::FigurePose {
-        pelvis_theta_deg: 5.0,
-        near: render::LegPose {
-            hip_flexion_deg: 20.0,
-            knee_flexion_deg: 35.0,
-            ankle_dorsiflexion_deg: 5.0,
-        },
-        far: render::LegPose::default(),
-        arm_swing_deg: 0.0,
-        hip_x_px: 240.0,
-    };
-    let background = render::render_background(&scene);
-    let setup = setup_for(&dims, scene.direction);
-    let measure = |rgb: &image::RgbImage| {
-        let fg = foreground_from_background(rgb, &background, 30);
-        let gray = crate::video::gray_from_rgb(rgb);
-        measure_hybrid_frame(&gray, &fg, &setup, &HybridParams::default(), None).expect("frame")
-    };
-    let mut rgb = render::render_frame(&scene, &dims, &pose, &background, 0);
-    let clean = measure(&rgb);
-    let hull = clean.overlay.underwear.as_ref().expect("underwear found");
-    let on: Vec<(u32, u32)> = hull
-        .enumerate_pixels()
-        .filter(|p| p.2[0] != 0)
-        .map(|p| (p.0, p.1))
-        .collect();
-    let (x0, x1) = (
-        on.iter().map(|p| p.0).min().expect("pixels"),
-        on.iter().map(|p| p.0).max().expect("pixels"),
-    );
-    // A fifth of the width at the front (walking left to right: the right end), 10 px tall,
-    // standing on the edge.
-    let bx = x1 - (x1 - x0) / 5;
-    for x in bx..=x1 {
-        let top = on
-            .iter()
-            .filter(|p| p.0 == x)
-            .map(|p| p.1)
-            .min()
-            .expect("column");
-        for y in top.saturating_sub(10)..=top + 1 {
-            rgb.put_pixel(x, y, image::Rgb([250, 250, 250]));
+    let (clean_deg, blob_deg) = pelvis_before_and_after(|rgb, hull| {
+        let on: Vec<(u32, u32)> = hull
+            .enumerate_pixels()
+            .filter(|p| p.2[0] != 0)
+            .map(|p| (p.0, p.1))
+            .collect();
+        let (x0, x1) = (
+            on.iter().map(|p| p.0).min().expect("pixels"),
+            on.iter().map(|p| p.0).max().expect("pixels"),
+        );
+        // A fifth of the width at the front (walking left to right: the right end), 10 px
+        // tall, standing on the edge.
+        let bx = x1 - (x1 - x0) / 5;
+        for x in bx..=x1 {
+            let top = on
+                .iter()
+                .filter(|p| p.0 == x)
+                .map(|p| p.1)
+                .min()
+                .expect("column");
+            for y in top.saturating_sub(10)..=top + 1 {
+                rgb.put_pixel(x, y, image::Rgb([250, 250, 250]));
+            }
         }
-    }
-    let blob = measure(&rgb);
-    let truth = 5.0;
-    let clean_deg = clean.measurement.thetas.pelvis_deg.expect("pelvis");
-    let blob_deg = blob.measurement.thetas.pelvis_deg.expect("pelvis");
+    });
+    let truth = PAINTED_PELVIS_DEG;
     assert!((clean_deg - truth).abs() <= 1.0, "clean {clean_deg}");
     assert!((blob_deg - truth).abs() <= 1.0, "with the blob {blob_deg}");
 }
@@ -1020,7 +1009,7 @@ fn a_broken_track_of_the_sock_in_focus_is_joined_and_the_far_sock_is_not() {
     let before = sock_track(0..12, 239.0);
     let far_at_the_same_time = sock_track(20..30, 240.0);
     let far_in_the_shade = sock_track(12..17, 212.0);
-    let joined = join_fragments(chosen, &[before, far_at_the_same_time, far_in_the_shade]);
+    let joined = join_fragments(chosen, vec![before, far_at_the_same_time, far_in_the_shade]);
     let source = |i: usize| joined[i].as_ref().map(|m| m.quality);
     for i in 0..12 {
         assert_eq!(source(i), Some(239.0), "frame {i} from the piece before");
@@ -1032,6 +1021,6 @@ fn a_broken_track_of_the_sock_in_focus_is_joined_and_the_far_sock_is_not() {
         assert_eq!(source(i), Some(228.0), "frame {i} from the chosen track");
     }
     // Too far from the chosen track in time: not the same sock's.
-    let late = join_fragments(sock_track(30..40, 228.0), &[sock_track(0..12, 239.0)]);
+    let late = join_fragments(sock_track(30..40, 228.0), vec![sock_track(0..12, 239.0)]);
     assert!(late[..12].iter().all(Option::is_none));
 }
