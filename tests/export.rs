@@ -173,3 +173,59 @@ fn export_writes_every_format_and_an_overlay() {
         stderr(&o)
     );
 }
+
+/// A hybrid trial has no patch poses to read back: `--overlay` measures it again and draws
+/// its garments (the sock tinted orange), skeleton and axes over every frame.
+#[test]
+fn a_hybrid_trial_s_overlay_shows_its_sock_and_axes() {
+    use sagitta_engine::synth::hybrid::{write_hybrid_trial, HybridTrialParams};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let params = HybridTrialParams {
+        frames: 12,
+        frames_per_cycle: 30.0,
+        ..HybridTrialParams::default()
+    };
+    let s = write_hybrid_trial(dir.path(), "hybrid1", &params).expect("rendered");
+    let session = dir.path().join("hybrid.sagitta.json");
+    s.save(&session).expect("save session");
+    let results = dir.path().join("results");
+    let o = sagitta(&[
+        "run",
+        session.to_str().expect("utf8"),
+        "--out",
+        results.to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.path().join("export");
+    let o = sagitta(&[
+        "export",
+        session.to_str().expect("utf8"),
+        "--results",
+        results.to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+        "--format",
+        "csv",
+        "--overlay",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut video = FfmpegSource::open(&out.join("hybrid1_overlay.mp4")).expect("decodes");
+    assert_eq!(video.info().frame_count, 12, "{}", stderr(&o));
+    let count = |img: &image::RgbImage, f: &dyn Fn([u8; 3]) -> bool| {
+        img.pixels().filter(|p| f(p.0)).count()
+    };
+    // The sock, white, tinted towards (255, 170, 40); the thigh axis (80, 170, 255).
+    let orange = |[r, g, b]: [u8; 3]| r > 220 && (150..230).contains(&g) && b < 170;
+    let blue = |[r, g, b]: [u8; 3]| r < 140 && (130..210).contains(&g) && b > 210;
+    for n in [0, 11] {
+        let frame = video.frame(n).expect("frame");
+        let tinted = count(&frame.rgb, &orange);
+        let axis = count(&frame.rgb, &blue);
+        assert!(tinted > 40, "frame {n}: {tinted} sock pixels tinted");
+        assert!(axis > 30, "frame {n}: {axis} thigh axis pixels");
+    }
+    // The picture it was drawn on has neither.
+    let mut source = sagitta_engine::pipeline::open_trial_video(&s, &s.trials[0]).expect("video");
+    let plain = source.frame(0).expect("frame");
+    assert!(count(&plain.rgb, &orange) < 5 && count(&plain.rgb, &blue) < 5);
+}

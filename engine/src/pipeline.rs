@@ -18,8 +18,10 @@ use crate::calibration::calibrate_plane_from_image;
 use crate::geometry::ImagePoint;
 use crate::hybrid::{
     foreground_from_background, measure_hybrid_frame, measure_hybrid_trial, HybridError,
-    HybridFrameResult, HybridParams, HybridSetup, HybridTrialFrame, StaticBackground,
+    HybridFrameResult, HybridMeasurement, HybridParams, HybridSetup, HybridTrialFrame,
+    StaticBackground,
 };
+use crate::io::overlay::{draw_hybrid_frame, write_frames, OverlayError, OverlayInfo};
 use crate::io::results::{FrameAngles, PatchPose};
 use crate::io::session::{Session, Trial};
 use crate::job::ProgressFn;
@@ -79,6 +81,14 @@ pub enum PipelineError {
         field: &'static str,
         /// What is wrong and what to do.
         message: String,
+    },
+    /// The overlay video could not be written.
+    #[error("trial {trial:?}: {source}")]
+    Overlay {
+        /// The trial.
+        trial: String,
+        /// What the overlay writer said.
+        source: OverlayError,
     },
     /// The caller asked the job to stop.
     #[error("trial {trial:?}: cancelled")]
@@ -603,6 +613,75 @@ pub fn hybrid_frame_overlay(
         source,
     })?;
     Ok(HybridFrameOverlay { result, background })
+}
+
+/// Writes the overlay video of a measured hybrid trial to `path` (MP4 at the video's
+/// rate): every frame of `run` (a [`measure_trial`] result of `trial`) with the garments,
+/// skeleton, circles and cut-edge crossings of [`hybrid_frame_overlay`] (the sock the run
+/// followed, found by its centroid) under the axes and joints the run measured, drawn by
+/// [`crate::io::overlay::draw_hybrid_frame`]. A frame the protocol cannot measure alone is
+/// written with the run's axes only.
+///
+/// # Errors
+/// [`PipelineError::Needs`] / [`PipelineError::Hybrid`] for a trial the protocol cannot
+/// measure or a `run` with no hybrid frames, [`PipelineError::Video`] for a frame that
+/// cannot be read, [`PipelineError::Overlay`] when encoding fails or is cancelled.
+pub fn write_hybrid_overlay(
+    source: &mut dyn FrameSource,
+    session: &Session,
+    trial: &Trial,
+    run: &TrialRun,
+    path: &std::path::Path,
+    on_progress: &mut ProgressFn<'_>,
+) -> Result<OverlayInfo, PipelineError> {
+    let setup = hybrid_setup(session, trial)?;
+    let (Some(first), Some(last)) = (run.hybrid.first(), run.hybrid.last()) else {
+        return Err(PipelineError::Needs {
+            trial: trial.name.clone(),
+            field: "protocol",
+            message: "the run has no hybrid frames to draw".into(),
+        });
+    };
+    let frames = first.frame..=last.frame;
+    let background = hybrid_background(source, trial, frames.clone())?;
+    let measured: std::collections::BTreeMap<usize, &HybridMeasurement> = run
+        .hybrid
+        .iter()
+        .map(|f| (f.frame, &f.measurement))
+        .collect();
+    let params = HybridParams::default();
+    let none = HybridMeasurement::default();
+    let mut draw = |_: usize, frame: usize, img: &mut RgbImage| {
+        let m = measured.get(&frame).copied().unwrap_or(&none);
+        let alone = if img.dimensions() == background.dimensions() {
+            let foreground = foreground_from_background(img, &background, FOREGROUND_THRESHOLD);
+            measure_hybrid_frame(
+                &video::gray_from_rgb(img),
+                &foreground,
+                &setup,
+                &params,
+                m.sock_centroid,
+            )
+            .ok()
+        } else {
+            None
+        };
+        draw_hybrid_frame(img, alone.as_ref().map(|r| &r.overlay), m);
+    };
+    let fps = source.info().fps;
+    write_frames(source, frames, fps, path, on_progress, &mut draw).map_err(|e| match e {
+        OverlayError::Video(source) => PipelineError::Video {
+            trial: trial.name.clone(),
+            source,
+        },
+        OverlayError::Cancelled => PipelineError::Cancelled {
+            trial: trial.name.clone(),
+        },
+        source => PipelineError::Overlay {
+            trial: trial.name.clone(),
+            source,
+        },
+    })
 }
 
 fn measure_hybrid(

@@ -9,13 +9,14 @@ use std::ops::RangeInclusive;
 use std::path::{Path, PathBuf};
 
 use ffmpeg_next as ffmpeg;
-use image::{Rgb, RgbImage};
+use image::{GrayImage, Rgb, RgbImage};
 
 use crate::compare::foot_events::landmark_tracks;
 use crate::geometry::ImagePoint;
+use crate::hybrid::{HybridMeasurement, HybridOverlay};
 use crate::io::results::PatchPose;
 use crate::job::{Progress, ProgressFn};
-use crate::kinematics::Protocol;
+use crate::kinematics::{Protocol, Segment};
 use crate::tracking::{PatchSpec, Pose};
 use crate::video::{FrameSource, VideoError};
 
@@ -307,10 +308,7 @@ pub fn write_overlay(
             by_frame[p.frame - first].push(p);
         }
     }
-    let info = source.info().clone();
-    let mut writer = Mp4Writer::create(path, info.width, info.height, fps)?;
-    for (k, frame) in frames.clone().enumerate() {
-        let mut img = (*source.frame(frame)?.rgb).clone();
+    write_frames(source, frames, fps, path, on_progress, &mut |k, _, img| {
         let axes: Vec<(ImagePoint, ImagePoint)> = protocol
             .axes()
             .iter()
@@ -321,7 +319,30 @@ pub fn write_overlay(
                 ))
             })
             .collect();
-        draw_overlay(&mut img, specs, &by_frame[k], &axes);
+        draw_overlay(img, specs, &by_frame[k], &axes);
+    })
+}
+
+/// Writes `frames` of `source` to `path` (MP4) at `fps`, each drawn over by `draw` first:
+/// `draw(k, frame, picture)` gets the frame's index in the range, its number and its RGB
+/// picture to paint on.
+///
+/// # Errors
+/// [`OverlayError`]: a frame that cannot be read, an encoder that fails, cancellation.
+pub fn write_frames(
+    source: &mut dyn FrameSource,
+    frames: RangeInclusive<usize>,
+    fps: f64,
+    path: &Path,
+    on_progress: &mut ProgressFn<'_>,
+    draw: &mut dyn FnMut(usize, usize, &mut RgbImage),
+) -> Result<OverlayInfo, OverlayError> {
+    let total = frames.end().saturating_sub(*frames.start()) + 1;
+    let info = source.info().clone();
+    let mut writer = Mp4Writer::create(path, info.width, info.height, fps)?;
+    for (k, frame) in frames.enumerate() {
+        let mut img = (*source.frame(frame)?.rgb).clone();
+        draw(k, frame, &mut img);
         writer.push(&img)?;
         let progress = Progress {
             done: k as u64 + 1,
@@ -337,11 +358,129 @@ pub fn write_overlay(
     })
 }
 
+/// Colours of a hybrid frame, as in the GUI's review screen: each segment's axis in its
+/// colour (the underwear in the pelvis's, the sock in the foot's), the skeleton yellow, the
+/// cut-edge crossings red, the joints white.
+pub const PELVIS_RGB: [u8; 3] = [200, 120, 255];
+/// Thigh axis and the M1 circle.
+pub const THIGH_RGB: [u8; 3] = [80, 170, 255];
+/// Shank axis and the M2 circle.
+pub const SHANK_RGB: [u8; 3] = [60, 220, 120];
+/// Foot axis and the sock.
+pub const FOOT_RGB: [u8; 3] = [255, 170, 40];
+/// Skeleton pixels.
+pub const SKELETON_RGB: [u8; 3] = [255, 235, 0];
+/// Where a garment's cut edge meets the skeleton.
+pub const CROSSING_RGB: [u8; 3] = [255, 60, 60];
+/// Hip, knee and ankle points.
+pub const JOINT_RGB: [u8; 3] = [255, 255, 255];
+
+/// The colour of a segment's axis.
+fn segment_rgb(segment: Segment) -> [u8; 3] {
+    match segment {
+        Segment::Pelvis => PELVIS_RGB,
+        Segment::Thigh => THIGH_RGB,
+        Segment::Shank => SHANK_RGB,
+        Segment::Foot | Segment::Rearfoot => FOOT_RGB,
+        Segment::Forefoot => INACTIVE_RGB,
+    }
+}
+
+/// Mixes `rgb` into the pixel at `(x, y)` with weight `alpha` in [0, 1].
+fn blend(img: &mut RgbImage, x: u32, y: u32, rgb: [u8; 3], alpha: f64) {
+    let p = img.get_pixel_mut(x, y);
+    for (c, &t) in p.0.iter_mut().zip(&rgb) {
+        *c = (f64::from(*c) * (1.0 - alpha) + f64::from(t) * alpha).round() as u8;
+    }
+}
+
+/// Draws a circle's outline, one pixel wide (points every half pixel of arc), cut at the
+/// picture's edges.
+fn draw_circle(img: &mut RgbImage, center: ImagePoint, radius_px: f64, rgb: [u8; 3]) {
+    if !(radius_px.is_finite() && radius_px > 0.0 && radius_px < 1e5) {
+        return;
+    }
+    let steps = (radius_px * std::f64::consts::TAU * 2.0).ceil() as usize;
+    let (w, h) = (f64::from(img.width()), f64::from(img.height()));
+    for k in 0..steps {
+        let t = k as f64 / steps as f64 * std::f64::consts::TAU;
+        let (x, y) = (
+            center.x + radius_px * t.cos(),
+            center.y + radius_px * t.sin(),
+        );
+        if x >= 0.0 && y >= 0.0 && x < w && y < h {
+            img.put_pixel(x as u32, y as u32, Rgb(rgb));
+        }
+    }
+}
+
+/// Draws one hybrid frame: `overlay` when given (the garments tinted — underwear, sock, the
+/// other garments faintly white —, the skeleton, the M1 and M2 circles, the cut-edge
+/// crossings as rings), then the measurement's segment axes and its hip, knee and ankle.
+pub fn draw_hybrid_frame(
+    img: &mut RgbImage,
+    overlay: Option<&HybridOverlay>,
+    measurement: &HybridMeasurement,
+) {
+    if let Some(o) = overlay {
+        let (w, h) = img.dimensions();
+        let on = |m: &Option<GrayImage>, x: u32, y: u32| {
+            m.as_ref()
+                .is_some_and(|m| x < m.width() && y < m.height() && m.get_pixel(x, y).0[0] > 127)
+        };
+        let (gw, gh) = o.garments.dimensions();
+        for y in 0..h.min(gh) {
+            for x in 0..w.min(gw) {
+                if on(&o.sock, x, y) {
+                    blend(img, x, y, FOOT_RGB, 0.6);
+                } else if on(&o.underwear, x, y) {
+                    blend(img, x, y, PELVIS_RGB, 0.6);
+                } else if o.garments.get_pixel(x, y).0[0] > 127 {
+                    blend(img, x, y, JOINT_RGB, 0.3);
+                }
+            }
+        }
+        for &[x, y] in &o.skeleton_px {
+            if x < w && y < h {
+                img.put_pixel(x, y, Rgb(SKELETON_RGB));
+            }
+        }
+        let about_hip = |c: ImagePoint| {
+            measurement
+                .hip
+                .is_some_and(|p| (p.x - c.x).hypot(p.y - c.y) < 1e-3)
+        };
+        for c in &o.circles {
+            let rgb = if about_hip(c.center) {
+                THIGH_RGB
+            } else {
+                SHANK_RGB
+            };
+            draw_circle(img, c.center, c.radius_px, rgb);
+        }
+        for p in &o.intersections {
+            draw_circle(img, *p, 6.0, CROSSING_RGB);
+            draw_circle(img, *p, 6.5, CROSSING_RGB);
+        }
+    }
+    for a in &measurement.axes {
+        draw_line(img, a.from, a.to, segment_rgb(a.segment));
+    }
+    let joints = [
+        measurement.hip,
+        measurement.knee_from_thigh.or(measurement.knee_from_shank),
+        measurement.ankle,
+    ];
+    for p in joints.into_iter().flatten() {
+        disc(img, p.x, p.y, 4.5, [0, 0, 0]);
+        disc(img, p.x, p.y, 3.0, JOINT_RGB);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::io::session::PatchRole;
-    use crate::kinematics::Segment;
 
     #[test]
     fn patch_outline_is_drawn_where_the_pose_says() {
@@ -382,5 +521,57 @@ mod tests {
         };
         draw_overlay(&mut img, &specs, &[&p], &[]);
         assert_eq!(img.get_pixel(15, 20).0, INACTIVE_RGB);
+    }
+    #[test]
+    fn a_hybrid_frame_shows_its_garments_skeleton_circles_and_axes() {
+        use crate::hybrid::{OverlayCircle, SegmentAxis};
+        let (w, h) = (60, 60);
+        let mut img = RgbImage::from_pixel(w, h, Rgb([100, 100, 100]));
+        let mut garments = GrayImage::new(w, h);
+        let mut sock = GrayImage::new(w, h);
+        for y in 40..50 {
+            for x in 10..30 {
+                garments.put_pixel(x, y, image::Luma([255]));
+                sock.put_pixel(x, y, image::Luma([255]));
+            }
+            // The far sock: a garment, not the sock used.
+            for x in 40..50 {
+                garments.put_pixel(x, y, image::Luma([255]));
+            }
+        }
+        let overlay = HybridOverlay {
+            garment_threshold: 180,
+            garments,
+            underwear: None,
+            sock: Some(sock),
+            skeleton_px: vec![[5, 5], [5, 6]],
+            intersections: Vec::new(),
+            circles: vec![OverlayCircle {
+                center: ImagePoint::new(30.0, 20.0),
+                radius_px: 10.0,
+            }],
+        };
+        let mut m = HybridMeasurement::default();
+        m.axes.push(SegmentAxis {
+            segment: Segment::Thigh,
+            from: ImagePoint::new(50.0, 2.0),
+            to: ImagePoint::new(50.0, 30.0),
+        });
+        draw_hybrid_frame(&mut img, Some(&overlay), &m);
+        // The sock tinted orange, the far sock faintly white, the rest as it was.
+        let [r, g, b] = img.get_pixel(20, 45).0;
+        assert!(r > 180 && g > 130 && b < 80, "sock ({r}, {g}, {b})");
+        let [r, g, b] = img.get_pixel(45, 45).0;
+        assert!(r == g && g == b && r > 120, "far sock ({r}, {g}, {b})");
+        assert_eq!(img.get_pixel(35, 55).0, [100, 100, 100]);
+        assert_eq!(img.get_pixel(5, 6).0, SKELETON_RGB);
+        // The M2 circle (not about a hip) in the shank's colour, through (40, 20).
+        assert_eq!(img.get_pixel(39, 20).0, SHANK_RGB);
+        assert_eq!(img.get_pixel(50, 15).0, THIGH_RGB);
+        // Without the overlay only the axes are drawn.
+        let mut plain = RgbImage::from_pixel(w, h, Rgb([100, 100, 100]));
+        draw_hybrid_frame(&mut plain, None, &m);
+        assert_eq!(plain.get_pixel(20, 45).0, [100, 100, 100]);
+        assert_eq!(plain.get_pixel(50, 15).0, THIGH_RGB);
     }
 }
