@@ -49,6 +49,7 @@ use crate::geometry::{
 use crate::io::session::Anthropometrics;
 use crate::job::{Progress, ProgressFn};
 use crate::kinematics::{Angle, Segment, SegmentThetas};
+use crate::segmentation::runs::label_runs;
 use crate::video::{Frame, FrameSource, VideoError};
 
 use self::ops::{
@@ -291,6 +292,8 @@ pub struct HybridMeasurement {
     pub underwear_blobs: usize,
     /// Centroid of the sock used.
     pub sock_centroid: Option<ImagePoint>,
+    /// Area of the sock used, pixels.
+    pub sock_area_px: Option<usize>,
     /// The four axes, as far as measured.
     pub axes: Vec<SegmentAxis>,
 }
@@ -777,8 +780,33 @@ fn take_out_thick(dim: &GrayImage, min_area_px: usize, targets: &mut [&mut GrayI
     if !interior.iter().any(|&n| n >= min_area_px) {
         return false;
     }
+    // A thick blob's core (its interior pixels) and the pixels next to it go; a one-pixel
+    // line it reaches further along does not: that is the blurred rim of a brighter
+    // neighbour (the near sock's edge, dimmed by its surroundings), and taking it out with
+    // the far sock cut the near sock off from its shank.
+    let thick = |l: u32| l != 0 && interior[l as usize] >= min_area_px;
+    let is_core = |i: usize| {
+        let (x, y) = (i % wu, i / wu);
+        let l = labels.labels[i];
+        x > 0
+            && y > 0
+            && x + 1 < wu
+            && y + 1 < h as usize
+            && [i - 1, i + 1, i - wu, i + wu]
+                .iter()
+                .all(|&j| labels.labels[j] == l)
+    };
+    let hu = h as usize;
     for (i, &l) in labels.labels.iter().enumerate() {
-        if l != 0 && interior[l as usize] >= min_area_px {
+        if !thick(l) {
+            continue;
+        }
+        let (x, y) = (i % wu, i / wu);
+        let near_core = (y.saturating_sub(1)..=(y + 1).min(hu - 1)).any(|ny| {
+            (x.saturating_sub(1)..=(x + 1).min(wu - 1))
+                .any(|nx| labels.labels[ny * wu + nx] == l && is_core(ny * wu + nx))
+        });
+        if near_core {
             for t in targets.iter_mut() {
                 t.as_mut()[i] = 0;
             }
@@ -1000,6 +1028,26 @@ fn to_points(pixels: &[(u32, u32)]) -> Vec<ImagePoint> {
         .collect()
 }
 
+/// The blobs of `labels` among `candidates` that share rows with the largest of them. An
+/// arm splits the underwear into pieces side by side, each spanning some of the garment's
+/// rows; a pale box of the background that the drifting light made foreground, below the
+/// underwear and beside the far thigh, shares none, and merged by the hull it would stretch
+/// the garment down over the thigh.
+fn same_band_as_largest(labels: &Labels, candidates: Vec<u32>) -> Vec<u32> {
+    let blob = |l: u32| &labels.blobs[l as usize - 1];
+    let Some(&largest) = candidates.iter().max_by_key(|&&l| blob(l).area_px) else {
+        return candidates;
+    };
+    let [_, top, _, bottom] = blob(largest).bbox_px;
+    candidates
+        .into_iter()
+        .filter(|&l| {
+            let [_, t, _, b] = blob(l).bbox_px;
+            t <= bottom && b >= top
+        })
+        .collect()
+}
+
 /// The per-leg measurement for one sock candidate.
 fn measure_leg(
     analysis: &FrameAnalysis,
@@ -1017,6 +1065,7 @@ fn measure_leg(
     let sock = analysis.labels.mask_of(&[sock_label]);
     let sock_blob = &analysis.labels.blobs[sock_label as usize - 1];
     m.sock_centroid = Some(sock_blob.centroid);
+    m.sock_area_px = Some(sock_blob.area_px);
 
     // Ankle: the sock's cut edge (against the shank's skin) on the skeleton; the highest one.
     let sock_cut = cut_edge(analysis, &sock, params.cut_edge_reach_px);
@@ -1050,6 +1099,7 @@ fn measure_leg(
         })
         .map(|b| b.label)
         .collect();
+    let underwear_labels = same_band_as_largest(&analysis.labels, underwear_labels);
     m.underwear_blobs = underwear_labels.len();
     let mut pelvis_theta = None;
     let mut hip_candidates: Vec<(ImagePoint, bool)> = Vec::new();
@@ -1667,6 +1717,11 @@ impl StaticBackground {
 /// `threshold`, its one-pixel seams bridged, keeping only the largest 8-connected component
 /// (the subject).
 ///
+/// A white pixel (bright, its channels within [`WHITE_MAX_SPREAD`]) brighter than the
+/// background in every channel by more than half the threshold is foreground too where it
+/// joins, through such pixels, one over the threshold: a white sock over a pale box of the
+/// background is lost otherwise, cut across, and its foot line tilts with the cut.
+///
 /// The camera's exposure may drift from the background's: the background is first scaled by
 /// the frame's gain, a line across the picture ([`gain_across`]), wherever that gain is more
 /// than 1 % away from 1.
@@ -1680,45 +1735,56 @@ pub fn foreground_from_background(
 ) -> GrayImage {
     assert_eq!(frame.dimensions(), background.dimensions(), "image sizes");
     let (w, _) = frame.dimensions();
-    let mut mask = GrayImage::new(frame.width(), frame.height());
+    // Per pixel: over the threshold, white and over half of it, or neither.
+    let mut class = GrayImage::new(frame.width(), frame.height());
+    let (t, low) = (f32::from(threshold), f32::from(threshold / 2));
+    let classify = |p: &[u8], q: [f32; 3]| -> u8 {
+        let d = [
+            f32::from(p[0]) - q[0],
+            f32::from(p[1]) - q[1],
+            f32::from(p[2]) - q[2],
+        ];
+        let off = d[0].abs().max(d[1].abs()).max(d[2].abs());
+        if off > t {
+            OVER_THRESHOLD
+        } else if off > low && d[0].min(d[1]).min(d[2]) > low && is_white(p) {
+            WHITE_OVER_HALF
+        } else {
+            0
+        }
+    };
     let (a, b) = gain_across(frame, background);
     let drifted = (a - 1.0).abs() > 0.01 || (a + b * f64::from(w) - 1.0).abs() > 0.01;
     if drifted && w > 0 {
         let gains: Vec<f32> = (0..w).map(|x| (a + b * f64::from(x)) as f32).collect();
-        let t = f32::from(threshold);
-        for ((mrow, frow), brow) in mask
+        for ((crow, frow), brow) in class
             .as_mut()
             .chunks_exact_mut(w as usize)
             .zip(frame.as_raw().chunks_exact(3 * w as usize))
             .zip(background.as_raw().chunks_exact(3 * w as usize))
         {
-            for (((dst, p), q), &g) in mrow
+            for (((dst, p), q), &g) in crow
                 .iter_mut()
                 .zip(frow.chunks_exact(3))
                 .zip(brow.chunks_exact(3))
                 .zip(&gains)
             {
-                if p.iter()
-                    .zip(q)
-                    // A camera saturates: the background brightened past white is white.
-                    .any(|(&p, &q)| (f32::from(p) - (g * f32::from(q)).min(255.0)).abs() > t)
-                {
-                    *dst = ON;
-                }
+                // A camera saturates: the background brightened past white is white.
+                let q = [0, 1, 2].map(|c| (g * f32::from(q[c])).min(255.0));
+                *dst = classify(p, q);
             }
         }
     } else {
-        for (dst, (p, q)) in mask.iter_mut().zip(
+        for (dst, (p, q)) in class.iter_mut().zip(
             frame
                 .as_raw()
                 .chunks_exact(3)
                 .zip(background.as_raw().chunks_exact(3)),
         ) {
-            if p.iter().zip(q).any(|(p, q)| p.abs_diff(*q) > threshold) {
-                *dst = ON;
-            }
+            *dst = classify(p, [0, 1, 2].map(|c| f32::from(q[c])));
         }
     }
+    let mask = hysteresis(&class);
     // A one-pixel seam where the background matches the subject must not cut a limb off
     // before the largest component is taken.
     let mask = bridge_one_pixel_gaps(&mask);
@@ -1727,6 +1793,44 @@ pub fn foreground_from_background(
         Some(b) => labels.mask_of(&[b.label]),
         None => mask,
     }
+}
+
+/// Luma at or above which a neutral pixel may be a white garment.
+const WHITE_MIN_LUMA: u8 = 150;
+/// Largest spread between a white garment's channels, grey levels.
+const WHITE_MAX_SPREAD: u8 = 40;
+/// [`foreground_from_background`]'s classes: off by more than the threshold; white and
+/// brighter than the background by more than half of it in every channel.
+const OVER_THRESHOLD: u8 = 2;
+const WHITE_OVER_HALF: u8 = 1;
+
+/// A bright neutral pixel: luma at least [`WHITE_MIN_LUMA`], channels within
+/// [`WHITE_MAX_SPREAD`].
+fn is_white(p: &[u8]) -> bool {
+    let (lo, hi) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
+    hi - lo <= WHITE_MAX_SPREAD && crate::video::luma_bt601(p) >= WHITE_MIN_LUMA
+}
+
+/// The pixels of `class` [`OVER_THRESHOLD`], with those [`WHITE_OVER_HALF`] that are
+/// 8-connected to them through such pixels (0/255).
+fn hysteresis(class: &GrayImage) -> GrayImage {
+    let (w, h) = class.dimensions();
+    let components = label_runs(class, |v| v != 0, true);
+    let wu = w as usize;
+    let mut strong = vec![false; components.count];
+    for (run, &c) in components.runs.iter().zip(&components.component) {
+        let row = &class.as_raw()[run.y as usize * wu..][run.x0 as usize..run.x1 as usize];
+        if row.contains(&OVER_THRESHOLD) {
+            strong[c as usize] = true;
+        }
+    }
+    let mut mask = GrayImage::new(w, h);
+    for (run, &c) in components.runs.iter().zip(&components.component) {
+        if strong[c as usize] {
+            mask.as_mut()[run.y as usize * wu..][run.x0 as usize..run.x1 as usize].fill(ON);
+        }
+    }
+    mask
 }
 
 /// Grid step, pixels, of the samples [`gain_across`] fits.
@@ -1980,6 +2084,7 @@ pub fn measure_hybrid_trial(
         None => vec![None; n],
     };
     let visible = chosen_frames.iter().filter(|m| m.is_some()).count();
+    drop_feet_of_truncated_socks(&mut chosen_frames);
     reject_outliers(&mut chosen_frames);
     let frames = times
         .into_iter()
@@ -2180,6 +2285,36 @@ pub const OUTLIER_MAX_DEVIATION_DEG: [f64; 4] = [6.0, 10.0, 10.0, 12.0];
 
 /// Clears segment angles that jump away from their neighbours in time (see
 /// [`OUTLIER_MAX_DEVIATION_DEG`]), then recomputes the joint angles and their axes.
+/// A sock seen with under this share of its median area is cut short (most of it as white
+/// as the background behind it): its lower edge is not the sole.
+pub const MIN_SOCK_AREA_FRACTION: f64 = 0.5;
+
+/// Leaves the foot unmeasured in the frames where the sock's blob has under
+/// [`MIN_SOCK_AREA_FRACTION`] of its median area over the trial. The sock is a rigid shape
+/// beside the camera: its area holds within a few per cent through the cycle, so a blob a
+/// fraction of that is what the background left of it, and the line along its lower edge
+/// was 10-15 degrees off in such frames. The ankle point, hence the shank, stays.
+fn drop_feet_of_truncated_socks(frames: &mut [Option<HybridMeasurement>]) {
+    let mut areas: Vec<usize> = frames
+        .iter()
+        .flatten()
+        .filter_map(|m| m.sock_area_px)
+        .collect();
+    if areas.len() < 3 {
+        return;
+    }
+    let mid = areas.len() / 2;
+    let median = *areas.select_nth_unstable(mid).1 as f64;
+    for m in frames.iter_mut().flatten() {
+        if m.sock_area_px
+            .is_some_and(|a| (a as f64) < MIN_SOCK_AREA_FRACTION * median)
+        {
+            m.thetas.foot_deg = None;
+            m.axes.retain(|a| a.segment != Segment::Foot);
+        }
+    }
+}
+
 fn reject_outliers(frames: &mut [Option<HybridMeasurement>]) {
     let segments = [
         Segment::Pelvis,

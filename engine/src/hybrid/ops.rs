@@ -79,7 +79,7 @@ pub fn otsu_from_histogram(hist: &[u64; 256]) -> Option<u8> {
 /// The histogram is smoothed over `2 × smooth_bins + 1` bins; its highest bin is the main
 /// mode. The valley is the level below it that lies deepest under the highest bin darker
 /// than itself, that bin (the darker mode) being at least `min_separation` levels below the
-/// main mode. It counts when it is at most `max_valley_ratio` times the darker mode's height
+/// main mode; of valleys equally deep, the brightest. It counts when it is at most `max_valley_ratio` times the darker mode's height
 /// and at least `min_share` of the pixels are at or below it. Brighter outliers (a light wall
 /// inside the mask) do not matter.
 pub fn darker_mode_valley(
@@ -119,8 +119,10 @@ pub fn darker_mode_valley(
         {
             continue;
         }
+        // Of valleys equally deep (empty ones, typically) the brightest: everything darker
+        // than the main population goes, not only the darkest of the others.
         let depth = smooth[v] / peak;
-        if best.is_none_or(|b| depth < b.0) {
+        if best.is_none_or(|b| depth <= b.0) {
             best = Some((depth, v));
         }
     }
@@ -790,6 +792,25 @@ mod tests {
         spikes[89] = 16089;
         let valley = darker_mode_valley(&spikes, 4, 10, 0.6, 0.02).expect("darker mode");
         assert!((75..=84).contains(&valley), "{valley}");
+        // Two darker populations, each behind an empty valley (a sock's shaded rim at 195,
+        // the far sock at 215-222, the near sock at 250-255, as in a rendered frame): the
+        // valley is the brighter one, so that both go, not only the darkest.
+        let mut socks = [0u64; 256];
+        for (v, n) in [
+            (194, 70),
+            (195, 47),
+            (213, 191),
+            (219, 95),
+            (220, 272),
+            (221, 144),
+        ] {
+            socks[v] = n;
+        }
+        for (v, n) in [(251, 172), (252, 486), (253, 869), (254, 672), (255, 208)] {
+            socks[v] = n;
+        }
+        let valley = darker_mode_valley(&socks, 4, 12, 0.6, 0.02).expect("darker mode");
+        assert!((226..=246).contains(&valley), "{valley}");
         // Too few dark pixels to be a population.
         let mut rare = one;
         rare[40] = 10;

@@ -1024,3 +1024,151 @@ fn a_broken_track_of_the_sock_in_focus_is_joined_and_the_far_sock_is_not() {
     let late = join_fragments(sock_track(30..40, 228.0), vec![sock_track(0..12, 239.0)]);
     assert!(late[..12].iter().all(Option::is_none));
 }
+
+/// The far sock's thick part goes, with the pixels next to it; the one-pixel rim it touches
+/// (a brighter sock's blurred edge, dim like the far sock) stays beyond that, so the near
+/// sock it rings is not cut off from its shank.
+#[test]
+fn taking_out_a_thick_dim_blob_leaves_the_thin_rim_it_touches() {
+    let (w, h) = (40, 30);
+    let mut dim = GrayImage::new(w, h);
+    let set = |m: &mut GrayImage, x0: u32, x1: u32, y0: u32, y1: u32| {
+        for y in y0..y1 {
+            for x in x0..x1 {
+                m.put_pixel(x, y, Luma([ON]));
+            }
+        }
+    };
+    // The far sock: a 10 x 10 block at x 2..12, y 2..12.
+    set(&mut dim, 2, 12, 2, 12);
+    // A one-pixel ring around the near sock (x 12..30, y 8..20), its left side on the
+    // block's right edge.
+    set(&mut dim, 12, 30, 8, 9);
+    set(&mut dim, 12, 30, 19, 20);
+    set(&mut dim, 12, 13, 8, 20);
+    set(&mut dim, 29, 30, 8, 20);
+    // A thin line on its own, far from any block.
+    set(&mut dim, 2, 20, 26, 27);
+    let mut target = GrayImage::from_pixel(w, h, Luma([ON]));
+    assert!(take_out_thick(&dim, 20, &mut [&mut target]));
+    let on = |x: u32, y: u32| target.get_pixel(x, y)[0] != 0;
+    for y in 2..12 {
+        for x in 2..12 {
+            assert!(!on(x, y), "far sock ({x}, {y}) taken out");
+        }
+    }
+    // The ring pixels next to the block's core go; the rest of the ring stays.
+    assert!(!on(12, 9) && !on(12, 10), "ring next to the block");
+    for x in 14..30 {
+        assert!(on(x, 8) && on(x, 19), "ring ({x}, 8) / ({x}, 19) stays");
+    }
+    for y in 13..20 {
+        assert!(on(12, y) && on(29, y), "ring side at y {y} stays");
+    }
+    for x in 2..20 {
+        assert!(on(x, 26), "lone thin line stays");
+    }
+    // No thick blob: nothing changes.
+    let mut untouched = GrayImage::from_pixel(w, h, Luma([ON]));
+    let thin = GrayImage::from_fn(w, h, |x, y| Luma([if y == 5 && x > 3 { ON } else { 0 }]));
+    assert!(!take_out_thick(&thin, 20, &mut [&mut untouched]));
+    assert!(untouched.as_raw().iter().all(|&v| v == ON));
+}
+
+/// A white sock over a pale box of the background differs from it by less than the
+/// threshold: it is foreground where it joins the leg (brighter in every channel by over
+/// half the threshold), and such a white patch on its own, or a grey one by the leg, is not.
+#[test]
+fn a_white_sock_over_a_pale_box_is_foreground_where_it_joins_the_leg() {
+    let (w, h) = (60, 60);
+    let mut background = RgbImage::from_pixel(w, h, image::Rgb([100, 100, 100]));
+    let mut frame = background.clone();
+    let fill = |img: &mut RgbImage, x0: u32, x1: u32, y0: u32, y1: u32, rgb: [u8; 3]| {
+        for y in y0..y1 {
+            for x in x0..x1 {
+                img.put_pixel(x, y, image::Rgb(rgb));
+            }
+        }
+    };
+    // The pale box behind the foot.
+    fill(&mut background, 15, 50, 30, 55, [214, 205, 208]);
+    fill(&mut frame, 15, 50, 30, 55, [214, 205, 208]);
+    // The leg, brown, down to the box; the sock, white, on the box below it.
+    fill(&mut frame, 25, 31, 0, 36, [110, 70, 50]);
+    fill(&mut frame, 22, 40, 36, 46, [230, 230, 228]);
+    // A white patch on the box, apart from the leg; a grey one by the leg, on the wall.
+    fill(&mut frame, 44, 48, 48, 52, [230, 230, 228]);
+    fill(&mut frame, 31, 36, 5, 15, [122, 122, 122]);
+    let mask = foreground_from_background(&frame, &background, 30);
+    let on = |x: u32, y: u32| mask.get_pixel(x, y)[0] != 0;
+    for y in 36..46 {
+        for x in 22..40 {
+            assert!(on(x, y), "sock ({x}, {y})");
+        }
+    }
+    assert!(on(27, 10), "leg");
+    assert!(!on(46, 50), "white patch apart from the leg");
+    assert!(!on(34, 10), "grey patch by the leg");
+    assert!(!on(20, 50), "the box itself");
+}
+
+/// A sock blob with a fraction of its median area leaves its frame's foot unmeasured; the
+/// rest of that frame, and the other frames, keep theirs.
+#[test]
+fn a_sock_cut_short_by_the_background_gives_no_foot() {
+    let frame = |area: usize| {
+        let mut m = HybridMeasurement {
+            sock_area_px: Some(area),
+            ..HybridMeasurement::default()
+        };
+        m.thetas.foot_deg = Some(-80.0);
+        m.thetas.shank_deg = Some(-95.0);
+        m.axes.push(SegmentAxis {
+            segment: Segment::Foot,
+            from: ImagePoint::new(0.0, 0.0),
+            to: ImagePoint::new(10.0, 0.0),
+        });
+        Some(m)
+    };
+    let mut frames: Vec<Option<HybridMeasurement>> = [1000, 980, 1010, 300, 990, 1005]
+        .map(frame)
+        .into_iter()
+        .collect();
+    frames.push(None);
+    drop_feet_of_truncated_socks(&mut frames);
+    for (i, f) in frames.iter().enumerate().take(6) {
+        let m = f.as_ref().expect("measured");
+        assert_eq!(m.thetas.shank_deg, Some(-95.0), "frame {i}: shank stays");
+        if i == 3 {
+            assert_eq!(m.thetas.foot_deg, None, "frame 3: 30 % of the sock");
+            assert!(m.axes.iter().all(|a| a.segment != Segment::Foot));
+        } else {
+            assert_eq!(m.thetas.foot_deg, Some(-80.0), "frame {i}");
+            assert_eq!(m.axes.len(), 1);
+        }
+    }
+}
+
+/// Underwear pieces side by side (an arm between them) share rows and are merged; a bright
+/// blob below the garment, in the band the ankle allows, shares none and is left out.
+#[test]
+fn underwear_pieces_share_rows_and_a_blob_below_them_is_left_out() {
+    let mut mask = GrayImage::new(60, 50);
+    let mut set = |x0: u32, x1: u32, y0: u32, y1: u32| {
+        for y in y0..y1 {
+            for x in x0..x1 {
+                mask.put_pixel(x, y, Luma([ON]));
+            }
+        }
+    };
+    set(5, 25, 10, 20); // the larger piece
+    set(30, 40, 13, 23); // the piece beyond the arm, a little lower
+    set(42, 55, 30, 40); // a pale box below
+    let labels = label_components(&mask);
+    let at = |x: usize, y: usize| labels.labels[y * 60 + x];
+    let (big, beyond, below) = (at(10, 15), at(35, 18), at(50, 35));
+    let kept = same_band_as_largest(&labels, vec![below, beyond, big]);
+    assert_eq!(kept, vec![beyond, big]);
+    assert_eq!(same_band_as_largest(&labels, vec![below]), vec![below]);
+    assert!(same_band_as_largest(&labels, Vec::new()).is_empty());
+}
