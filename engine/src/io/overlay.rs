@@ -71,6 +71,11 @@ fn disc(img: &mut RgbImage, x: f64, y: f64, radius: f64, rgb: [u8; 3]) {
 
 /// Draws a line of width [`LINE_WIDTH_PX`] from `a` to `b` (discs along it, every half pixel).
 pub fn draw_line(img: &mut RgbImage, a: ImagePoint, b: ImagePoint, rgb: [u8; 3]) {
+    draw_line_width(img, a, b, rgb, LINE_WIDTH_PX);
+}
+
+/// Draws a line of `width_px` from `a` to `b` (discs along it, every half pixel).
+fn draw_line_width(img: &mut RgbImage, a: ImagePoint, b: ImagePoint, rgb: [u8; 3], width_px: f64) {
     let length = a.to(b).length_px();
     if !length.is_finite() || length > 1e5 {
         return;
@@ -82,7 +87,7 @@ pub fn draw_line(img: &mut RgbImage, a: ImagePoint, b: ImagePoint, rgb: [u8; 3])
             img,
             a.x + (b.x - a.x) * t,
             a.y + (b.y - a.y) * t,
-            LINE_WIDTH_PX / 2.0,
+            width_px / 2.0,
             rgb,
         );
     }
@@ -462,6 +467,10 @@ pub fn draw_hybrid_frame(
             draw_circle(img, *p, 6.0, CROSSING_RGB);
             draw_circle(img, *p, 6.5, CROSSING_RGB);
         }
+    }
+    // Each axis edged in black, so that the foot's shows over the sock tinted its colour.
+    for a in &measurement.axes {
+        draw_line_width(img, a.from, a.to, [0, 0, 0], LINE_WIDTH_PX + 2.0);
     }
     for a in &measurement.axes {
         draw_line(img, a.from, a.to, segment_rgb(a.segment));
