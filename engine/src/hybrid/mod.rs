@@ -1717,7 +1717,7 @@ impl StaticBackground {
 /// `threshold`, its one-pixel seams bridged, keeping only the largest 8-connected component
 /// (the subject).
 ///
-/// A white pixel (bright, its channels within [`WHITE_MAX_SPREAD`]) brighter than the
+/// A white pixel (luma at least 150, its channels within 40 grey levels) brighter than the
 /// background in every channel by more than half the threshold is foreground too where it
 /// joins, through such pixels, one over the threshold: a white sock over a pale box of the
 /// background is lost otherwise, cut across, and its foot line tilts with the cut.
