@@ -2084,7 +2084,7 @@ pub fn measure_hybrid_trial(
         None => vec![None; n],
     };
     let visible = chosen_frames.iter().filter(|m| m.is_some()).count();
-    drop_feet_of_truncated_socks(&mut chosen_frames);
+    drop_feet_of_misshapen_socks(&mut chosen_frames);
     reject_outliers(&mut chosen_frames);
     let frames = times
         .into_iter()
@@ -2289,12 +2289,19 @@ pub const OUTLIER_MAX_DEVIATION_DEG: [f64; 4] = [6.0, 10.0, 10.0, 12.0];
 /// as the background behind it): its lower edge is not the sole.
 pub const MIN_SOCK_AREA_FRACTION: f64 = 0.5;
 
+/// A sock seen with over this share of its median area is both socks merged in one blob,
+/// the far one not set off by its shade: the lower edge runs along either.
+pub const MAX_SOCK_AREA_FRACTION: f64 = 1.5;
+
 /// Leaves the foot unmeasured in the frames where the sock's blob has under
-/// [`MIN_SOCK_AREA_FRACTION`] of its median area over the trial. The sock is a rigid shape
+/// [`MIN_SOCK_AREA_FRACTION`] of its median area over the trial, or over
+/// [`MAX_SOCK_AREA_FRACTION`]. The sock is a rigid shape
 /// beside the camera: its area holds within a few per cent through the cycle, so a blob a
 /// fraction of that is what the background left of it, and the line along its lower edge
-/// was 10-15 degrees off in such frames. The ankle point, hence the shank, stays.
-fn drop_feet_of_truncated_socks(frames: &mut [Option<HybridMeasurement>]) {
+/// was 10-15 degrees off in such frames; a blob of both socks gave feet 30-60 degrees off
+/// (and, left in, made the outlier test throw out the good frames beside them). The ankle
+/// point, hence the shank, stays.
+fn drop_feet_of_misshapen_socks(frames: &mut [Option<HybridMeasurement>]) {
     let mut areas: Vec<usize> = frames
         .iter()
         .flatten()
@@ -2306,9 +2313,10 @@ fn drop_feet_of_truncated_socks(frames: &mut [Option<HybridMeasurement>]) {
     let mid = areas.len() / 2;
     let median = *areas.select_nth_unstable(mid).1 as f64;
     for m in frames.iter_mut().flatten() {
-        if m.sock_area_px
-            .is_some_and(|a| (a as f64) < MIN_SOCK_AREA_FRACTION * median)
-        {
+        if m.sock_area_px.is_some_and(|a| {
+            let a = a as f64;
+            a < MIN_SOCK_AREA_FRACTION * median || a > MAX_SOCK_AREA_FRACTION * median
+        }) {
             m.thetas.foot_deg = None;
             m.axes.retain(|a| a.segment != Segment::Foot);
         }

@@ -1112,8 +1112,8 @@ fn a_white_sock_over_a_pale_box_is_foreground_where_it_joins_the_leg() {
     assert!(!on(20, 50), "the box itself");
 }
 
-/// A sock blob with a fraction of its median area leaves its frame's foot unmeasured; the
-/// rest of that frame, and the other frames, keep theirs.
+/// A sock blob with a fraction of its median area, or both socks' worth, leaves its frame's
+/// foot unmeasured; the rest of that frame, and the other frames, keep theirs.
 #[test]
 fn a_sock_cut_short_by_the_background_gives_no_foot() {
     let frame = |area: usize| {
@@ -1130,17 +1130,20 @@ fn a_sock_cut_short_by_the_background_gives_no_foot() {
         });
         Some(m)
     };
-    let mut frames: Vec<Option<HybridMeasurement>> = [1000, 980, 1010, 300, 990, 1005]
+    let mut frames: Vec<Option<HybridMeasurement>> = [1000, 980, 1010, 300, 990, 1005, 1800]
         .map(frame)
         .into_iter()
         .collect();
     frames.push(None);
-    drop_feet_of_truncated_socks(&mut frames);
-    for (i, f) in frames.iter().enumerate().take(6) {
+    drop_feet_of_misshapen_socks(&mut frames);
+    for (i, f) in frames.iter().enumerate().take(7) {
         let m = f.as_ref().expect("measured");
         assert_eq!(m.thetas.shank_deg, Some(-95.0), "frame {i}: shank stays");
-        if i == 3 {
-            assert_eq!(m.thetas.foot_deg, None, "frame 3: 30 % of the sock");
+        if i == 3 || i == 6 {
+            assert_eq!(
+                m.thetas.foot_deg, None,
+                "frame {i}: 30 % or 180 % of the sock"
+            );
             assert!(m.axes.iter().all(|a| a.segment != Segment::Foot));
         } else {
             assert_eq!(m.thetas.foot_deg, Some(-80.0), "frame {i}");
