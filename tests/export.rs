@@ -10,6 +10,37 @@ use common::{render_leg, sagitta, stderr, trial_json, write_session};
 use sagitta_engine::io::c3d::C3dFile;
 use sagitta_engine::video::{FfmpegSource, FrameSource};
 
+/// `sagitta run SESSION --out DIR/results`, then `sagitta export` of those results into
+/// `DIR/export` with `extra` arguments; both must succeed. Returns the results and export
+/// folders and the export's stderr.
+fn run_and_export(
+    dir: &std::path::Path,
+    session: &std::path::Path,
+    extra: &[&str],
+) -> (std::path::PathBuf, std::path::PathBuf, String) {
+    let results = dir.join("results");
+    let o = sagitta(&[
+        "run",
+        session.to_str().expect("utf8"),
+        "--out",
+        results.to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.join("export");
+    let mut args = vec![
+        "export",
+        session.to_str().expect("utf8"),
+        "--results",
+        results.to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+    ];
+    args.extend_from_slice(extra);
+    let o = sagitta(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    (results, out, stderr(&o))
+}
+
 #[test]
 fn export_writes_every_format_and_an_overlay() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -27,26 +58,7 @@ fn export_writes_every_format_and_an_overlay() {
         serde_json::json!({ "heel_strike": [3, 15, 27], "toe_off": [10, 22] }),
     );
     let session = write_session(dir.path(), vec![trial]);
-    let results = dir.path().join("results");
-    let o = sagitta(&[
-        "run",
-        session.to_str().expect("utf8"),
-        "--out",
-        results.to_str().expect("utf8"),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let out = dir.path().join("export");
-    let o = sagitta(&[
-        "export",
-        session.to_str().expect("utf8"),
-        "--results",
-        results.to_str().expect("utf8"),
-        "--out",
-        out.to_str().expect("utf8"),
-        "--overlay",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let log = stderr(&o);
+    let (results, out, log) = run_and_export(dir.path(), &session, &["--overlay"]);
 
     // Per frame: angles.csv's table, under a file name made of the trial name.
     let frames_csv = std::fs::read_to_string(out.join("walk_01_frames.csv")).expect("frames");
@@ -188,29 +200,9 @@ fn a_hybrid_trial_s_overlay_shows_its_sock_and_axes() {
     let s = write_hybrid_trial(dir.path(), "hybrid1", &params).expect("rendered");
     let session = dir.path().join("hybrid.sagitta.json");
     s.save(&session).expect("save session");
-    let results = dir.path().join("results");
-    let o = sagitta(&[
-        "run",
-        session.to_str().expect("utf8"),
-        "--out",
-        results.to_str().expect("utf8"),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let out = dir.path().join("export");
-    let o = sagitta(&[
-        "export",
-        session.to_str().expect("utf8"),
-        "--results",
-        results.to_str().expect("utf8"),
-        "--out",
-        out.to_str().expect("utf8"),
-        "--format",
-        "csv",
-        "--overlay",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let (_, out, log) = run_and_export(dir.path(), &session, &["--format", "csv", "--overlay"]);
     let mut video = FfmpegSource::open(&out.join("hybrid1_overlay.mp4")).expect("decodes");
-    assert_eq!(video.info().frame_count, 12, "{}", stderr(&o));
+    assert_eq!(video.info().frame_count, 12, "{log}");
     let count = |img: &image::RgbImage, f: &dyn Fn([u8; 3]) -> bool| {
         img.pixels().filter(|p| f(p.0)).count()
     };
