@@ -589,30 +589,40 @@ pub fn hybrid_frame_overlay(
         trial: trial.name.clone(),
         source,
     })?;
-    if picture.rgb.dimensions() != background.dimensions() {
-        return Err(PipelineError::Hybrid {
-            trial: trial.name.clone(),
-            source: HybridError::MaskSize {
-                mask_width: background.width(),
-                mask_height: background.height(),
-                frame_width: picture.rgb.width(),
-                frame_height: picture.rgb.height(),
-            },
+    let result =
+        measure_frame_alone(&picture.rgb, &background, &setup, sock_hint).map_err(|source| {
+            PipelineError::Hybrid {
+                trial: trial.name.clone(),
+                source,
+            }
+        })?;
+    Ok(HybridFrameOverlay { result, background })
+}
+
+/// One hybrid frame measured on its own against `background` (the foreground at the
+/// pipeline's threshold, default parameters), keeping the overlay.
+fn measure_frame_alone(
+    rgb: &RgbImage,
+    background: &RgbImage,
+    setup: &HybridSetup,
+    sock_hint: Option<ImagePoint>,
+) -> Result<HybridFrameResult, HybridError> {
+    if rgb.dimensions() != background.dimensions() {
+        return Err(HybridError::MaskSize {
+            mask_width: background.width(),
+            mask_height: background.height(),
+            frame_width: rgb.width(),
+            frame_height: rgb.height(),
         });
     }
-    let foreground = foreground_from_background(&picture.rgb, &background, FOREGROUND_THRESHOLD);
-    let result = measure_hybrid_frame(
-        &picture.gray(),
+    let foreground = foreground_from_background(rgb, background, FOREGROUND_THRESHOLD);
+    measure_hybrid_frame(
+        &video::gray_from_rgb(rgb),
         &foreground,
-        &setup,
+        setup,
         &HybridParams::default(),
         sock_hint,
     )
-    .map_err(|source| PipelineError::Hybrid {
-        trial: trial.name.clone(),
-        source,
-    })?;
-    Ok(HybridFrameOverlay { result, background })
 }
 
 /// Writes the overlay video of a measured hybrid trial to `path` (MP4 at the video's
@@ -649,23 +659,10 @@ pub fn write_hybrid_overlay(
         .iter()
         .map(|f| (f.frame, &f.measurement))
         .collect();
-    let params = HybridParams::default();
     let none = HybridMeasurement::default();
     let mut draw = |_: usize, frame: usize, img: &mut RgbImage| {
         let m = measured.get(&frame).copied().unwrap_or(&none);
-        let alone = if img.dimensions() == background.dimensions() {
-            let foreground = foreground_from_background(img, &background, FOREGROUND_THRESHOLD);
-            measure_hybrid_frame(
-                &video::gray_from_rgb(img),
-                &foreground,
-                &setup,
-                &params,
-                m.sock_centroid,
-            )
-            .ok()
-        } else {
-            None
-        };
+        let alone = measure_frame_alone(img, &background, &setup, m.sock_centroid).ok();
         draw_hybrid_frame(img, alone.as_ref().map(|r| &r.overlay), m);
     };
     let fps = source.info().fps;

@@ -21,6 +21,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use sagitta_engine::io::overlay as overlay_rgb;
+
 use commands::{apply, poll_jobs, AppCommand, AUTOSAVE_S};
 use frames::FrameReader;
 use jobs::{
@@ -697,10 +699,15 @@ fn mask_view(ctx: &egui::Context, key: MaskKey, mask: Arc<image::GrayImage>) -> 
 /// Colours of the hybrid overlay's texture, drawn translucent over the frame: the
 /// underwear in the pelvis's colour, the sock in the foot's, other garments (the far sock)
 /// white; the skeleton opaque yellow on top.
-const HYBRID_UNDERWEAR_RGBA: [u8; 4] = [200, 120, 255, 150];
-const HYBRID_SOCK_RGBA: [u8; 4] = [255, 170, 40, 160];
-const HYBRID_GARMENT_RGBA: [u8; 4] = [255, 255, 255, 70];
-const HYBRID_SKELETON_RGBA: [u8; 4] = [255, 235, 0, 255];
+const HYBRID_UNDERWEAR_RGBA: [u8; 4] = with_alpha(overlay_rgb::PELVIS_RGB, 150);
+const HYBRID_SOCK_RGBA: [u8; 4] = with_alpha(overlay_rgb::FOOT_RGB, 160);
+const HYBRID_GARMENT_RGBA: [u8; 4] = with_alpha(overlay_rgb::JOINT_RGB, 70);
+const HYBRID_SKELETON_RGBA: [u8; 4] = with_alpha(overlay_rgb::SKELETON_RGB, 255);
+
+/// One of the engine's overlay colours (the exported video's) with an alpha.
+const fn with_alpha([r, g, b]: [u8; 3], a: u8) -> [u8; 4] {
+    [r, g, b, a]
+}
 
 /// The overlay's garments and skeleton as one texture (colours above).
 fn hybrid_overlay_view(

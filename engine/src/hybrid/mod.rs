@@ -763,8 +763,10 @@ fn take_out_thick(dim: &GrayImage, min_area_px: usize, targets: &mut [&mut GrayI
     let (w, h) = dim.dimensions();
     let labels = label_components(dim);
     let mut interior = vec![0usize; labels.blobs.len() + 1];
-    let wu = w as usize;
-    for y in 1..(h as usize).saturating_sub(1) {
+    // The interior pixels themselves (all four neighbours in the blob): its core.
+    let mut core = vec![false; labels.labels.len()];
+    let (wu, hu) = (w as usize, h as usize);
+    for y in 1..hu.saturating_sub(1) {
         for x in 1..wu.saturating_sub(1) {
             let i = y * wu + x;
             let l = labels.labels[i];
@@ -774,38 +776,24 @@ fn take_out_thick(dim: &GrayImage, min_area_px: usize, targets: &mut [&mut GrayI
                     .all(|&j| labels.labels[j] == l)
             {
                 interior[l as usize] += 1;
+                core[i] = true;
             }
         }
     }
     if !interior.iter().any(|&n| n >= min_area_px) {
         return false;
     }
-    // A thick blob's core (its interior pixels) and the pixels next to it go; a one-pixel
-    // line it reaches further along does not: that is the blurred rim of a brighter
-    // neighbour (the near sock's edge, dimmed by its surroundings), and taking it out with
-    // the far sock cut the near sock off from its shank.
-    let thick = |l: u32| l != 0 && interior[l as usize] >= min_area_px;
-    let is_core = |i: usize| {
-        let (x, y) = (i % wu, i / wu);
-        let l = labels.labels[i];
-        x > 0
-            && y > 0
-            && x + 1 < wu
-            && y + 1 < h as usize
-            && [i - 1, i + 1, i - wu, i + wu]
-                .iter()
-                .all(|&j| labels.labels[j] == l)
-    };
-    let hu = h as usize;
+    // A thick blob's core and the pixels next to it go; a one-pixel line it reaches further
+    // along does not: that is the blurred rim of a brighter neighbour (the near sock's edge,
+    // dimmed by its surroundings), and taking it out with the far sock cut the near sock off
+    // from its shank. (Blobs are 8-connected, so a core pixel next to one is its own blob's.)
     for (i, &l) in labels.labels.iter().enumerate() {
-        if !thick(l) {
+        if l == 0 || interior[l as usize] < min_area_px {
             continue;
         }
         let (x, y) = (i % wu, i / wu);
-        let near_core = (y.saturating_sub(1)..=(y + 1).min(hu - 1)).any(|ny| {
-            (x.saturating_sub(1)..=(x + 1).min(wu - 1))
-                .any(|nx| labels.labels[ny * wu + nx] == l && is_core(ny * wu + nx))
-        });
+        let near_core = (y.saturating_sub(1)..=(y + 1).min(hu - 1))
+            .any(|ny| (x.saturating_sub(1)..=(x + 1).min(wu - 1)).any(|nx| core[ny * wu + nx]));
         if near_core {
             for t in targets.iter_mut() {
                 t.as_mut()[i] = 0;
@@ -2283,8 +2271,6 @@ pub const OUTLIER_WINDOW_FRAMES: usize = 3;
 /// one (a wrong skeleton branch, the other sock) is reported as not measured.
 pub const OUTLIER_MAX_DEVIATION_DEG: [f64; 4] = [6.0, 10.0, 10.0, 12.0];
 
-/// Clears segment angles that jump away from their neighbours in time (see
-/// [`OUTLIER_MAX_DEVIATION_DEG`]), then recomputes the joint angles and their axes.
 /// A sock seen with under this share of its median area is cut short (most of it as white
 /// as the background behind it): its lower edge is not the sole.
 pub const MIN_SOCK_AREA_FRACTION: f64 = 0.5;
@@ -2295,12 +2281,11 @@ pub const MAX_SOCK_AREA_FRACTION: f64 = 1.5;
 
 /// Leaves the foot unmeasured in the frames where the sock's blob has under
 /// [`MIN_SOCK_AREA_FRACTION`] of its median area over the trial, or over
-/// [`MAX_SOCK_AREA_FRACTION`]. The sock is a rigid shape
-/// beside the camera: its area holds within a few per cent through the cycle, so a blob a
-/// fraction of that is what the background left of it, and the line along its lower edge
-/// was 10-15 degrees off in such frames; a blob of both socks gave feet 30-60 degrees off
-/// (and, left in, made the outlier test throw out the good frames beside them). The ankle
-/// point, hence the shank, stays.
+/// [`MAX_SOCK_AREA_FRACTION`]. The sock is a rigid shape beside the camera: its area holds
+/// within a few per cent through the cycle, so a blob a fraction of that is what the
+/// background left of it, and the line along its lower edge was 10-15 degrees off in such
+/// frames; a blob of both socks gave feet 30-60 degrees off (and, left in, made the outlier
+/// test throw out the good frames beside them). The ankle point, hence the shank, stays.
 fn drop_feet_of_misshapen_socks(frames: &mut [Option<HybridMeasurement>]) {
     let mut areas: Vec<usize> = frames
         .iter()
@@ -2323,6 +2308,8 @@ fn drop_feet_of_misshapen_socks(frames: &mut [Option<HybridMeasurement>]) {
     }
 }
 
+/// Clears segment angles that jump away from their neighbours in time (see
+/// [`OUTLIER_MAX_DEVIATION_DEG`]), then recomputes the joint angles and their axes.
 fn reject_outliers(frames: &mut [Option<HybridMeasurement>]) {
     let segments = [
         Segment::Pelvis,

@@ -79,9 +79,9 @@ pub fn otsu_from_histogram(hist: &[u64; 256]) -> Option<u8> {
 /// The histogram is smoothed over `2 × smooth_bins + 1` bins; its highest bin is the main
 /// mode. The valley is the level below it that lies deepest under the highest bin darker
 /// than itself, that bin (the darker mode) being at least `min_separation` levels below the
-/// main mode; of valleys equally deep, the brightest. It counts when it is at most `max_valley_ratio` times the darker mode's height
-/// and at least `min_share` of the pixels are at or below it. Brighter outliers (a light wall
-/// inside the mask) do not matter.
+/// main mode; of valleys equally deep, the brightest. It counts when it is at most
+/// `max_valley_ratio` times the darker mode's height and at least `min_share` of the pixels
+/// are at or below it. Brighter outliers (a light wall inside the mask) do not matter.
 pub fn darker_mode_valley(
     hist: &[u64; 256],
     smooth_bins: usize,

@@ -363,7 +363,7 @@ pub fn write_frames(
     })
 }
 
-/// Colours of a hybrid frame, as in the GUI's review screen: each segment's axis in its
+/// Colours of a hybrid frame, shared with the GUI's review screen: each segment's axis in its
 /// colour (the underwear in the pelvis's, the sock in the foot's), the skeleton yellow, the
 /// cut-edge crossings red, the joints white.
 pub const PELVIS_RGB: [u8; 3] = [200, 120, 255];
@@ -380,14 +380,17 @@ pub const CROSSING_RGB: [u8; 3] = [255, 60, 60];
 /// Hip, knee and ankle points.
 pub const JOINT_RGB: [u8; 3] = [255, 255, 255];
 
-/// The colour of a segment's axis.
-fn segment_rgb(segment: Segment) -> [u8; 3] {
+/// Forefoot axis.
+pub const FOREFOOT_RGB: [u8; 3] = [255, 90, 90];
+
+/// The colour of a segment's axis (the GUI's too).
+pub fn segment_rgb(segment: Segment) -> [u8; 3] {
     match segment {
         Segment::Pelvis => PELVIS_RGB,
         Segment::Thigh => THIGH_RGB,
         Segment::Shank => SHANK_RGB,
         Segment::Foot | Segment::Rearfoot => FOOT_RGB,
-        Segment::Forefoot => INACTIVE_RGB,
+        Segment::Forefoot => FOREFOOT_RGB,
     }
 }
 

@@ -6,6 +6,7 @@
 use sagitta_engine::edit;
 use sagitta_engine::geometry::ImagePoint;
 use sagitta_engine::hybrid::HybridMeasurement;
+use sagitta_engine::io::overlay as overlay_rgb;
 use sagitta_engine::kinematics::{Protocol, Segment};
 use sagitta_engine::tracking::tracker::angles_from_segments;
 use sagitta_engine::tracking::{Pose, RigidTransform, SegmentPose};
@@ -473,11 +474,16 @@ fn hybrid_overlay_toggle_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
     });
 }
 
+/// The engine's overlay colours (the exported video's) as egui colours.
+const fn rgb([r, g, b]: [u8; 3]) -> egui::Color32 {
+    egui::Color32::from_rgb(r, g, b)
+}
+
 /// Colour of the joint points (hip, knee, ankle) and of the cut-edge crossings.
-const JOINT_COLOR: egui::Color32 = egui::Color32::from_rgb(255, 255, 255);
-const CROSSING_COLOR: egui::Color32 = egui::Color32::from_rgb(255, 60, 60);
+const JOINT_COLOR: egui::Color32 = rgb(overlay_rgb::JOINT_RGB);
+const CROSSING_COLOR: egui::Color32 = rgb(overlay_rgb::CROSSING_RGB);
 /// Colour of the skeleton in the legend (the texture's, `HYBRID_SKELETON_RGBA`).
-const SKELETON_COLOR: egui::Color32 = egui::Color32::from_rgb(255, 235, 0);
+const SKELETON_COLOR: egui::Color32 = rgb(overlay_rgb::SKELETON_RGB);
 
 /// A hybrid frame: the overlay when shown (garments and skeleton texture, the M1 and M2
 /// circles, the cut-edge crossings), then the stored measurement's segment axes and joints.

@@ -15,13 +15,8 @@ const ROTATE_HANDLE_PX: f32 = 16.0;
 
 /// The colour of a segment.
 pub fn segment_color(segment: Segment) -> Color32 {
-    match segment {
-        Segment::Pelvis => Color32::from_rgb(200, 120, 255),
-        Segment::Thigh => Color32::from_rgb(80, 170, 255),
-        Segment::Shank => Color32::from_rgb(60, 220, 120),
-        Segment::Foot | Segment::Rearfoot => Color32::from_rgb(255, 170, 40),
-        Segment::Forefoot => Color32::from_rgb(255, 90, 90),
-    }
+    let [r, g, b] = sagitta_engine::io::overlay::segment_rgb(segment);
+    Color32::from_rgb(r, g, b)
 }
 
 /// Places overlay labels so they do not cover each other: each label takes the first free
