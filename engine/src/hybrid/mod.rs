@@ -2283,9 +2283,10 @@ pub const MAX_SOCK_AREA_FRACTION: f64 = 1.5;
 /// [`MIN_SOCK_AREA_FRACTION`] of its median area over the trial, or over
 /// [`MAX_SOCK_AREA_FRACTION`]. The sock is a rigid shape beside the camera: its area holds
 /// within a few per cent through the cycle, so a blob a fraction of that is what the
-/// background left of it, and the line along its lower edge was 10-15 degrees off in such
-/// frames; a blob of both socks gave feet 30-60 degrees off (and, left in, made the outlier
-/// test throw out the good frames beside them). The ankle point, hence the shank, stays.
+/// background left of it, and the line along its lower edge was 9-14 degrees off in such
+/// frames; a blob of both socks put the foot 45-80 degrees off (and, left in, made the
+/// outlier test throw out the good frames beside them). The ankle point, hence the shank,
+/// stays.
 fn drop_feet_of_misshapen_socks(frames: &mut [Option<HybridMeasurement>]) {
     let mut areas: Vec<usize> = frames
         .iter()
