@@ -10,7 +10,8 @@
 //!    [`TrackerParams::widen_below_score`];
 //! 3. the [`TemplatePolicy`] decides what it is matched against and when the template changes;
 //! 4. a patch scoring below [`TrackerParams::min_score`] is inactive (occluded, lost), and so
-//!    is one that has settled on the static background ([`BackgroundCheck`]).
+//!    is one that has settled on the static background ([`BackgroundCheck`]), unless its
+//!    segment, seen by no other patch, stays hinged at a seen neighbour's joint.
 //!
 //! A segment's pose is the rigid transform (rotation + translation) from the reference frame
 //! that best fits, by score-weighted least squares, the centres and corners of its active
@@ -629,18 +630,22 @@ pub fn track_trial(
                 .collect();
             let mut matches = Vec::with_capacity(states.len());
             let mut next_templates = Vec::with_capacity(states.len());
+            let mut on_background = Vec::with_capacity(states.len());
             for outcome in outcomes {
                 let Matched {
                     found: m,
                     next,
                     covered_fraction,
+                    on_background: behind,
                 } = outcome?;
                 let active =
                     m.score >= params.min_score && covered_fraction <= params.max_covered_fraction;
                 matches.push((m, active));
                 next_templates.push(if covered_fraction > 0.0 { None } else { next });
+                on_background.push(behind && m.score >= params.min_score);
             }
             reject_inconsistent(setup, &mut matches, params.max_residual_px);
+            seen_again_at_joints(setup, &mut matches, &on_background);
             if let Some(fraction) = params.max_joint_gap_fraction {
                 repair_joints(
                     &gray,
@@ -827,6 +832,9 @@ struct Matched {
     next: Option<Template>,
     /// The fraction of its judged cells that something covers (0 without the cell check).
     covered_fraction: f64,
+    /// Whether the [`BackgroundCheck`] found it on the static background (then it is also
+    /// wholly covered).
+    on_background: bool,
 }
 
 /// Matches one patch in the frame with the template policy, then looks for cells of it that
@@ -851,6 +859,7 @@ fn match_patch(
             found,
             next: None,
             covered_fraction: 1.0,
+            on_background: false,
         });
     }
     let (w, h) = (
@@ -866,6 +875,7 @@ fn match_patch(
                 found,
                 next: None,
                 covered_fraction: 1.0,
+                on_background: false,
             });
         }
     }
@@ -882,6 +892,7 @@ fn match_patch(
                 found,
                 next: None,
                 covered_fraction: 1.0,
+                on_background: true,
             });
         }
     }
@@ -890,6 +901,7 @@ fn match_patch(
             found,
             next,
             covered_fraction: 0.0,
+            on_background: false,
         });
     };
     let (found, covered_fraction) =
@@ -898,6 +910,7 @@ fn match_patch(
         found,
         next,
         covered_fraction,
+        on_background: false,
     })
 }
 
@@ -1104,6 +1117,69 @@ fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_re
                 .fold(0.0, f64::max);
             if residual > max_residual_px {
                 *active = false;
+            }
+        }
+    }
+}
+
+/// A seen segment's joint closed by a patch found on the static background within this
+/// fraction of the longer axis (at least [`MIN_JOINT_GAP_PX`] / 2) makes the patch seen again
+/// ([`seen_again_at_joints`]); tracked joints stay within a pixel on the renders.
+pub const BACKGROUND_JOINT_GAP_FRACTION: f64 = 0.03;
+
+/// Makes active again the patches the [`BackgroundCheck`] found on the static background, of
+/// each segment left with no active patch, when the segment fitted on them alone keeps its
+/// joint with a neighbour seen by its own active patches closed within
+/// [`BACKGROUND_JOINT_GAP_FRACTION`]. A foot resting through stance stands in the clip's
+/// median, so the median calls it background as the heel rises; a patch left on the
+/// background does not stay hinged at a walking leg's joint.
+fn seen_again_at_joints(setup: &TrialSetup, matches: &mut [(Match, bool)], on_background: &[bool]) {
+    let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
+    segments.sort();
+    segments.dedup();
+    let seen: BTreeMap<Segment, RigidTransform> = segments
+        .iter()
+        .filter_map(|&s| Some((s, segment_transform(setup, matches, s)?)))
+        .collect();
+    for &segment in &segments {
+        if seen.contains_key(&segment) {
+            continue;
+        }
+        let candidates: Vec<usize> = (0..setup.patches.len())
+            .filter(|&i| setup.patches[i].segment == segment && on_background[i])
+            .collect();
+        if candidates.is_empty() {
+            continue;
+        }
+        let trial: Vec<(Match, bool)> = matches
+            .iter()
+            .enumerate()
+            .map(|(i, &(m, _))| (m, candidates.contains(&i)))
+            .collect();
+        let Some(t) = segment_transform(setup, &trial, segment) else {
+            continue;
+        };
+        let hinged = JOINTS.iter().any(|&(a, b, name)| {
+            let other = match (a == segment, b == segment) {
+                (true, _) => b,
+                (_, true) => a,
+                _ => return false,
+            };
+            let (Some(&joint), Some(&to), Some(la), Some(lb)) = (
+                setup.landmarks.get(name),
+                seen.get(&other),
+                axis_length_px(setup, a),
+                axis_length_px(setup, b),
+            ) else {
+                return false;
+            };
+            let tolerance =
+                (BACKGROUND_JOINT_GAP_FRACTION * la.max(lb)).max(MIN_JOINT_GAP_PX / 2.0);
+            t.apply(joint).to(to.apply(joint)).length_px() <= tolerance
+        });
+        if hinged {
+            for &i in &candidates {
+                matches[i].1 = true;
             }
         }
     }
@@ -2551,6 +2627,60 @@ mod tests {
                 assert_eq!(*knee, None, "frame {k}: only the background is there");
             }
         }
+    }
+
+    /// A segment whose patches the background check set aside is seen again when, fitted on
+    /// them alone, it keeps its joint with a segment seen by its own patches closed; not when
+    /// the joint is open, nor when its neighbour is not seen either.
+    #[test]
+    fn a_resting_segment_found_on_the_background_is_seen_again_at_its_joint() {
+        let setup = knee_setup();
+        let at_reference = |dx: f64| -> Vec<(Match, bool)> {
+            setup
+                .patches
+                .iter()
+                .map(|p| {
+                    let shank = p.segment == Segment::Shank;
+                    let pose = Pose {
+                        center: ImagePoint::new(
+                            p.center.x + if shank { dx } else { 0.0 },
+                            p.center.y,
+                        ),
+                        angle_deg: p.angle_deg,
+                    };
+                    (Match { pose, score: 0.9 }, !shank)
+                })
+                .collect()
+        };
+        let behind: Vec<bool> = setup
+            .patches
+            .iter()
+            .map(|p| p.segment == Segment::Shank)
+            .collect();
+        let active = |m: &[(Match, bool)]| m.iter().map(|x| x.1).collect::<Vec<_>>();
+
+        // Closed within a pixel: both shank patches are seen again.
+        let mut closed = at_reference(0.8);
+        seen_again_at_joints(&setup, &mut closed, &behind);
+        assert_eq!(active(&closed), [true, true, true, true]);
+
+        // The shank 10 px off its knee: left where the background is.
+        let mut open = at_reference(10.0);
+        seen_again_at_joints(&setup, &mut open, &behind);
+        assert_eq!(active(&open), [true, true, false, false]);
+
+        // Neither segment seen: nothing to hinge at.
+        let mut alone = at_reference(0.0);
+        for m in alone.iter_mut() {
+            m.1 = false;
+        }
+        seen_again_at_joints(&setup, &mut alone, &behind);
+        assert_eq!(active(&alone), [false, false, false, false]);
+
+        // A patch the background check did not set aside (low score, covered) stays out.
+        let mut covered = at_reference(0.0);
+        seen_again_at_joints(&setup, &mut covered, &[false; 4]);
+        assert_eq!(active(&covered), [true, true, false, false]);
     }
 
     /// The coarse background is the full-resolution median at every other pixel of every
