@@ -17,6 +17,11 @@
 //! `--mm-per-px`, `--size`, `--noise`, `--drift`, `--clutter`, `--arm`, `--crouch`,
 //! `--frames`, `--seed` and `--realistic` (the clinic-like scene: clutter, arm, noise, blur,
 //! JPEG-like blocks, drifting light).
+//!
+//! For the other protocols `--realistic` is `--clutter --arm` with at least `--noise 3`,
+//! `--drift 0.15` and `--jpeg 70`. With the arm in front of the segments in the reference
+//! frame, the operator's patches are slid along the axes clear of it, and the pelvis gets a
+//! patch on either side of it.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -119,6 +124,17 @@ fn run() -> Result<(), String> {
             other => return Err(format!("unknown option {other}")),
         }
         i += 1;
+    }
+    if realistic && scene.protocol != Protocol::Hybrid {
+        // The clinic-like scene: clutter, the near arm, sensor noise, drifting light and
+        // compression (each raised to at least these levels).
+        scene.clutter = true;
+        scene.arm = true;
+        scene.noise_sigma = scene.noise_sigma.max(3.0);
+        if scene.lighting_drift == 0.0 {
+            scene.lighting_drift = 0.15;
+        }
+        scene.jpeg_quality.get_or_insert(70);
     }
     if scene.protocol == Protocol::LowerLimb && mm_per_px.is_none() {
         // The whole leg and the pelvis in view: at the knee's 2.2 mm/px in 480 rows the top

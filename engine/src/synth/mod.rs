@@ -29,6 +29,7 @@ use crate::compare::events::Side;
 use crate::geometry::{ImagePoint, WalkingDirection};
 use crate::io::session::{Extra, Patch, PatchRole, Trial};
 use crate::kinematics::{thetas_from_landmarks, Angle, Protocol, Segment};
+use crate::tracking::Pose;
 use crate::video::MemorySource;
 
 pub use gait::{BodyDims, Crouch, GaitFrame, LegThetas};
@@ -693,12 +694,15 @@ fn rasterise(
 
 /// The operator's patches on the reference frame: two per protocol segment (front and
 /// rear, each in one half of the segment's width), or one main patch on a narrow foot
-/// segment, aligned with the segment's axis and well inside its silhouette.
+/// segment, aligned with the segment's axis and well inside its silhouette. A patch that
+/// `covered` says lies on something in front of the segment (the arm) is slid along the
+/// axis to the nearest place clear of it, as an operator would.
 fn operator_patches(
     protocol: Protocol,
     landmarks: &BTreeMap<String, ImagePoint>,
     radius_px: &BTreeMap<Segment, f64>,
     direction: WalkingDirection,
+    covered: &dyn Fn(ImagePoint) -> bool,
 ) -> Vec<Patch> {
     let mut out = Vec::new();
     for axis in protocol.axes() {
@@ -728,30 +732,82 @@ fn operator_patches(
             _ => (0.5, 0.5),
         };
         let along = (len * along_frac).max(9.0);
-        let centre = ImagePoint::new(a.x + v.dx * centre_frac, a.y + v.dy * centre_frac);
-        // The pelvis patch sits above the axis, clear of the thigh's top.
-        let centre = if axis.segment == Segment::Pelvis {
-            let up = if ny < 0.0 { (nx, ny) } else { (-nx, -ny) };
-            let up = if axis.segment == Segment::Pelvis && nx.abs() > ny.abs() {
-                // Normal of a vertical axis: "up" is image −y.
-                (0.0, -1.0)
+        let centre_at = |frac: f64| {
+            let centre = ImagePoint::new(a.x + v.dx * frac, a.y + v.dy * frac);
+            // The pelvis patch sits above the axis, clear of the thigh's top.
+            if axis.segment == Segment::Pelvis {
+                let up = if ny < 0.0 { (nx, ny) } else { (-nx, -ny) };
+                let up = if nx.abs() > ny.abs() {
+                    // Normal of a vertical axis: "up" is image −y.
+                    (0.0, -1.0)
+                } else {
+                    up
+                };
+                ImagePoint::new(centre.x + up.0 * 0.45 * r, centre.y + up.1 * 0.45 * r)
             } else {
-                up
-            };
-            ImagePoint::new(centre.x + up.0 * 0.45 * r, centre.y + up.1 * 0.45 * r)
-        } else {
-            centre
+                centre
+            }
         };
         let narrow = r < 16.0 || matches!(axis.segment, Segment::Foot | Segment::Pelvis);
-        let patch = |offset: f64, across: f64, role| Patch {
-            segment: axis.segment,
-            role,
-            center: ImagePoint::new(centre.x + nx * offset, centre.y + ny * offset),
-            size: [along.round() as u32, across.round().max(7.0) as u32],
-            angle_deg,
-            extra: Extra::default(),
+        let patch_at = |frac: f64, offset: f64, across: f64, role| {
+            let centre = centre_at(frac);
+            Patch {
+                segment: axis.segment,
+                role,
+                center: ImagePoint::new(centre.x + nx * offset, centre.y + ny * offset),
+                size: [along.round() as u32, across.round().max(7.0) as u32],
+                angle_deg,
+                extra: Extra::default(),
+            }
         };
-        if axis.segment == Segment::Pelvis {
+        let clear = |p: &Patch| {
+            let pose = Pose {
+                center: p.center,
+                angle_deg: p.angle_deg,
+            };
+            let (hw, hh) = (f64::from(p.size[0]) / 2.0, f64::from(p.size[1]) / 2.0);
+            (-2..=2).all(|i| {
+                (-2..=2).all(|j| {
+                    !covered(pose.point_at(hw * f64::from(i) / 2.0, hh * f64::from(j) / 2.0))
+                })
+            })
+        };
+        // The planned place first, then farther and farther along the axis either way (the
+        // pelvis's patch out to its ends, beyond the spines).
+        let reach = if axis.segment == Segment::Pelvis {
+            -0.1..=1.1
+        } else {
+            0.2..=0.85
+        };
+        let patch = |offset: f64, across: f64, role| {
+            let planned = patch_at(centre_frac, offset, across, role);
+            if clear(&planned) {
+                return planned;
+            }
+            (1..=12)
+                .flat_map(|k| [f64::from(k), -f64::from(k)])
+                .map(|k| centre_frac + 0.05 * k)
+                .filter(|f| reach.contains(f))
+                .map(|f| patch_at(f, offset, across, role))
+                .find(|p| clear(p))
+                .unwrap_or(planned)
+        };
+        let planned_pelvis = patch_at(centre_frac, 0.0, 0.9 * r, PatchRole::Main);
+        if axis.segment == Segment::Pelvis && !clear(&planned_pelvis) {
+            // Something hangs over the pelvis's middle: a patch on either side of it, behind
+            // (towards the PSIS) and in front (towards the ASIS), so that one stays seen as
+            // the arm swings over the other.
+            for (role, sign) in [(PatchRole::Rear, -1.0), (PatchRole::Front, 1.0)] {
+                if let Some(p) = (1..=12)
+                    .map(|k| centre_frac + sign * 0.05 * f64::from(k))
+                    .filter(|f| reach.contains(f))
+                    .map(|f| patch_at(f, 0.0, 0.9 * r, role))
+                    .find(|p| clear(p))
+                {
+                    out.push(p);
+                }
+            }
+        } else if axis.segment == Segment::Pelvis {
             out.push(patch(0.0, 0.9 * r, PatchRole::Main));
         } else if narrow {
             out.push(patch(0.0, 1.3 * r, PatchRole::Main));
@@ -885,11 +941,22 @@ pub fn render_trial(
         .iter()
         .map(|(&s, &r)| (s, r / scene.mm_per_px))
         .collect();
+    // The arm, where it hangs in front of the segments in the reference frame, with a margin
+    // of 3 px.
+    let arm = bodies[reference_frame]
+        .shapes
+        .iter()
+        .find(|s| s.cloth == Cloth::Skin)
+        .copied();
+    let covered = |p: ImagePoint| {
+        arm.is_some_and(|c| c.distance_mm(camera.mm_from_px(p.x, p.y)) < 3.0 * scene.mm_per_px)
+    };
     let patches = operator_patches(
         scene.protocol,
         &landmarks[reference_frame],
         &radius_px,
         scene.direction,
+        &covered,
     );
     let backdrop = background(scene, &camera);
     let total = bodies.len();

@@ -132,3 +132,51 @@ fn scores_are_zero_for_the_truth_and_see_an_offset() {
     assert!(s.rmsd_deg < 1e-9 && (s.delta_deg - 2.0).abs() < 1e-9);
     assert!((s.coverage - (b - a) as f64 / (b - a + 1) as f64).abs() < 1e-12);
 }
+
+/// With the arm hanging over the hip and thigh in the reference frame, the operator's patches
+/// lie clear of it: no skin under any of them, and the pelvis, whose middle the arm covers,
+/// gets its patches on the sides that are clear (here only in front).
+#[test]
+fn the_operator_s_patches_keep_clear_of_the_arm() {
+    let gait = normal_gait(70, 0.0);
+    let scene = SceneParams {
+        protocol: Protocol::LowerLimb,
+        mm_per_px: 3.0,
+        arm: true,
+        ..SceneParams::default()
+    };
+    let trial = render_trial(&gait, 60.0, &scene).expect("render");
+    let frame = &trial.frames[trial.reference_frame];
+    let roles: Vec<PatchRole> = trial
+        .patches
+        .iter()
+        .filter(|p| p.segment == Segment::Pelvis)
+        .map(|p| p.role)
+        .collect();
+    assert!(
+        !roles.is_empty() && !roles.contains(&PatchRole::Main),
+        "the arm covers the pelvis's middle: {roles:?}"
+    );
+    for p in &trial.patches {
+        let pose = Pose {
+            center: p.center,
+            angle_deg: p.angle_deg,
+        };
+        let (hw, hh) = (f64::from(p.size[0]) / 2.0, f64::from(p.size[1]) / 2.0);
+        for i in -2..=2 {
+            for j in -2..=2 {
+                let q = pose.point_at(hw * f64::from(i) / 2.0, hh * f64::from(j) / 2.0);
+                let [r, _, b] = frame.get_pixel(q.x.round() as u32, q.y.round() as u32).0;
+                assert!(
+                    f64::from(r) - f64::from(b) < 40.0,
+                    "{:?} {:?} at ({:.0}, {:.0}): skin {:?}",
+                    p.segment,
+                    p.role,
+                    q.x,
+                    q.y,
+                    [r, b]
+                );
+            }
+        }
+    }
+}
