@@ -5,8 +5,11 @@
 
 use super::SampledCurve;
 
-/// Tolerance, in samples, for a time that falls on a sample.
-const ON_SAMPLE_TOLERANCE: f64 = 1e-9;
+/// Tolerance, in samples, for a time that falls on a sample. A reference CSV's `time_s`
+/// written to 6 decimals is up to 5e-7 s off the sample's time (3e-5 samples at 60 Hz): with
+/// a tolerance of 1e-9 the first and last video frames, 13/60 s against 0.216667, fell
+/// outside the curve and were not compared.
+const ON_SAMPLE_TOLERANCE: f64 = 1e-3;
 
 /// The curve's value at time `time_s` on its own clock, by linear interpolation between the
 /// two neighbouring samples; `None` outside the curve or next to a gap.
@@ -65,6 +68,20 @@ mod tests {
         assert_eq!(value_at(&c, 0.02), Some(30.0));
         assert_eq!(value_at(&c, 0.0201), None);
         assert_eq!(value_at(&c, -0.001), None);
+    }
+
+    #[test]
+    fn a_frame_on_a_rounded_first_or_last_time_is_on_the_curve() {
+        // 60 Hz from frame 13 to 62, times written to 6 decimals.
+        let c = SampledCurve {
+            rate_hz: 49.0 / (1.033333 - 0.216667),
+            start_time_s: 0.216667,
+            values: (13..=62).map(|f| Some(f64::from(f))).collect(),
+        };
+        assert_eq!(value_at(&c, 13.0 / 60.0), Some(13.0));
+        assert_eq!(value_at(&c, 62.0 / 60.0), Some(62.0));
+        assert_eq!(value_at(&c, 12.0 / 60.0), None);
+        assert_eq!(value_at(&c, 63.0 / 60.0), None);
     }
 
     #[test]

@@ -143,7 +143,8 @@ pub struct TrackerParams {
     /// [`BackgroundCheck`]. `None` turns the check off.
     pub background_check: Option<BackgroundCheck>,
     /// A segment left with no active patch (or carrying a joint too far from its neighbour
-    /// for an angle, the less seen of the two) while its neighbour across a joint of the chain
+    /// for an angle, or an ankle's `LM` or a forefoot's `VM` farther than
+    /// [`REACQUIRE_GAP_FRACTION`] of the longer axis, the less seen of the two) while its neighbour across a joint of the chain
     /// (`GT`, `LE`, `LM`, `VM`) is seen whole (every patch active, scoring
     /// [`TrackerParams::widen_below_score`] on average) is searched again hinged at that neighbour's joint,
     /// at the joint angle it last had, within ±[`HINGED_ROTATION_DEG`]; it is taken back only where its
@@ -444,6 +445,8 @@ struct PatchState {
     /// applies to it ([`BackgroundCheck`]).
     reference_foreground: Option<f64>,
     misses: u32,
+    /// Its search radius before any widening ([`patch_radius_px`]).
+    radius_px: u32,
 }
 
 #[derive(Clone, Copy)]
@@ -551,6 +554,7 @@ pub fn track_trial(
             keep,
             reference_foreground,
             misses: 0,
+            radius_px: patch_radius_px(params, setup, spec),
         });
     }
     let segments = setup.protocol.segments();
@@ -743,6 +747,33 @@ pub fn track_trial(
             warnings,
         },
     })
+}
+
+/// The search radius per pixel of the shank's axis in the reference frame (the tracker
+/// grows a patch's window to it, [`TrackerParams::search`]'s radius at least): 16 px for a
+/// 182 px shank, an adult's at 2.2 mm/px.
+pub const SEARCH_RADIUS_PER_SHANK_PX: f64 = 16.0 / 182.0;
+
+/// A patch's search radius before any widening: the window is set in pixels, and a zoomed
+/// view (the ankle-foot protocol at 1.1 mm/px) sees a foot move twice as many pixels a frame.
+/// [`SEARCH_RADIUS_PER_SHANK_PX`] times the shank's axis (`HF`–`LM`), but not over half the
+/// patch's longer side (a small forefoot patch in a wider window found more wrong places under
+/// JPEG 30: forefoot RMSD 0.92° → 1.04°; it follows its rearfoot instead), nor over
+/// [`TrackerParams::max_search_radius_px`]; never under [`TrackerParams::search`]'s radius.
+fn patch_radius_px(params: &TrackerParams, setup: &TrialSetup, spec: &PatchSpec) -> u32 {
+    let base = params.search.radius_px;
+    let Some(shank_px) = axis_length_px(setup, Segment::Shank) else {
+        return base;
+    };
+    let longer = f64::from(spec.size_px[0].max(spec.size_px[1]));
+    let radius = (SEARCH_RADIUS_PER_SHANK_PX * shank_px)
+        .min(longer / 2.0)
+        .round();
+    if radius.is_finite() && radius > f64::from(base) {
+        (radius as u32).min(params.max_search_radius_px).max(base)
+    } else {
+        base
+    }
 }
 
 /// Checks the setup against the protocol and the source; returns the frame range to process.
@@ -1001,11 +1032,10 @@ fn match_with_policy(
     params: &TrackerParams,
     scratch: &mut SearchScratch,
 ) -> Result<(Match, Option<Template>), TrackError> {
-    let radius = params
-        .search
+    let radius = state
         .radius_px
         .saturating_mul(1u32 << state.misses.min(16))
-        .min(params.max_search_radius_px.max(params.search.radius_px));
+        .min(params.max_search_radius_px.max(state.radius_px));
     let search = SearchParams {
         radius_px: radius,
         ..params.search.clone()
@@ -1124,7 +1154,7 @@ fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_re
 
 /// A seen segment's joint closed by a patch found on the static background within this
 /// fraction of the longer axis (at least [`MIN_JOINT_GAP_PX`] / 2) makes the patch seen again
-/// ([`seen_again_at_joints`]); tracked joints stay within a pixel on the renders.
+/// when its segment has no other; tracked joints stay within a pixel on the renders.
 pub const BACKGROUND_JOINT_GAP_FRACTION: f64 = 0.03;
 
 /// Makes active again the patches the [`BackgroundCheck`] found on the static background, of
@@ -1543,19 +1573,23 @@ fn reacquire_at_joints(
         let (Some(la), Some(lb)) = (axis_length_px(setup, a), axis_length_px(setup, b)) else {
             continue;
         };
+        let tolerance = (REACQUIRE_GAP_FRACTION * la.max(lb)).max(MIN_JOINT_GAP_PX);
+        // Too far apart for an angle; or, at a joint whose landmark lies on the joint's axis
+        // ([`ANCHORED_JOINTS`]), farther apart than a tracked joint ever is: a small forefoot
+        // patch left behind by a foot that jumped farther than its window while its rearfoot
+        // was found.
+        let open = |gap_px: f64| {
+            too_open_for_angles(gap_px, la.max(lb))
+                || (ANCHORED_JOINTS.contains(&name) && gap_px > tolerance)
+        };
         let (lost, found) = match (
             segment_transform(setup, matches, a),
             segment_transform(setup, matches, b),
         ) {
             (Some(ta), None) => (b, ta),
             (None, Some(tb)) => (a, tb),
-            // Both posed, but too far apart for an angle: the weaker is lost.
-            (Some(ta), Some(tb))
-                if too_open_for_angles(
-                    ta.apply(joint).to(tb.apply(joint)).length_px(),
-                    la.max(lb),
-                ) =>
-            {
+            // Both posed, but too far apart: the weaker is lost.
+            (Some(ta), Some(tb)) if open(ta.apply(joint).to(tb.apply(joint)).length_px()) => {
                 if support(setup, matches, a) < support(setup, matches, b) {
                     (a, tb)
                 } else {
@@ -1575,7 +1609,6 @@ fn reacquire_at_joints(
         {
             continue;
         }
-        let tolerance = (REACQUIRE_GAP_FRACTION * la.max(lb)).max(MIN_JOINT_GAP_PX);
         // Only a joint seen closed lately: after a long loss its angle is not known.
         let Some(&(turn, seen_at)) = joint_turns.get(&(a, b)) else {
             continue;
@@ -2276,6 +2309,7 @@ mod tests {
             keep: None,
             reference_foreground: None,
             misses: 0,
+            radius_px: 16,
         };
         // Cover the patch's bottom-right cell (x 20..30, y 10..20 of the patch).
         let mut covered = frame.clone();
@@ -2681,6 +2715,63 @@ mod tests {
         let mut covered = at_reference(0.0);
         seen_again_at_joints(&setup, &mut covered, &[false; 4]);
         assert_eq!(active(&covered), [true, true, false, false]);
+    }
+
+    /// The search window grows with the shank's length in pixels (a zoomed view), never
+    /// shrinks below the given radius, never passes the widest window nor half the patch.
+    #[test]
+    fn the_search_window_grows_with_a_zoomed_view() {
+        let with_shank = |length_px: Option<f64>| {
+            let mut setup = knee_setup();
+            match length_px {
+                Some(l) => {
+                    let hf = setup.landmarks["HF"];
+                    setup
+                        .landmarks
+                        .insert("LM".into(), ImagePoint::new(hf.x, hf.y + l));
+                }
+                None => {
+                    setup.landmarks.remove("LM");
+                }
+            }
+            setup
+        };
+        // A rearfoot-sized patch, 80 px long.
+        let spec = PatchSpec {
+            size_px: [80, 16],
+            ..knee_setup().patches[0].clone()
+        };
+        let radius =
+            |setup: &TrialSetup, params: &TrackerParams| patch_radius_px(params, setup, &spec);
+        let params = TrackerParams::default();
+        assert_eq!(params.search.radius_px, 16);
+        // An adult's shank at 2.2 mm/px, at 1.1 mm/px, a child's at 3 mm/px, none.
+        assert_eq!(radius(&with_shank(Some(182.0)), &params), 16);
+        assert_eq!(radius(&with_shank(Some(364.0)), &params), 32);
+        assert_eq!(radius(&with_shank(Some(90.0)), &params), 16);
+        assert_eq!(radius(&with_shank(None), &params), 16);
+        let narrow = TrackerParams {
+            max_search_radius_px: 24,
+            ..TrackerParams::default()
+        };
+        assert_eq!(radius(&with_shank(Some(364.0)), &narrow), 24);
+        // A small patch's window stays within half its longer side.
+        let small = PatchSpec {
+            size_px: [40, 12],
+            ..spec.clone()
+        };
+        assert_eq!(
+            patch_radius_px(&params, &with_shank(Some(364.0)), &small),
+            20
+        );
+        let tiny = PatchSpec {
+            size_px: [20, 12],
+            ..spec.clone()
+        };
+        assert_eq!(
+            patch_radius_px(&params, &with_shank(Some(364.0)), &tiny),
+            16
+        );
     }
 
     /// The coarse background is the full-resolution median at every other pixel of every
