@@ -144,7 +144,9 @@ pub struct TrackerParams {
     pub background_check: Option<BackgroundCheck>,
     /// A segment left with no active patch (or carrying a joint too far from its neighbour
     /// for an angle, or an ankle's `LM` or a forefoot's `VM` farther than
-    /// [`REACQUIRE_GAP_FRACTION`] of the longer axis, the less seen of the two) while its neighbour across a joint of the chain
+    /// [`REACQUIRE_GAP_FRACTION`] of the longer axis, or, seen only by marginal matches, any
+    /// joint but the hip farther than [`WEAK_JOINT_GAP_FRACTION`] — its angles then left
+    /// unmeasured where it is not found again — the less seen of the two) while its neighbour across a joint of the chain
     /// (`GT`, `LE`, `LM`, `VM`) is seen whole (every patch active, scoring
     /// [`TrackerParams::widen_below_score`] on average) is searched again hinged at that neighbour's joint,
     /// at the joint angle it last had, within ±[`HINGED_ROTATION_DEG`]; it is taken back only where its
@@ -579,7 +581,10 @@ pub fn track_trial(
         setup.reference_frame,
         reference.time_s,
         &reference_patches,
-        0.0,
+        &TrackerParams {
+            joint_anchor_weight: 0.0,
+            ..params.clone()
+        },
     ));
     done += 1;
     report(done)?;
@@ -697,7 +702,7 @@ pub fn track_trial(
                 frame_index,
                 frame.time_s,
                 &matches,
-                params.joint_anchor_weight,
+                params,
             );
             record_joint_turns(setup, &measured, frame_index, &mut joint_turns);
             for seg in &measured.segments {
@@ -1582,6 +1587,8 @@ fn reacquire_at_joints(
             too_open_for_angles(gap_px, la.max(lb))
                 || (ANCHORED_JOINTS.contains(&name) && gap_px > tolerance)
         };
+        // Or seen only by marginal matches (a patch sliding as the arm covers it) and a few
+        // pixels open ([`weakly_open`]).
         let (lost, found) = match (
             segment_transform(setup, matches, a),
             segment_transform(setup, matches, b),
@@ -1589,11 +1596,19 @@ fn reacquire_at_joints(
             (Some(ta), None) => (b, ta),
             (None, Some(tb)) => (a, tb),
             // Both posed, but too far apart: the weaker is lost.
-            (Some(ta), Some(tb)) if open(ta.apply(joint).to(tb.apply(joint)).length_px()) => {
-                if support(setup, matches, a) < support(setup, matches, b) {
+            (Some(ta), Some(tb)) => {
+                let gap_px = ta.apply(joint).to(tb.apply(joint)).length_px();
+                let (weaker, other) = if support(setup, matches, a) < support(setup, matches, b) {
                     (a, tb)
                 } else {
                     (b, ta)
+                };
+                if open(gap_px)
+                    || weakly_open(setup, matches, name, weaker, gap_px, la.max(lb), params)
+                {
+                    (weaker, other)
+                } else {
+                    continue;
                 }
             }
             _ => continue,
@@ -1642,10 +1657,9 @@ fn reacquire_at_joints(
             },
             params.min_score.max(params.widen_below_score),
         )?;
-        let Some(t) = segment_transform(setup, &again, lost) else {
-            continue;
-        };
-        if t.apply(joint).to(target).length_px() > tolerance {
+        let closed = segment_transform(setup, &again, lost)
+            .is_some_and(|t| t.apply(joint).to(target).length_px() <= tolerance);
+        if !closed {
             continue;
         }
         for &i in &indices {
@@ -1654,6 +1668,35 @@ fn reacquire_at_joints(
         }
     }
     Ok(())
+}
+
+/// A segment seen only by matches scoring under [`TrackerParams::widen_below_score`] that
+/// carries a joint this fraction of the longer axis (at least [`MIN_JOINT_GAP_PX`]) from its
+/// neighbour is searched again hinged there ([`TrackerParams::reacquire_at_joints`]), and
+/// where that fails its angles are not measured (its pose still predicts the next frame).
+/// Tracked joints stay within a pixel on the renders; a thigh patch sliding as the arm covered
+/// it opened the knee by 9 px and read it 7.5° off.
+pub const WEAK_JOINT_GAP_FRACTION: f64 = 0.03;
+
+/// Whether `weaker`, of two segments that carry the joint `joint` `gap_px` apart (the longer
+/// axis `longer_px`), is seen only by marginal matches and opens the joint beyond
+/// [`WEAK_JOINT_GAP_FRACTION`]. Not at the hip: the greater trochanter lies centimetres from
+/// the hip's centre, so its gap is no evidence (and hinged there, a pelvis half under the arm
+/// was found on the arm: hip RMSD 1.44° → 19.7° on a lower-limb render).
+fn weakly_open(
+    setup: &TrialSetup,
+    matches: &[(Match, bool)],
+    joint: &str,
+    weaker: Segment,
+    gap_px: f64,
+    longer_px: f64,
+    params: &TrackerParams,
+) -> bool {
+    let (n, sum) = support(setup, matches, weaker);
+    joint != "GT"
+        && n > 0
+        && sum < params.widen_below_score * n as f64
+        && gap_px > (WEAK_JOINT_GAP_FRACTION * longer_px).max(MIN_JOINT_GAP_PX)
 }
 
 /// Stores, for each joint of the chain whose two segments carry it within
@@ -1863,8 +1906,9 @@ fn measure_frame(
     frame: usize,
     time_s: f64,
     matches: &[(Match, bool)],
-    anchor_weight: f64,
+    params: &TrackerParams,
 ) -> FrameTracking {
+    let anchor_weight = params.joint_anchor_weight;
     let patches = setup
         .patches
         .iter()
@@ -1891,6 +1935,27 @@ fn measure_frame(
             for pose in &mut for_angles {
                 if pose.segment == a || pose.segment == b {
                     pose.image_from_reference = None;
+                }
+            }
+            continue;
+        }
+        // A few pixels open, one of the two seen only by marginal matches: that one's
+        // angles are not measured.
+        if params.reacquire_at_joints {
+            let weaker = if support(setup, matches, a) < support(setup, matches, b) {
+                a
+            } else {
+                b
+            };
+            let name = JOINTS
+                .iter()
+                .find(|j| j.0 == a && j.1 == b)
+                .map_or("", |j| j.2);
+            if weakly_open(setup, matches, name, weaker, gap_px, longer_px, params) {
+                for pose in &mut for_angles {
+                    if pose.segment == weaker {
+                        pose.image_from_reference = None;
+                    }
                 }
             }
         }
@@ -2823,7 +2888,19 @@ mod tests {
                     (Match { pose, score: 0.9 }, true)
                 })
                 .collect();
-            measure_frame(&setup, &setup.protocol.segments(), 0, 0.0, &matches, 0.0).angles[0]
+            let params = TrackerParams {
+                joint_anchor_weight: 0.0,
+                ..TrackerParams::default()
+            };
+            measure_frame(
+                &setup,
+                &setup.protocol.segments(),
+                0,
+                0.0,
+                &matches,
+                &params,
+            )
+            .angles[0]
                 .value_deg
         };
         let reference = knee_with_shank_moved(0.0).expect("measured");
@@ -2835,6 +2912,60 @@ mod tests {
         assert_eq!(knee_with_shank_moved(half_thigh + 1.0), None);
         assert_eq!(knee_with_shank_moved(-300.0), None);
     }
+    /// A thigh seen only by marginal matches that carries the knee 8 px from its well-seen
+    /// shank gives no knee angle; seen well, or 3 px open, it does.
+    #[test]
+    fn a_marginal_segment_a_few_pixels_off_its_joint_gives_no_angle() {
+        let setup = knee_setup();
+        let knee = |thigh_score: f64, dx: f64| {
+            let matches: Vec<(Match, bool)> = setup
+                .patches
+                .iter()
+                .map(|p| {
+                    let mut pose = p.pose();
+                    let score = if p.segment == Segment::Thigh {
+                        pose.center.x += dx;
+                        thigh_score
+                    } else {
+                        0.95
+                    };
+                    (Match { pose, score }, true)
+                })
+                .collect();
+            measure_frame(
+                &setup,
+                &setup.protocol.segments(),
+                0,
+                0.0,
+                &matches,
+                &TrackerParams::default(),
+            )
+            .angles[0]
+                .value_deg
+        };
+        assert!(knee(0.7, 3.0).is_some());
+        assert!(knee(0.9, 8.0).is_some());
+        assert_eq!(knee(0.7, 8.0), None);
+        // Without the chain's checks the pose stands.
+        let off = TrackerParams {
+            reacquire_at_joints: false,
+            ..TrackerParams::default()
+        };
+        let matches: Vec<(Match, bool)> = setup
+            .patches
+            .iter()
+            .map(|p| {
+                let mut pose = p.pose();
+                if p.segment == Segment::Thigh {
+                    pose.center.x += 8.0;
+                }
+                (Match { pose, score: 0.7 }, true)
+            })
+            .collect();
+        let measured = measure_frame(&setup, &setup.protocol.segments(), 0, 0.0, &matches, &off);
+        assert!(measured.angles[0].value_deg.is_some());
+    }
+
     /// The stance foot seen close: two long patches on the shank and on the rearfoot, one small
     /// one on the forefoot. The forefoot's patch is found in its right place but turned 3
     /// degrees too far (a small patch of faint texture under compression); anchored at the
@@ -2949,7 +3080,11 @@ mod tests {
             };
         // Weight 9: the anchor as heavy as the patches' points, 9 (1 − 0.9) / 0.9 = 1.
         let angles = |m: &[(Match, bool)], weight: f64| -> Vec<f64> {
-            measure_frame(&setup, &setup.protocol.segments(), 0, 0.0, m, weight)
+            let params = TrackerParams {
+                joint_anchor_weight: weight,
+                ..TrackerParams::default()
+            };
+            measure_frame(&setup, &setup.protocol.segments(), 0, 0.0, m, &params)
                 .angles
                 .iter()
                 .map(|a| a.value_deg.expect("measured"))
