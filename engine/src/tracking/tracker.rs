@@ -1925,15 +1925,46 @@ fn measure_frame(
         .collect::<Vec<_>>();
     let segment_poses = anchored_segment_poses(setup, segments, matches, anchor_weight);
     // Two segments that carry their shared joint half a segment apart are not both right, and
-    // which one is wrong is not known: the angles that use either are not measured.
+    // which one is wrong is not known unless one is backed by its other joint: the angles that
+    // use either (or the unbacked one) are not measured.
     let mut for_angles = segment_poses.clone();
-    for (a, b, gap_px) in joint_gaps_px(setup, &segment_poses) {
-        let longer_px = axis_length_px(setup, a)
+    let gaps = joint_gaps_px(setup, &segment_poses);
+    let longer_of = |a: Segment, b: Segment| {
+        axis_length_px(setup, a)
             .unwrap_or(0.0)
-            .max(axis_length_px(setup, b).unwrap_or(0.0));
+            .max(axis_length_px(setup, b).unwrap_or(0.0))
+    };
+    // A segment that keeps its other joint closed with a third segment, at a joint whose
+    // landmark lies on the joint's axis ([`ANCHORED_JOINTS`]), is backed by it.
+    let backed = |s: Segment, other: Segment| {
+        gaps.iter().any(|&(a, b, gap_px)| {
+            let third = if a == s {
+                b
+            } else if b == s {
+                a
+            } else {
+                return false;
+            };
+            let on_axis = JOINTS
+                .iter()
+                .any(|j| j.0 == a && j.1 == b && ANCHORED_JOINTS.contains(&j.2));
+            third != other
+                && on_axis
+                && gap_px <= (REACQUIRE_GAP_FRACTION * longer_of(a, b)).max(MIN_JOINT_GAP_PX)
+        })
+    };
+    for &(a, b, gap_px) in &gaps {
+        let longer_px = longer_of(a, b);
         if too_open_for_angles(gap_px, longer_px) {
+            // Which one is wrong is not known, unless one of them is backed by its other
+            // neighbour (a shank that keeps the ankle closed with its foot).
+            let (keep_a, keep_b) = match (backed(a, b), backed(b, a)) {
+                (true, false) => (true, false),
+                (false, true) => (false, true),
+                _ => (false, false),
+            };
             for pose in &mut for_angles {
-                if pose.segment == a || pose.segment == b {
+                if (pose.segment == a && !keep_a) || (pose.segment == b && !keep_b) {
                     pose.image_from_reference = None;
                 }
             }
@@ -2912,6 +2943,78 @@ mod tests {
         assert_eq!(knee_with_shank_moved(half_thigh + 1.0), None);
         assert_eq!(knee_with_shank_moved(-300.0), None);
     }
+    /// Of two segments carrying their joint half a segment apart, the one that keeps its other
+    /// joint (on the joint's axis) closed is kept: a forefoot lost far away leaves the ankle
+    /// measured; with the ankle open as well, nothing backs the rearfoot and both go.
+    #[test]
+    fn a_segment_backed_by_its_other_joint_keeps_its_angles() {
+        let p = ImagePoint::new;
+        let landmarks: BTreeMap<String, ImagePoint> = [
+            ("HF", p(200.0, 100.0)),
+            ("LM", p(205.0, 300.0)),
+            ("CA", p(180.0, 330.0)),
+            ("VM", p(280.0, 335.0)),
+            ("TOE", p(320.0, 333.0)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let patch = |segment, center: ImagePoint, size_px, angle_deg| PatchSpec {
+            segment,
+            role: PatchRole::Main,
+            center,
+            size_px,
+            angle_deg,
+        };
+        let setup = TrialSetup {
+            protocol: Protocol::AnkleFoot,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: 0,
+            frame_range: (0, 0),
+            landmarks,
+            patches: vec![
+                patch(Segment::Shank, p(205.0, 200.0), [14, 60], 88.0),
+                patch(Segment::Rearfoot, p(230.0, 330.0), [50, 12], 3.0),
+                patch(Segment::Forefoot, p(300.0, 334.0), [12, 8], -2.0),
+            ],
+        };
+        let angles = |forefoot_dx: f64, shank_dx: f64| -> Vec<Option<f64>> {
+            let matches: Vec<(Match, bool)> = setup
+                .patches
+                .iter()
+                .map(|spec| {
+                    let mut pose = spec.pose();
+                    pose.center.x += match spec.segment {
+                        Segment::Forefoot => forefoot_dx,
+                        Segment::Shank => shank_dx,
+                        _ => 0.0,
+                    };
+                    (Match { pose, score: 0.95 }, true)
+                })
+                .collect();
+            measure_frame(
+                &setup,
+                &setup.protocol.segments(),
+                0,
+                0.0,
+                &matches,
+                &TrackerParams::default(),
+            )
+            .angles
+            .iter()
+            .map(|a| a.value_deg)
+            .collect()
+        };
+        let still = angles(0.0, 0.0);
+        assert!(still.iter().all(Option::is_some), "{still:?}");
+        // The rearfoot (CA to VM, 100 px) is the longer axis: 50 px opens the joint.
+        let forefoot_lost = angles(300.0, 0.0);
+        assert_eq!(forefoot_lost[0], still[0], "the ankle stays");
+        assert_eq!(forefoot_lost[1], None, "no forefoot");
+        let both_open = angles(300.0, 150.0);
+        assert_eq!(both_open, [None, None]);
+    }
+
     /// A thigh seen only by marginal matches that carries the knee 8 px from its well-seen
     /// shank gives no knee angle; seen well, or 3 px open, it does.
     #[test]
