@@ -2943,13 +2943,12 @@ mod tests {
         assert_eq!(knee_with_shank_moved(half_thigh + 1.0), None);
         assert_eq!(knee_with_shank_moved(-300.0), None);
     }
-    /// Of two segments carrying their joint half a segment apart, the one that keeps its other
-    /// joint (on the joint's axis) closed is kept: a forefoot lost far away leaves the ankle
-    /// measured; with the ankle open as well, nothing backs the rearfoot and both go.
-    #[test]
-    fn a_segment_backed_by_its_other_joint_keeps_its_angles() {
+
+    /// The ankle-foot landmarks of a stance foot seen close: shank `HF`–`LM` 200 px, rearfoot
+    /// `CA`–`VM` 100 px, forefoot `VM`–`TOE` 40 px.
+    fn stance_foot_landmarks() -> BTreeMap<String, ImagePoint> {
         let p = ImagePoint::new;
-        let landmarks: BTreeMap<String, ImagePoint> = [
+        [
             ("HF", p(200.0, 100.0)),
             ("LM", p(205.0, 300.0)),
             ("CA", p(180.0, 330.0)),
@@ -2958,7 +2957,16 @@ mod tests {
         ]
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
-        .collect();
+        .collect()
+    }
+
+    /// Of two segments carrying their joint half a segment apart, the one that keeps its other
+    /// joint (on the joint's axis) closed is kept: a forefoot lost far away leaves the ankle
+    /// measured; with the ankle open as well, nothing backs the rearfoot and both go.
+    #[test]
+    fn a_segment_backed_by_its_other_joint_keeps_its_angles() {
+        let p = ImagePoint::new;
+        let landmarks = stance_foot_landmarks();
         let patch = |segment, center: ImagePoint, size_px, angle_deg| PatchSpec {
             segment,
             role: PatchRole::Main,
@@ -3077,16 +3085,7 @@ mod tests {
     #[test]
     fn a_weak_segment_anchored_at_its_neighbour_s_joint_reads_its_turn_from_its_place() {
         let p = ImagePoint::new;
-        let landmarks: BTreeMap<String, ImagePoint> = [
-            ("HF", p(200.0, 100.0)),
-            ("LM", p(205.0, 300.0)),
-            ("CA", p(180.0, 330.0)),
-            ("VM", p(280.0, 335.0)),
-            ("TOE", p(320.0, 333.0)),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), v))
-        .collect();
+        let landmarks = stance_foot_landmarks();
         let patch = |segment, role, center: ImagePoint, size_px, angle_deg| PatchSpec {
             segment,
             role,
