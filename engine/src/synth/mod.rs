@@ -772,43 +772,43 @@ fn operator_patches(
                 })
             })
         };
-        // The planned place first, then farther and farther along the axis either way (the
-        // pelvis's patch out to its ends, beyond the spines).
+        // The first place clear of it among these fractions of the axis (the pelvis's patch
+        // out to its ends, beyond the spines).
         let reach = if axis.segment == Segment::Pelvis {
             -0.1..=1.1
         } else {
             0.2..=0.85
         };
+        let first_clear = |fractions: &mut dyn Iterator<Item = f64>, offset, across, role| {
+            fractions
+                .filter(|f| reach.contains(f))
+                .map(|f| patch_at(f, offset, across, role))
+                .find(|p| clear(p))
+        };
+        // The planned place first, then farther and farther along the axis either way.
         let patch = |offset: f64, across: f64, role| {
             let planned = patch_at(centre_frac, offset, across, role);
             if clear(&planned) {
                 return planned;
             }
-            (1..=12)
+            let mut either_way = (1..=12)
                 .flat_map(|k| [f64::from(k), -f64::from(k)])
-                .map(|k| centre_frac + 0.05 * k)
-                .filter(|f| reach.contains(f))
-                .map(|f| patch_at(f, offset, across, role))
-                .find(|p| clear(p))
-                .unwrap_or(planned)
+                .map(|k| centre_frac + 0.05 * k);
+            first_clear(&mut either_way, offset, across, role).unwrap_or(planned)
         };
-        let planned_pelvis = patch_at(centre_frac, 0.0, 0.9 * r, PatchRole::Main);
-        if axis.segment == Segment::Pelvis && !clear(&planned_pelvis) {
-            // Something hangs over the pelvis's middle: a patch on either side of it, behind
-            // (towards the PSIS) and in front (towards the ASIS), so that one stays seen as
-            // the arm swings over the other.
-            for (role, sign) in [(PatchRole::Rear, -1.0), (PatchRole::Front, 1.0)] {
-                if let Some(p) = (1..=12)
-                    .map(|k| centre_frac + sign * 0.05 * f64::from(k))
-                    .filter(|f| reach.contains(f))
-                    .map(|f| patch_at(f, 0.0, 0.9 * r, role))
-                    .find(|p| clear(p))
-                {
-                    out.push(p);
+        if axis.segment == Segment::Pelvis {
+            let main = patch_at(centre_frac, 0.0, 0.9 * r, PatchRole::Main);
+            if clear(&main) {
+                out.push(main);
+            } else {
+                // Something hangs over the pelvis's middle: a patch on either side of it,
+                // behind (towards the PSIS) and in front (towards the ASIS), so that one stays
+                // seen as the arm swings over the other.
+                for (role, sign) in [(PatchRole::Rear, -1.0), (PatchRole::Front, 1.0)] {
+                    let mut one_way = (1..=12).map(|k| centre_frac + sign * 0.05 * f64::from(k));
+                    out.extend(first_clear(&mut one_way, 0.0, 0.9 * r, role));
                 }
             }
-        } else if axis.segment == Segment::Pelvis {
-            out.push(patch(0.0, 0.9 * r, PatchRole::Main));
         } else if narrow {
             out.push(patch(0.0, 1.3 * r, PatchRole::Main));
         } else {

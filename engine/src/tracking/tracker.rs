@@ -1169,6 +1169,9 @@ pub const BACKGROUND_JOINT_GAP_FRACTION: f64 = 0.03;
 /// median, so the median calls it background as the heel rises; a patch left on the
 /// background does not stay hinged at a walking leg's joint.
 fn seen_again_at_joints(setup: &TrialSetup, matches: &mut [(Match, bool)], on_background: &[bool]) {
+    if !on_background.contains(&true) {
+        return;
+    }
     let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
     segments.sort();
     segments.dedup();
@@ -1336,12 +1339,23 @@ pub fn joint_gaps_px(
     setup: &TrialSetup,
     segment_poses: &[SegmentPose],
 ) -> Vec<(Segment, Segment, f64)> {
+    named_joint_gaps_px(setup, segment_poses)
+        .into_iter()
+        .map(|(a, b, _, gap_px)| (a, b, gap_px))
+        .collect()
+}
+
+/// [`joint_gaps_px`] with each joint's landmark name.
+fn named_joint_gaps_px(
+    setup: &TrialSetup,
+    segment_poses: &[SegmentPose],
+) -> Vec<(Segment, Segment, &'static str, f64)> {
     let pose = |s: Segment| pose_of(segment_poses, s);
     JOINTS
         .iter()
         .filter_map(|&(a, b, name)| {
             let (ta, tb, &point) = (pose(a)?, pose(b)?, setup.landmarks.get(name)?);
-            Some((a, b, ta.apply(point).to(tb.apply(point)).length_px()))
+            Some((a, b, name, ta.apply(point).to(tb.apply(point)).length_px()))
         })
         .collect()
 }
@@ -1598,11 +1612,8 @@ fn reacquire_at_joints(
             // Both posed, but too far apart: the weaker is lost.
             (Some(ta), Some(tb)) => {
                 let gap_px = ta.apply(joint).to(tb.apply(joint)).length_px();
-                let (weaker, other) = if support(setup, matches, a) < support(setup, matches, b) {
-                    (a, tb)
-                } else {
-                    (b, ta)
-                };
+                let weaker = less_seen(setup, matches, a, b);
+                let other = if weaker == a { tb } else { ta };
                 if open(gap_px)
                     || weakly_open(setup, matches, name, weaker, gap_px, la.max(lb), params)
                 {
@@ -1733,6 +1744,15 @@ fn record_joint_turns(
         if !unmeasured(angle) && ta.apply(joint).to(tb.apply(joint)).length_px() <= tolerance {
             joint_turns.insert((a, b), (tb.angle_deg - ta.angle_deg, frame_index));
         }
+    }
+}
+
+/// Of `a` and `b`, the less seen ([`support`]); `b` on a tie.
+fn less_seen(setup: &TrialSetup, matches: &[(Match, bool)], a: Segment, b: Segment) -> Segment {
+    if support(setup, matches, a) < support(setup, matches, b) {
+        a
+    } else {
+        b
     }
 }
 
@@ -1928,7 +1948,7 @@ fn measure_frame(
     // which one is wrong is not known unless one is backed by its other joint: the angles that
     // use either (or the unbacked one) are not measured.
     let mut for_angles = segment_poses.clone();
-    let gaps = joint_gaps_px(setup, &segment_poses);
+    let gaps = named_joint_gaps_px(setup, &segment_poses);
     let longer_of = |a: Segment, b: Segment| {
         axis_length_px(setup, a)
             .unwrap_or(0.0)
@@ -1937,7 +1957,7 @@ fn measure_frame(
     // A segment that keeps its other joint closed with a third segment, at a joint whose
     // landmark lies on the joint's axis ([`ANCHORED_JOINTS`]), is backed by it.
     let backed = |s: Segment, other: Segment| {
-        gaps.iter().any(|&(a, b, gap_px)| {
+        gaps.iter().any(|&(a, b, name, gap_px)| {
             let third = if a == s {
                 b
             } else if b == s {
@@ -1945,24 +1965,18 @@ fn measure_frame(
             } else {
                 return false;
             };
-            let on_axis = JOINTS
-                .iter()
-                .any(|j| j.0 == a && j.1 == b && ANCHORED_JOINTS.contains(&j.2));
             third != other
-                && on_axis
+                && ANCHORED_JOINTS.contains(&name)
                 && gap_px <= (REACQUIRE_GAP_FRACTION * longer_of(a, b)).max(MIN_JOINT_GAP_PX)
         })
     };
-    for &(a, b, gap_px) in &gaps {
+    for &(a, b, name, gap_px) in &gaps {
         let longer_px = longer_of(a, b);
         if too_open_for_angles(gap_px, longer_px) {
-            // Which one is wrong is not known, unless one of them is backed by its other
+            // Which one is wrong is not known, unless only one of them is backed by its other
             // neighbour (a shank that keeps the ankle closed with its foot).
-            let (keep_a, keep_b) = match (backed(a, b), backed(b, a)) {
-                (true, false) => (true, false),
-                (false, true) => (false, true),
-                _ => (false, false),
-            };
+            let (backs_a, backs_b) = (backed(a, b), backed(b, a));
+            let (keep_a, keep_b) = (backs_a && !backs_b, backs_b && !backs_a);
             for pose in &mut for_angles {
                 if (pose.segment == a && !keep_a) || (pose.segment == b && !keep_b) {
                     pose.image_from_reference = None;
@@ -1973,15 +1987,7 @@ fn measure_frame(
         // A few pixels open, one of the two seen only by marginal matches: that one's
         // angles are not measured.
         if params.reacquire_at_joints {
-            let weaker = if support(setup, matches, a) < support(setup, matches, b) {
-                a
-            } else {
-                b
-            };
-            let name = JOINTS
-                .iter()
-                .find(|j| j.0 == a && j.1 == b)
-                .map_or("", |j| j.2);
+            let weaker = less_seen(setup, matches, a, b);
             if weakly_open(setup, matches, name, weaker, gap_px, longer_px, params) {
                 for pose in &mut for_angles {
                     if pose.segment == weaker {
