@@ -1735,7 +1735,7 @@ pub fn foreground_from_background(
         let off = d[0].abs().max(d[1].abs()).max(d[2].abs());
         if off > t {
             OVER_THRESHOLD
-        } else if off > low && d[0].min(d[1]).min(d[2]) > low && is_white(p) {
+        } else if off > low && is_white(p) && whiter_than_behind(p, d, low) {
             WHITE_OVER_HALF
         } else {
             0
@@ -1781,6 +1781,17 @@ pub fn foreground_from_background(
         Some(b) => labels.mask_of(&[b.label]),
         None => mask,
     }
+}
+
+/// Grey level from which a channel counts as saturated: brighter still, it reads the same.
+const SATURATED_LEVEL: u8 = 254;
+
+/// Whether a white pixel `p`, `d` brighter than the background behind it per channel, is
+/// brighter than it by more than `low` in every channel the camera did not saturate. In a
+/// saturated one how much brighter is lost: a white sock in a brightening light over a pale
+/// box reads 255 where the box does too.
+fn whiter_than_behind(p: &[u8], d: [f32; 3], low: f32) -> bool {
+    (0..3).all(|c| p[c] >= SATURATED_LEVEL || d[c] > low)
 }
 
 /// Luma at or above which a neutral pixel may be a white garment.
@@ -2271,9 +2282,10 @@ pub const OUTLIER_WINDOW_FRAMES: usize = 3;
 /// one (a wrong skeleton branch, the other sock) is reported as not measured.
 pub const OUTLIER_MAX_DEVIATION_DEG: [f64; 4] = [6.0, 10.0, 10.0, 12.0];
 
-/// A sock seen with under this share of its median area is cut short (most of it as white
-/// as the background behind it): its lower edge is not the sole.
-pub const MIN_SOCK_AREA_FRACTION: f64 = 0.5;
+/// A sock seen with under this share of its median area is cut short (part of it as white
+/// as the background behind it): its lower edge is not the sole. At 0.5, a sock over a pale
+/// box with 50-70 % of it left (its toe or its heel gone) read the foot 5-25 degrees off.
+pub const MIN_SOCK_AREA_FRACTION: f64 = 0.7;
 
 /// A sock seen with over this share of its median area is both socks merged in one blob,
 /// the far one not set off by its shade: the lower edge runs along either.

@@ -1112,6 +1112,42 @@ fn a_white_sock_over_a_pale_box_is_foreground_where_it_joins_the_leg() {
     assert!(!on(20, 50), "the box itself");
 }
 
+/// In a frame brighter than the background the white sock reads 255 in every channel, and
+/// so does the pale box behind it in its blue one: the sock is still foreground where it joins
+/// the leg (no channel the camera saturated counts against it), and the box is not.
+#[test]
+fn a_sock_over_a_pale_box_in_a_brightened_frame_is_foreground() {
+    let (w, h) = (60, 60);
+    let mut background = RgbImage::from_pixel(w, h, image::Rgb([80, 100, 90]));
+    let fill = |img: &mut RgbImage, x0: u32, x1: u32, y0: u32, y1: u32, rgb: [u8; 3]| {
+        for y in y0..y1 {
+            for x in x0..x1 {
+                img.put_pixel(x, y, image::Rgb(rgb));
+            }
+        }
+    };
+    // A lavender box behind the foot.
+    fill(&mut background, 10, 55, 30, 58, [196, 200, 237]);
+    // The frame 20 % brighter, the box's blue clipped at 255.
+    let mut frame = RgbImage::from_fn(w, h, |x, y| {
+        let p = background.get_pixel(x, y).0;
+        image::Rgb(p.map(|c| (f64::from(c) * 1.2).round().min(255.0) as u8))
+    });
+    // The leg, brown, down to the box; the sock, white and clipped, on the box below it.
+    fill(&mut frame, 25, 31, 0, 36, [120, 80, 60]);
+    fill(&mut frame, 22, 40, 36, 46, [255, 255, 255]);
+    let mask = foreground_from_background(&frame, &background, 30);
+    let on = |x: u32, y: u32| mask.get_pixel(x, y)[0] != 0;
+    for y in 36..46 {
+        for x in 22..40 {
+            assert!(on(x, y), "sock ({x}, {y})");
+        }
+    }
+    assert!(on(27, 10), "leg");
+    assert!(!on(15, 50), "the box itself");
+    assert!(!on(50, 10), "the wall");
+}
+
 /// A sock blob with a fraction of its median area, or both socks' worth, leaves its frame's
 /// foot unmeasured; the rest of that frame, and the other frames, keep theirs.
 #[test]
@@ -1130,7 +1166,7 @@ fn a_sock_cut_short_by_the_background_gives_no_foot() {
         });
         Some(m)
     };
-    let mut frames: Vec<Option<HybridMeasurement>> = [1000, 980, 1010, 300, 990, 1005, 1800]
+    let mut frames: Vec<Option<HybridMeasurement>> = [1000, 980, 1010, 650, 990, 1005, 1800]
         .map(frame)
         .into_iter()
         .collect();
@@ -1142,7 +1178,7 @@ fn a_sock_cut_short_by_the_background_gives_no_foot() {
         if i == 3 || i == 6 {
             assert_eq!(
                 m.thetas.foot_deg, None,
-                "frame {i}: 30 % or 180 % of the sock"
+                "frame {i}: 65 % or 180 % of the sock"
             );
             assert!(m.axes.iter().all(|a| a.segment != Segment::Foot));
         } else {
