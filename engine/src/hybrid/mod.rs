@@ -1132,8 +1132,14 @@ fn measure_leg(
                 &analysis.labels.mask_of(&underwear_labels),
                 PELVIS_END_TRIM_FRACTION,
             );
+            // Each column's top placed on the picture's edge to a fraction of a pixel.
+            let up = ImageVector { dx: 0.0, dy: -1.0 };
+            let upper_points: Vec<ImagePoint> = to_points(&upper)
+                .into_iter()
+                .map(|p| offset(p, up, edge_offset_px(&analysis.gray, p, up)))
+                .collect();
             if upper.len() >= 6 {
-                if let Some(line) = ops::fit_line_consensus(&to_points(&upper), PELVIS_INLIER_PX) {
+                if let Some(line) = ops::fit_line_consensus(&upper_points, PELVIS_INLIER_PX) {
                     let mut d = line.direction;
                     if walk_from_image(d, dir).forward < 0.0 {
                         d = ImageVector {
@@ -1327,7 +1333,15 @@ fn measure_leg(
     }
 
     // Foot: line through the rear part of the sock's lower edge.
-    if let Some((foot, prior)) = foot_axis(&sock, ankle, shank_dir, dir, foot_prior, params) {
+    if let Some((foot, prior)) = foot_axis(
+        &sock,
+        Some(&analysis.gray),
+        ankle,
+        shank_dir,
+        dir,
+        foot_prior,
+        params,
+    ) {
         overlay.foot_prior = Some(prior);
         m.thetas
             .set(Segment::Foot, theta_of(foot.from.to(foot.to), dir));
@@ -1467,6 +1481,7 @@ struct FootPrior {
 /// direction first guessed perpendicular to the shank, then refined twice.
 fn foot_axis(
     sock: &GrayImage,
+    gray: Option<&GrayImage>,
     ankle: Option<ImagePoint>,
     shank: Option<ImageVector>,
     dir: WalkingDirection,
@@ -1545,10 +1560,14 @@ fn foot_axis(
             .flatten()
             .filter(|e| e.0 - u_min >= from && e.0 - u_min <= to)
             .map(|&(cu, cw)| {
-                ImagePoint::new(
+                let p = ImagePoint::new(
                     origin.x + cu * u.dx + cw * down.dx,
                     origin.y + cu * u.dy + cw * down.dy,
-                )
+                );
+                match gray {
+                    Some(g) => offset(p, down, edge_offset_px(g, p, down)),
+                    None => p,
+                }
             })
             .collect();
         let line = fit_line_robust(&sole, 1.0)?;
@@ -1584,6 +1603,55 @@ fn foot_axis(
         }
     }
     result
+}
+
+/// How far, pixels, beyond the last garment pixel `p` along the unit `out` the picture's
+/// edge lies: where the grey level, sampled bilinearly every quarter pixel, falls through
+/// the middle between the garment's (1-2 px inside) and what is beyond (2-3 px out). Half a
+/// pixel, the edge of a mask, where the two differ by under [`EDGE_MIN_CONTRAST`] or the
+/// profile does not cross within a pixel of it. A small sock's sole read on whole pixels
+/// tilted the foot by up to 3.5 degrees, on the profile by 0.85.
+fn edge_offset_px(gray: &GrayImage, p: ImagePoint, out: ImageVector) -> f64 {
+    let at = |t: f64| gray_bilinear(gray, p.x + t * out.dx, p.y + t * out.dy);
+    let inside = 0.5 * (at(-2.0) + at(-1.0));
+    let beyond = 0.5 * (at(2.0) + at(3.0));
+    if (inside - beyond).abs() < EDGE_MIN_CONTRAST {
+        return 0.5;
+    }
+    let mid = 0.5 * (inside + beyond);
+    let above = |v: f64| (v - mid) * (inside - beyond) > 0.0;
+    let mut t = -0.5;
+    let mut prev = at(t);
+    while t < 1.5 {
+        let next = at(t + 0.25);
+        if above(prev) && !above(next) {
+            return t + 0.25 * (prev - mid) / (prev - next);
+        }
+        prev = next;
+        t += 0.25;
+    }
+    0.5
+}
+
+/// Least grey-level step across a garment's edge that [`edge_offset_px`] places to a
+/// fraction of a pixel.
+const EDGE_MIN_CONTRAST: f64 = 30.0;
+
+/// `gray` at `(x, y)`, bilinear, the border replicated.
+fn gray_bilinear(gray: &GrayImage, x: f64, y: f64) -> f64 {
+    let (w, h) = gray.dimensions();
+    if w == 0 || h == 0 {
+        return 0.0;
+    }
+    let x = x.clamp(0.0, f64::from(w - 1));
+    let y = y.clamp(0.0, f64::from(h - 1));
+    let (x0, y0) = (x.floor() as u32, y.floor() as u32);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = (x - f64::from(x0), y - f64::from(y0));
+    let g = |x: u32, y: u32| f64::from(gray.get_pixel(x, y)[0]);
+    let top = g(x0, y0) * (1.0 - fx) + g(x1, y0) * fx;
+    let bottom = g(x0, y1) * (1.0 - fx) + g(x1, y1) * fx;
+    top * (1.0 - fy) + bottom * fy
 }
 
 /// Measures one frame: `gray` the picture, `foreground` the subject's mask (0/255, same size).

@@ -1211,3 +1211,95 @@ fn underwear_pieces_share_rows_and_a_blob_below_them_is_left_out() {
     assert_eq!(same_band_as_largest(&labels, vec![below]), vec![below]);
     assert!(same_band_as_largest(&labels, Vec::new()).is_empty());
 }
+
+/// An edge drawn as a camera draws it (each pixel the share of it on either side) at a
+/// fraction of a pixel: the grey profile places it within 0.1 px wherever it falls, where the
+/// mask alone (half a pixel beyond its last pixel) is up to half a pixel off.
+#[test]
+fn a_blurred_edge_is_placed_to_a_tenth_of_a_pixel() {
+    for k in 0..=10 {
+        let edge_y = 10.0 + 0.1 * f64::from(k);
+        let gray = GrayImage::from_fn(12, 24, |_, y| {
+            let inside = (edge_y - (f64::from(y) - 0.5)).clamp(0.0, 1.0);
+            Luma([(50.0 + 150.0 * inside).round() as u8])
+        });
+        // The last pixel a threshold at mid-grey keeps.
+        let last = (0..24u32)
+            .filter(|&y| gray.get_pixel(5, y)[0] > 125)
+            .max()
+            .expect("garment pixels");
+        let p = ImagePoint::new(5.0, f64::from(last));
+        let down = ImageVector { dx: 0.0, dy: 1.0 };
+        let found = p.y + edge_offset_px(&gray, p, down);
+        assert!(
+            (found - edge_y).abs() <= 0.1,
+            "edge at {edge_y}: found {found}"
+        );
+    }
+    // Too faint a step: the mask's edge.
+    let flat = GrayImage::from_fn(12, 24, |_, y| Luma([if y <= 10 { 120 } else { 100 }]));
+    let p = ImagePoint::new(5.0, 10.0);
+    assert_eq!(
+        edge_offset_px(&flat, p, ImageVector { dx: 0.0, dy: 1.0 }),
+        0.5
+    );
+}
+
+/// A small sock (26 x 8 px) drawn with its edges blurred as a camera blurs them, tilted by
+/// a few degrees: read on the grey profile its sole gives the foot within 1 degree (0.85 at
+/// worst), where the whole pixels of its mask gave up to 3.5.
+#[test]
+fn a_small_sock_s_sole_is_read_to_a_fraction_of_a_pixel() {
+    let params = HybridParams::default();
+    let mut worst = [0.0f64; 2];
+    for tilt_deg in [-7.0, -4.5, -2.0, 1.5, 3.5, 6.0] {
+        let (c, s) = (
+            f64::to_radians(tilt_deg).cos(),
+            f64::to_radians(tilt_deg).sin(),
+        );
+        // Heel at (10, 20); the sole along (c, s) image-down-positive, 8 px of sock above it.
+        let inside = |x: f64, y: f64| {
+            let (dx, dy) = (x - 10.0, y - 20.0);
+            let along = dx * c + dy * s;
+            let up = dx * s - dy * c;
+            (0.0..26.0).contains(&along) && (0.0..8.0).contains(&up)
+        };
+        // Each pixel the share of a 4 x 4 grid of it inside the sock.
+        let share = |x: u32, y: u32| {
+            let mut n = 0;
+            for i in 0..4 {
+                for j in 0..4 {
+                    let sx = f64::from(x) - 0.375 + 0.25 * f64::from(i);
+                    let sy = f64::from(y) - 0.375 + 0.25 * f64::from(j);
+                    n += usize::from(inside(sx, sy));
+                }
+            }
+            n as f64 / 16.0
+        };
+        let gray = GrayImage::from_fn(48, 36, |x, y| {
+            Luma([(60.0 + 180.0 * share(x, y)).round() as u8])
+        });
+        let sock = GrayImage::from_fn(48, 36, |x, y| {
+            Luma([if gray.get_pixel(x, y)[0] > 150 { ON } else { 0 }])
+        });
+        let ankle = Some(ImagePoint::new(12.0, 12.0));
+        let shank = Some(ImageVector { dx: 0.0, dy: -1.0 });
+        for (k, g) in [None, Some(&gray)].into_iter().enumerate() {
+            let (axis, _) = foot_axis(
+                &sock,
+                g,
+                ankle,
+                shank,
+                WalkingDirection::LeftToRight,
+                None,
+                &params,
+            )
+            .expect("a foot");
+            let d = axis.from.to(axis.to);
+            let found = d.dy.atan2(d.dx).to_degrees();
+            worst[k] = worst[k].max((found - tilt_deg).abs());
+        }
+    }
+    assert!(worst[1] <= 1.0, "on the grey profile: {worst:?}");
+    assert!(worst[0] > 3.0 * worst[1], "the mask alone: {worst:?}");
+}
