@@ -26,7 +26,7 @@ use image::GrayImage;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::{theta_deg, walk_from_image, ImagePoint, WalkingDirection};
+use crate::geometry::{theta_deg, walk_from_image, wrap_deg, ImagePoint, WalkingDirection};
 use crate::job::{Progress, ProgressFn};
 use crate::kinematics::{Angle, Protocol, Segment, SegmentThetas};
 use crate::segmentation::mog::sampled_frames;
@@ -1884,8 +1884,15 @@ fn anchored_segment_poses(
     poses
 }
 
+/// Largest turn of the pelvis from its reference-frame tilt that gives angles, degrees. Its
+/// sagittal tilt moves through a few degrees in a gait cycle, seldom over 15 in cerebral
+/// palsy: a pelvis patch half under the arm was found 26-30 degrees turned, and read the hip
+/// 24-28 degrees off.
+pub const MAX_PELVIS_TURN_DEG: f64 = 20.0;
+
 /// The protocol's angles from the segments' poses: each axis's reference-frame landmarks
-/// carried by its segment's pose, then the spec's formulas; `None` where a segment has no pose.
+/// carried by its segment's pose, then the spec's formulas; `None` where a segment has no
+/// pose, or for the pelvis, a pose turned by over [`MAX_PELVIS_TURN_DEG`].
 pub fn angles_from_segments(setup: &TrialSetup, segment_poses: &[SegmentPose]) -> Vec<AngleValue> {
     let mut thetas = SegmentThetas::default();
     for axis in setup.protocol.axes() {
@@ -1900,6 +1907,11 @@ pub fn angles_from_segments(setup: &TrialSetup, segment_poses: &[SegmentPose]) -
         ) else {
             continue;
         };
+        // A pelvis turned further from its reference-frame tilt than walking turns one is a
+        // patch gone onto something else (an arm across it).
+        if axis.segment == Segment::Pelvis && wrap_deg(t.angle_deg).abs() > MAX_PELVIS_TURN_DEG {
+            continue;
+        }
         let v = t.apply(from).to(t.apply(to));
         if v.length_px() > 0.0 {
             thetas.set(axis.segment, theta_deg(walk_from_image(v, setup.direction)));
@@ -2590,6 +2602,78 @@ mod tests {
         assert!(knee_at(30.0).is_some_and(|v| (v - same).abs() > 29.0));
         // Turned by 180° the shank points up the thigh: no knee does that.
         assert_eq!(knee_at(180.0), None);
+    }
+
+    /// A pelvis turned about the hip by up to [`MAX_PELVIS_TURN_DEG`] from its reference
+    /// tilt reads the hip that much off; turned further (a patch gone onto the arm) it reads
+    /// none, and the knee, which does not use it, stays.
+    #[test]
+    fn a_pelvis_turned_further_than_walking_turns_it_gives_no_hip() {
+        let p = ImagePoint::new;
+        let landmarks: BTreeMap<String, ImagePoint> = [
+            ("PSIS", p(170.0, 95.0)),
+            ("ASIS", p(230.0, 105.0)),
+            ("GT", p(200.0, 130.0)),
+            ("LE", p(205.0, 330.0)),
+            ("HF", p(203.0, 340.0)),
+            ("LM", p(200.0, 520.0)),
+            ("CA", p(180.0, 550.0)),
+            ("TOE", p(280.0, 552.0)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let setup = TrialSetup {
+            protocol: Protocol::LowerLimb,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: 0,
+            frame_range: (0, 0),
+            landmarks,
+            patches: Vec::new(),
+        };
+        let gt = p(200.0, 130.0);
+        let poses = |pelvis_turn_deg: f64| -> Vec<SegmentPose> {
+            let (s, c) = pelvis_turn_deg.to_radians().sin_cos();
+            let about_gt = RigidTransform {
+                angle_deg: pelvis_turn_deg,
+                tx_px: gt.x - (c * gt.x - s * gt.y),
+                ty_px: gt.y - (s * gt.x + c * gt.y),
+            };
+            [
+                Segment::Pelvis,
+                Segment::Thigh,
+                Segment::Shank,
+                Segment::Foot,
+            ]
+            .into_iter()
+            .map(|segment| SegmentPose {
+                segment,
+                image_from_reference: Some(if segment == Segment::Pelvis {
+                    about_gt
+                } else {
+                    RigidTransform::default()
+                }),
+            })
+            .collect()
+        };
+        let value = |turn: f64, angle: Angle| {
+            angles_from_segments(&setup, &poses(turn))
+                .into_iter()
+                .find(|a| a.angle == angle)
+                .and_then(|a| a.value_deg)
+        };
+        let hip = value(0.0, Angle::HipFlexion).expect("the reference pose");
+        for turn in [-18.0, 12.0, 19.5] {
+            let got = value(turn, Angle::HipFlexion).expect("a pelvis walking turns");
+            assert!(
+                ((got - hip).abs() - turn.abs()).abs() < 1e-6,
+                "{turn}: {got} / {hip}"
+            );
+        }
+        for turn in [-26.0, 21.0, 30.0, 180.0] {
+            assert_eq!(value(turn, Angle::HipFlexion), None, "{turn}");
+            assert!(value(turn, Angle::KneeFlexion).is_some(), "{turn}: knee");
+        }
     }
 
     #[test]
