@@ -27,7 +27,9 @@ use crate::io::session::{Session, Trial};
 use crate::job::ProgressFn;
 use crate::kinematics::Protocol;
 use crate::segmentation::{background_from_source, MogModel, MogParams};
+use crate::tracking::probe::{keep_patches_moving_with_their_segment, PROBE_FRAMES};
 use crate::tracking::suggest::fit_patches_to_mask;
+use crate::tracking::{float_from_gray, FloatImage};
 use crate::tracking::{
     suggest_patches, track_trial, FrameTracking, PatchSpec, TrackError, TrackerParams,
     TrackingReport, TrialSetup,
@@ -400,8 +402,10 @@ pub fn prepared_setup(
 const SUGGEST_BACKGROUND_SAMPLES: usize = 25;
 
 /// Fits the landmark-only suggested patches to the subject's silhouette on the reference
-/// frame ([`fit_patches_to_mask`]): the background is the temporal median of frames sampled
-/// over the whole clip and the reference frame is segmented against it. When the frames
+/// frame ([`fit_patches_to_mask`]), then moves or drops the ones that do not move with their
+/// segment in the frames beside it (`keep_suggested_patches_moving`): the background is the
+/// temporal median of frames sampled over the whole clip and the reference frame is segmented
+/// against it. When the frames
 /// cannot be read or the mask misses the segment axes (e.g. a subject who never moves), the
 /// landmark-only suggestion stands.
 pub fn fit_suggested_patches(
@@ -429,6 +433,47 @@ pub fn fit_suggested_patches(
         return;
     }
     fit_patches_to_mask(&mut setup.patches, setup.protocol, &setup.landmarks, &mask);
+    let mut mask_f = FloatImage::new(1, 1);
+    float_from_gray(&mask, &mut mask_f);
+    keep_suggested_patches_moving(source, setup, &mask_f, params);
+}
+
+/// Checks the fitted suggested patches against the [`PROBE_FRAMES`] frames either side of the
+/// reference frame (within the trial's frames): the ones that move with something in front of
+/// their segment are slid along it or dropped
+/// ([`crate::tracking::probe::keep_patches_moving_with_their_segment`]).
+fn keep_suggested_patches_moving(
+    source: &mut dyn FrameSource,
+    setup: &mut TrialSetup,
+    mask: &FloatImage,
+    params: &TrackerParams,
+) {
+    let r = setup.reference_frame;
+    let (first, last) = setup.frame_range;
+    let read = |source: &mut dyn FrameSource, k: usize| -> Option<FloatImage> {
+        let frame = source.frame(k).ok()?;
+        let mut f = FloatImage::new(1, 1);
+        float_from_gray(&frame.gray(), &mut f);
+        Some(f)
+    };
+    let Some(reference) = read(source, r) else {
+        return;
+    };
+    let before: Vec<FloatImage> = (r.saturating_sub(PROBE_FRAMES).max(first)..r)
+        .rev()
+        .map_while(|k| read(source, k))
+        .collect();
+    let after: Vec<FloatImage> = (r + 1..=(r + PROBE_FRAMES).min(last))
+        .map_while(|k| read(source, k))
+        .collect();
+    keep_patches_moving_with_their_segment(
+        setup,
+        &reference,
+        Some(mask),
+        &before,
+        &after,
+        &params.search,
+    );
 }
 
 /// `background` brightened or darkened to the exposure of `frame`: scaled by the frame's

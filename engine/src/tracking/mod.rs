@@ -23,6 +23,7 @@
 
 pub mod ncc;
 pub mod occlusion;
+pub mod probe;
 pub mod search;
 pub mod suggest;
 pub mod tracker;

@@ -1982,6 +1982,22 @@ fn measure_frame(
                 && gap_px <= (REACQUIRE_GAP_FRACTION * longer_of(a, b)).max(MIN_JOINT_GAP_PX)
         })
     };
+    // The pelvis has no other joint to back it: where it opens the hip by more than
+    // REACQUIRE_GAP_FRACTION of the longer axis while the thigh keeps the knee closed with the
+    // shank, the pelvis is the one gone (onto an arm swinging across it).
+    let closed = |name: &str| {
+        gaps.iter().any(|&(a, b, n, gap_px)| {
+            n == name && gap_px <= (REACQUIRE_GAP_FRACTION * longer_of(a, b)).max(MIN_JOINT_GAP_PX)
+        })
+    };
+    let measured = |name: &str| gaps.iter().any(|&(_, _, n, _)| n == name);
+    if measured("GT") && !closed("GT") && closed("LE") {
+        for pose in &mut for_angles {
+            if pose.segment == Segment::Pelvis {
+                pose.image_from_reference = None;
+            }
+        }
+    }
     for &(a, b, name, gap_px) in &gaps {
         let longer_px = longer_of(a, b);
         if too_open_for_angles(gap_px, longer_px) {
@@ -3111,6 +3127,83 @@ mod tests {
         assert_eq!(forefoot_lost[1], None, "no forefoot");
         let both_open = angles(300.0, 150.0);
         assert_eq!(both_open, [None, None]);
+    }
+
+    /// A pelvis carrying the hip (`GT`) over 0.15 of the longer axis from where the thigh
+    /// carries it, while the thigh keeps the knee closed with the shank, gives no hip; a few
+    /// pixels off it does, and with the knee open too, the pelvis is not singled out.
+    #[test]
+    fn a_pelvis_gone_from_a_thigh_backed_at_the_knee_gives_no_hip() {
+        let p = ImagePoint::new;
+        let landmarks: BTreeMap<String, ImagePoint> = [
+            ("PSIS", p(170.0, 95.0)),
+            ("ASIS", p(230.0, 105.0)),
+            ("GT", p(200.0, 130.0)),
+            ("LE", p(205.0, 330.0)),
+            ("HF", p(203.0, 340.0)),
+            ("LM", p(200.0, 520.0)),
+            ("CA", p(180.0, 550.0)),
+            ("TOE", p(280.0, 552.0)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let patch = |segment, center, size_px, angle_deg| PatchSpec {
+            segment,
+            role: PatchRole::Main,
+            center,
+            size_px,
+            angle_deg,
+        };
+        let setup = TrialSetup {
+            protocol: Protocol::LowerLimb,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: 0,
+            frame_range: (0, 0),
+            landmarks,
+            patches: vec![
+                patch(Segment::Pelvis, p(200.0, 95.0), [30, 20], 10.0),
+                patch(Segment::Thigh, p(203.0, 230.0), [60, 20], 88.0),
+                patch(Segment::Shank, p(202.0, 430.0), [60, 18], 91.0),
+                patch(Segment::Foot, p(230.0, 550.0), [50, 12], 1.0),
+            ],
+        };
+        let angles = |pelvis_dx: f64, shank_dx: f64| -> Vec<Option<f64>> {
+            let matches: Vec<(Match, bool)> = setup
+                .patches
+                .iter()
+                .map(|spec| {
+                    let mut pose = spec.pose();
+                    pose.center.x += match spec.segment {
+                        Segment::Pelvis => pelvis_dx,
+                        Segment::Shank | Segment::Foot => shank_dx,
+                        _ => 0.0,
+                    };
+                    (Match { pose, score: 0.95 }, true)
+                })
+                .collect();
+            measure_frame(
+                &setup,
+                &setup.protocol.segments(),
+                0,
+                0.0,
+                &matches,
+                &TrackerParams::default(),
+            )
+            .angles
+            .iter()
+            .map(|a| a.value_deg)
+            .collect()
+        };
+        let still = angles(0.0, 0.0);
+        assert!(still.iter().all(Option::is_some), "{still:?}");
+        // The thigh (200 px) is the longer axis of the hip: 0.15 of it is 30 px.
+        assert_eq!(angles(20.0, 0.0), still, "20 px off: measured");
+        let gone = angles(40.0, 0.0);
+        assert_eq!(gone[0], None, "40 px off: no hip");
+        assert_eq!(&gone[1..], &still[1..], "knee and ankle stay");
+        // The knee 40 px open too: nothing backs the thigh, the pelvis is not singled out.
+        assert!(angles(40.0, 40.0)[0].is_some());
     }
 
     /// A thigh seen only by marginal matches that carries the knee 8 px from its well-seen

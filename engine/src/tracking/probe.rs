@@ -1,0 +1,422 @@
+//! Suggested patches checked against the frames beside the reference frame: a patch the
+//! program placed on something in front of its segment (the arm swinging past the thigh or the
+//! pelvis) moves with that thing, not with the segment.
+//!
+//! Each suggested patch, and copies of it slid along its segment's axis, is followed through a
+//! few frames either side of the reference frame on its own. From the shank (which nothing
+//! crosses in a side view) outwards along the chain, a segment's candidates are kept where
+//! they carry the joint with the segment already settled (`LE` for the thigh, `GT` for the
+//! pelvis, `LM` for a foot, `VM` for a forefoot) where that segment carries it. A patch whose
+//! own place fails and a slid copy passes moves there; one with no copy that passes is dropped
+//! while the segment keeps another; a segment none of whose candidates passes keeps its
+//! patches as they were (the check cannot tell).
+
+use rayon::prelude::*;
+
+use crate::geometry::ImagePoint;
+use crate::kinematics::Segment;
+
+use super::ncc::Template;
+use super::search::{sample_patch, search_patch, Pose, SearchParams, SearchScratch};
+use super::tracker::{PatchSpec, RigidTransform, TrialSetup};
+use super::FloatImage;
+
+/// Frames followed on either side of the reference frame.
+pub const PROBE_FRAMES: usize = 6;
+
+/// Slides of a patch's copies along its segment's axis, as fractions of the axis length.
+const SLIDE_FRACTIONS: [f64; 7] = [0.0, -0.15, 0.15, -0.3, 0.3, -0.45, 0.45];
+
+/// A copy's centre stays within this span of its axis, as fractions of its length from the
+/// proximal (or posterior) landmark.
+const ALONG_SPAN: (f64, f64) = (0.15, 0.85);
+
+/// The pelvis's joint (`GT`) lies below its line, not at either end: its copies may go to
+/// the ends of the line and a little past them (where the iliac crests are, clear of an arm
+/// hanging across the middle).
+const PELVIS_ALONG_SPAN: (f64, f64) = (-0.1, 1.1);
+
+/// A patch with fewer of its pixels on the reference frame's silhouette is matched whole.
+const MIN_KEPT_FRACTION: f64 = 0.3;
+
+/// A candidate that scores under this in any probed frame is not followed (at 0.6 the ends
+/// of a pelvis under JPEG 70, noise and drifting light, at 0.56-0.58, were not).
+const MIN_PROBE_SCORE: f64 = 0.5;
+
+/// A candidate carries the joint with its settled neighbour within this many pixels of where
+/// the neighbour carries it, plus [`JOINT_TOLERANCE_FRACTION`] of its axis length.
+const JOINT_TOLERANCE_PX: f64 = 3.0;
+const JOINT_TOLERANCE_FRACTION: f64 = 0.03;
+
+/// Chain joints walked outwards from the shank: `(settled, next, landmark)`.
+const OUTWARDS: &[(Segment, Segment, &str)] = &[
+    (Segment::Shank, Segment::Thigh, "LE"),
+    (Segment::Thigh, Segment::Pelvis, "GT"),
+    (Segment::Shank, Segment::Foot, "LM"),
+    (Segment::Shank, Segment::Rearfoot, "LM"),
+    (Segment::Rearfoot, Segment::Forefoot, "VM"),
+];
+
+/// A candidate patch followed through the probed frames.
+struct Followed {
+    /// Index of the suggested patch it is a copy of.
+    of: usize,
+    spec: PatchSpec,
+    /// Per probed frame (in the order given), the motion from the reference frame.
+    motions: Vec<RigidTransform>,
+}
+
+/// `spec` followed from `reference` through `frames` (each sequence starting next to the
+/// reference frame and moving away from it); `None` where it cannot be sampled or scores
+/// under [`MIN_PROBE_SCORE`] in a frame.
+fn follow(
+    reference: &FloatImage,
+    mask: Option<&FloatImage>,
+    sequences: &[&[FloatImage]],
+    spec: &PatchSpec,
+    params: &SearchParams,
+    scratch: &mut SearchScratch,
+) -> Option<Vec<RigidTransform>> {
+    let [w, h] = spec.size_px;
+    let start = Pose {
+        center: spec.center,
+        angle_deg: spec.angle_deg,
+    };
+    let mut sample = FloatImage::new(w, h);
+    sample_patch(reference, start, w, h, &mut sample);
+    // As the tracker matches it: on the subject's pixels where the patch straddles its edge.
+    let keep = mask.and_then(|mask| {
+        let mut m = FloatImage::new(w, h);
+        sample_patch(mask, start, w, h, &mut m);
+        let keep: Vec<bool> = m.as_raw().iter().map(|&v| v >= 128.0).collect();
+        let kept = keep.iter().filter(|&&k| k).count() as f64 / keep.len().max(1) as f64;
+        (MIN_KEPT_FRACTION..0.98).contains(&kept).then_some(keep)
+    });
+    let template = match keep {
+        Some(keep) => Template::with_mask(&sample, &keep).ok()?,
+        None => Template::new(&sample).ok()?,
+    };
+    let mut motions = Vec::new();
+    for frames in sequences {
+        let mut pose = start;
+        for frame in frames.iter() {
+            let m = search_patch(frame, &template, pose, params, scratch).ok()?;
+            if m.score < MIN_PROBE_SCORE {
+                return None;
+            }
+            pose = m.pose;
+            motions.push(motion_between(start, pose));
+        }
+    }
+    Some(motions)
+}
+
+/// The rigid motion taking pose `from` onto pose `to`.
+fn motion_between(from: Pose, to: Pose) -> RigidTransform {
+    let angle_deg = to.angle_deg - from.angle_deg;
+    let (s, c) = angle_deg.to_radians().sin_cos();
+    RigidTransform {
+        angle_deg,
+        tx_px: to.center.x - (c * from.center.x - s * from.center.y),
+        ty_px: to.center.y - (s * from.center.x + c * from.center.y),
+    }
+}
+
+/// Checks the trial's suggested patches against the frames beside the reference frame (see
+/// the module docs) and moves or drops the ones that do not move with their segment.
+/// `reference` is the reference frame, `mask` its foreground (0/255: patches are matched on
+/// the subject's pixels, as the tracker matches them); `before` and `after` the frames before
+/// it (nearest first) and after it. Returns how many patches were moved or dropped.
+pub fn keep_patches_moving_with_their_segment(
+    setup: &mut TrialSetup,
+    reference: &FloatImage,
+    mask: Option<&FloatImage>,
+    before: &[FloatImage],
+    after: &[FloatImage],
+    params: &SearchParams,
+) -> usize {
+    let sequences: Vec<&[FloatImage]> = [before, after]
+        .into_iter()
+        .filter(|s| !s.is_empty())
+        .collect();
+    if sequences.is_empty() {
+        return 0;
+    }
+    let axis_of = |segment: Segment| {
+        let axis = setup
+            .protocol
+            .axes()
+            .iter()
+            .find(|a| a.segment == segment)?;
+        let a = *setup.landmarks.get(axis.from)?;
+        let b = *setup.landmarks.get(axis.to)?;
+        let length = a.to(b).length_px();
+        (length >= 8.0).then_some((a, b, length))
+    };
+    // Every candidate of every patch, followed (on both cores).
+    let jobs: Vec<(usize, PatchSpec)> = setup
+        .patches
+        .iter()
+        .enumerate()
+        .flat_map(|(i, p)| {
+            let Some((a, b, length)) = axis_of(p.segment) else {
+                return vec![(i, p.clone())];
+            };
+            let (ux, uy) = ((b.x - a.x) / length, (b.y - a.y) / length);
+            let along = (p.center.x - a.x) * ux + (p.center.y - a.y) * uy;
+            SLIDE_FRACTIONS
+                .iter()
+                .filter_map(|&f| {
+                    let t = along / length + f;
+                    let span = if p.segment == Segment::Pelvis {
+                        PELVIS_ALONG_SPAN
+                    } else {
+                        ALONG_SPAN
+                    };
+                    let inside = (span.0..=span.1).contains(&t);
+                    (f == 0.0 || inside).then(|| {
+                        let d = f * length;
+                        let mut c = p.clone();
+                        c.center = ImagePoint::new(p.center.x + d * ux, p.center.y + d * uy);
+                        (i, c)
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    let followed: Vec<Followed> =
+        jobs.into_par_iter()
+            .map_init(SearchScratch::default, |scratch, (of, spec)| {
+                follow(reference, mask, &sequences, &spec, params, scratch)
+                    .map(|motions| Followed { of, spec, motions })
+            })
+            .flatten()
+            .collect();
+    let original = setup.patches.clone();
+    let originals = |i: usize| followed.iter().find(|f| f.of == i && f.spec == original[i]);
+    // What becomes of each patch: itself, a slid copy, or nothing.
+    let mut outcome: Vec<Option<PatchSpec>> = original.iter().cloned().map(Some).collect();
+    // Settled segments: the motions of their kept patches.
+    let mut settled: Vec<(Segment, Vec<&[RigidTransform]>)> = Vec::new();
+    let shank: Vec<&[RigidTransform]> = (0..original.len())
+        .filter(|&i| original[i].segment == Segment::Shank)
+        .filter_map(|i| originals(i).map(|f| f.motions.as_slice()))
+        .collect();
+    if shank.is_empty() {
+        return 0;
+    }
+    settled.push((Segment::Shank, shank));
+    for &(from, next, landmark) in OUTWARDS {
+        let Some(joint) = setup.landmarks.get(landmark).copied() else {
+            continue;
+        };
+        let Some(neighbour) = settled.iter().find(|s| s.0 == from).map(|s| s.1.clone()) else {
+            continue;
+        };
+        let Some((_, _, length)) = axis_of(next) else {
+            continue;
+        };
+        let mine: Vec<usize> = (0..original.len())
+            .filter(|&i| original[i].segment == next)
+            .collect();
+        if mine.is_empty() {
+            continue;
+        }
+        // Where the settled segment carries the joint in each probed frame.
+        let frames = neighbour[0].len();
+        let carried: Vec<ImagePoint> = (0..frames)
+            .map(|k| {
+                let n = neighbour.len() as f64;
+                let (sx, sy) = neighbour.iter().fold((0.0, 0.0), |(sx, sy), m| {
+                    let p = m[k].apply(joint);
+                    (sx + p.x, sy + p.y)
+                });
+                ImagePoint::new(sx / n, sy / n)
+            })
+            .collect();
+        let tolerance = JOINT_TOLERANCE_PX + JOINT_TOLERANCE_FRACTION * length;
+        let gap = |f: &Followed| {
+            f.motions
+                .iter()
+                .zip(&carried)
+                .map(|(m, c)| m.apply(joint).to(*c).length_px())
+                .fold(0.0f64, f64::max)
+        };
+        // Per patch of the segment: its own place if that passes, else the passing copy
+        // nearest the joint's track.
+        let choice: Vec<Option<&Followed>> = mine
+            .iter()
+            .map(|&i| {
+                followed
+                    .iter()
+                    .filter(|f| f.of == i && f.motions.len() == frames)
+                    .map(|f| (f, gap(f), f.spec == original[i]))
+                    .filter(|&(_, g, _)| g <= tolerance)
+                    .min_by(|a, b| b.2.cmp(&a.2).then(a.1.total_cmp(&b.1)))
+                    .map(|(f, _, _)| f)
+            })
+            .collect();
+        if choice.iter().all(Option::is_none) {
+            // Nothing passes: the check cannot tell; they stay as they were.
+            let kept: Vec<&[RigidTransform]> = mine
+                .iter()
+                .filter_map(|&i| originals(i).map(|f| f.motions.as_slice()))
+                .collect();
+            if !kept.is_empty() {
+                settled.push((next, kept));
+            }
+            continue;
+        }
+        let mut kept = Vec::new();
+        for (&i, c) in mine.iter().zip(&choice) {
+            outcome[i] = c.map(|f| f.spec.clone());
+            if let Some(f) = c {
+                kept.push(f.motions.as_slice());
+            }
+        }
+        settled.push((next, kept));
+    }
+    let changed = outcome
+        .iter()
+        .zip(&original)
+        .filter(|(o, p)| o.as_ref() != Some(p))
+        .count();
+    setup.patches = outcome.into_iter().flatten().collect();
+    changed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::WalkingDirection;
+    use crate::kinematics::Protocol;
+    use crate::tracking::test_util::{Lcg, Texture};
+    use crate::tracking::PatchRole;
+    use std::collections::BTreeMap;
+
+    const GT: (f64, f64) = (100.0, 40.0);
+    const LE: (f64, f64) = (100.0, 160.0);
+
+    /// A textured thigh hanging from GT and a shank from the knee, turning and walking
+    /// forward, frame `k` from the reference; with `arm`, a textured bar over the upper thigh
+    /// moving the other way.
+    fn frame(k: f64, arm: bool) -> FloatImage {
+        let mut rng = Lcg::new(7);
+        let thigh = Texture::new(&mut rng, 200.0, 400, 120.0);
+        let shank = Texture::new(&mut rng, 300.0, 600, 110.0);
+        let arm_texture = Texture::new(&mut rng, 200.0, 400, 140.0);
+        let wall = Texture::new(&mut rng, 300.0, 900, 90.0);
+        let walk = 3.0 * k;
+        let (thigh_deg, knee_deg) = (0.8 * k, -1.2 * k);
+        // Body coordinates of a scene point: the turn by `deg` about `pivot` undone.
+        let body = |x: f64, y: f64, pivot: (f64, f64), deg: f64| {
+            let (s, c) = (-deg).to_radians().sin_cos();
+            let (dx, dy) = (x - pivot.0, y - pivot.1);
+            (pivot.0 + c * dx - s * dy, pivot.1 + s * dx + c * dy)
+        };
+        // The knee, carried by the thigh.
+        let knee = {
+            let (s, c) = thigh_deg.to_radians().sin_cos();
+            let (dx, dy) = (LE.0 - GT.0, LE.1 - GT.1);
+            (GT.0 + c * dx - s * dy, GT.1 + s * dx + c * dy)
+        };
+        FloatImage::from_fn(200, 300, |px, py| {
+            let (px, py) = (f64::from(px), f64::from(py));
+            // The leg walks forward by 3 px a frame; the arm swings back by 4.
+            let (x, y) = (px - walk, py);
+            let arm_x = 100.0 - 4.0 * k;
+            let (tx, ty) = body(x, y, GT, thigh_deg);
+            let (sx, sy) = body(x, y, knee, thigh_deg + knee_deg);
+            let (sx, sy) = (sx - knee.0 + LE.0, sy - knee.1 + LE.1);
+            let v = if arm && (px - arm_x).abs() <= 12.0 && (45.0..100.0).contains(&py) {
+                arm_texture.at(px - arm_x + 100.0, py)
+            } else if (sx - 100.0).abs() <= 13.0 && (165.0..=290.0).contains(&sy) {
+                shank.at(sx, sy)
+            } else if (tx - 100.0).abs() <= 15.0 && (40.0..=165.0).contains(&ty) {
+                thigh.at(tx, ty)
+            } else {
+                wall.at(px, py)
+            };
+            image::Luma([v as f32])
+        })
+    }
+
+    fn setup() -> TrialSetup {
+        let p = ImagePoint::new;
+        let landmarks: BTreeMap<String, ImagePoint> = [
+            ("GT", p(GT.0, GT.1)),
+            ("LE", p(LE.0, LE.1)),
+            ("HF", p(100.0, 165.0)),
+            ("LM", p(100.0, 285.0)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let patch = |segment, role, x, y, size_px: [u32; 2]| PatchSpec {
+            segment,
+            role,
+            center: p(x, y),
+            size_px,
+            angle_deg: 90.0,
+        };
+        TrialSetup {
+            protocol: Protocol::Knee,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: 6,
+            frame_range: (0, 12),
+            landmarks,
+            patches: vec![
+                patch(Segment::Thigh, PatchRole::Front, 108.0, 70.0, [30, 12]),
+                patch(Segment::Thigh, PatchRole::Rear, 92.0, 70.0, [30, 12]),
+                patch(Segment::Shank, PatchRole::Main, 100.0, 225.0, [40, 16]),
+            ],
+        }
+    }
+
+    fn probe(arm: bool) -> (TrialSetup, usize) {
+        let mut setup = setup();
+        let reference = frame(0.0, arm);
+        let before: Vec<FloatImage> = (1..=PROBE_FRAMES)
+            .map(|k| frame(-(k as f64), arm))
+            .collect();
+        let after: Vec<FloatImage> = (1..=PROBE_FRAMES).map(|k| frame(k as f64, arm)).collect();
+        let changed = keep_patches_moving_with_their_segment(
+            &mut setup,
+            &reference,
+            None,
+            &before,
+            &after,
+            &SearchParams::default(),
+        );
+        (setup, changed)
+    }
+
+    /// With nothing in front of the leg the suggested patches stay as they are; with an arm
+    /// over the upper thigh moving the other way, the thigh's patches slide down the thigh
+    /// clear of it (or go), and the shank's stays.
+    #[test]
+    fn thigh_patches_under_a_moving_arm_slide_clear_of_it() {
+        let (clear, changed) = probe(false);
+        assert_eq!(changed, 0, "{:?}", clear.patches);
+        assert_eq!(clear.patches, setup().patches);
+        let (covered, changed) = probe(true);
+        assert!(changed >= 1, "{:?}", covered.patches);
+        let thigh: Vec<&PatchSpec> = covered
+            .patches
+            .iter()
+            .filter(|p| p.segment == Segment::Thigh)
+            .collect();
+        assert!(!thigh.is_empty());
+        for p in &thigh {
+            // Clear of the arm (rows 45-100), half the patch's 30 px length below it.
+            assert!(p.center.y >= 100.0 + 15.0 - 3.0, "{p:?}");
+            assert!((p.center.x - 100.0).abs() < 12.0, "{p:?}");
+        }
+        let shank = covered
+            .patches
+            .iter()
+            .find(|p| p.segment == Segment::Shank)
+            .expect("shank");
+        assert_eq!(shank, &setup().patches[2]);
+    }
+}
