@@ -1810,6 +1810,12 @@ fn segment_points(
 /// 5-10° between neighbouring stance frames that its patches alone read smoothly.
 pub const ANCHORED_JOINTS: &[&str] = &["LM", "VM"];
 
+/// The joints that, kept closed, back a segment whose other joint is pulled apart (that one
+/// keeps its angles, the other loses them): [`ANCHORED_JOINTS`] and the knee. A child's single
+/// pelvis patch gone far off under the arm had taken the thigh's angles with it, though the
+/// thigh kept the knee closed with the shank: knee measured on 66 of 90 frames.
+pub const BACKING_JOINTS: &[&str] = &["LM", "VM", "LE"];
+
 /// The segments' poses from their active patches, with [`TrackerParams::joint_anchor_weight`]
 /// `weight` at the [`ANCHORED_JOINTS`]: along the chain, the less seen segment of each such
 /// joint its two segments carry within [`ANCHOR_GAP_FRACTION`] of the longer axis is fitted
@@ -1966,8 +1972,8 @@ fn measure_frame(
             .unwrap_or(0.0)
             .max(axis_length_px(setup, b).unwrap_or(0.0))
     };
-    // A segment that keeps its other joint closed with a third segment, at a joint whose
-    // landmark lies on the joint's axis ([`ANCHORED_JOINTS`]), is backed by it.
+    // A segment that keeps its other joint closed with a third segment, at one of the
+    // [`BACKING_JOINTS`], is backed by it.
     let backed = |s: Segment, other: Segment| {
         gaps.iter().any(|&(a, b, name, gap_px)| {
             let third = if a == s {
@@ -1978,7 +1984,7 @@ fn measure_frame(
                 return false;
             };
             third != other
-                && ANCHORED_JOINTS.contains(&name)
+                && BACKING_JOINTS.contains(&name)
                 && gap_px <= (REACQUIRE_GAP_FRACTION * longer_of(a, b)).max(MIN_JOINT_GAP_PX)
         })
     };
@@ -3130,8 +3136,9 @@ mod tests {
     }
 
     /// A pelvis carrying the hip (`GT`) over 0.15 of the longer axis from where the thigh
-    /// carries it, while the thigh keeps the knee closed with the shank, gives no hip; a few
-    /// pixels off it does, and with the knee open too, the pelvis is not singled out.
+    /// carries it, while the thigh keeps the knee closed with the shank, gives no hip, however
+    /// far off, and takes nothing else with it; a few pixels off it gives the hip, and with the
+    /// knee open too, the pelvis is not singled out.
     #[test]
     fn a_pelvis_gone_from_a_thigh_backed_at_the_knee_gives_no_hip() {
         let p = ImagePoint::new;
@@ -3202,6 +3209,12 @@ mod tests {
         let gone = angles(40.0, 0.0);
         assert_eq!(gone[0], None, "40 px off: no hip");
         assert_eq!(&gone[1..], &still[1..], "knee and ankle stay");
+        // Lost far off (over half the thigh away, too far for any angle of the two), the
+        // pelvis still leaves the thigh, which keeps the knee closed, its knee
+        // ([`BACKING_JOINTS`]).
+        let far = angles(150.0, 0.0);
+        assert_eq!(far[0], None, "150 px off: no hip");
+        assert_eq!(&far[1..], &still[1..], "knee and ankle stay");
         // The knee 40 px open too: nothing backs the thigh, the pelvis is not singled out.
         assert!(angles(40.0, 40.0)[0].is_some());
     }
