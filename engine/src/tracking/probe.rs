@@ -8,8 +8,10 @@
 //! they carry the joint with the segment already settled (`LE` for the thigh, `GT` for the
 //! pelvis, `LM` for a foot, `VM` for a forefoot) where that segment carries it. A patch whose
 //! own place fails and a slid copy passes moves there; one with no copy that passes is dropped
-//! while the segment keeps another; a segment none of whose candidates passes keeps its
-//! patches as they were (the check cannot tell).
+//! while the segment keeps another. Candidates followed through every frame are tried first;
+//! where none of a segment's passes, those lost on the way (covered from some frame on, in one
+//! direction of time) are judged on the frames they were followed in. A segment none of whose
+//! candidates passes keeps its patches as they were (the check cannot tell).
 
 use rayon::prelude::*;
 
@@ -62,13 +64,16 @@ struct Followed {
     /// Index of the suggested patch it is a copy of.
     of: usize,
     spec: PatchSpec,
-    /// Per probed frame (in the order given), the motion from the reference frame.
-    motions: Vec<RigidTransform>,
+    /// Per probed frame (in the order given), the motion from the reference frame; `None`
+    /// from where it was lost in its direction of time.
+    motions: Vec<Option<RigidTransform>>,
 }
 
 /// `spec` followed from `reference` through `frames` (each sequence starting next to the
-/// reference frame and moving away from it); `None` where it cannot be sampled or scores
-/// under [`MIN_PROBE_SCORE`] in a frame.
+/// reference frame and moving away from it), each sequence up to the first frame where it
+/// scores under [`MIN_PROBE_SCORE`] (something covers it there, or it was never on anything
+/// that moves as one); `None` where it cannot be sampled or is followed through under half
+/// of the frames.
 fn follow(
     reference: &FloatImage,
     mask: Option<&FloatImage>,
@@ -76,7 +81,7 @@ fn follow(
     spec: &PatchSpec,
     params: &SearchParams,
     scratch: &mut SearchScratch,
-) -> Option<Vec<RigidTransform>> {
+) -> Option<Vec<Option<RigidTransform>>> {
     let [w, h] = spec.size_px;
     let start = Pose {
         center: spec.center,
@@ -98,17 +103,17 @@ fn follow(
     };
     let mut motions = Vec::new();
     for frames in sequences {
-        let mut pose = start;
+        let mut pose = Some(start);
         for frame in frames.iter() {
-            let m = search_patch(frame, &template, pose, params, scratch).ok()?;
-            if m.score < MIN_PROBE_SCORE {
-                return None;
-            }
-            pose = m.pose;
-            motions.push(motion_between(start, pose));
+            pose = pose.and_then(|p| {
+                let m = search_patch(frame, &template, p, params, scratch).ok()?;
+                (m.score >= MIN_PROBE_SCORE).then_some(m.pose)
+            });
+            motions.push(pose.map(|p| motion_between(start, p)));
         }
     }
-    Some(motions)
+    let followed = motions.iter().flatten().count();
+    (2 * followed >= motions.len()).then_some(motions)
 }
 
 /// The rigid motion taking pose `from` onto pose `to`.
@@ -197,8 +202,8 @@ pub fn keep_patches_moving_with_their_segment(
     // What becomes of each patch: itself, a slid copy, or nothing.
     let mut outcome: Vec<Option<PatchSpec>> = original.iter().cloned().map(Some).collect();
     // Settled segments: the motions of their kept patches.
-    let mut settled: Vec<(Segment, Vec<&[RigidTransform]>)> = Vec::new();
-    let shank: Vec<&[RigidTransform]> = (0..original.len())
+    let mut settled: Vec<(Segment, Vec<&[Option<RigidTransform>]>)> = Vec::new();
+    let shank: Vec<&[Option<RigidTransform>]> = (0..original.len())
         .filter(|&i| original[i].segment == Segment::Shank)
         .filter_map(|i| originals(i).map(|f| f.motions.as_slice()))
         .collect();
@@ -222,43 +227,64 @@ pub fn keep_patches_moving_with_their_segment(
         if mine.is_empty() {
             continue;
         }
-        // Where the settled segment carries the joint in each probed frame.
+        // Where the settled segment carries the joint in each probed frame it was followed.
         let frames = neighbour[0].len();
-        let carried: Vec<ImagePoint> = (0..frames)
+        let carried: Vec<Option<ImagePoint>> = (0..frames)
             .map(|k| {
-                let n = neighbour.len() as f64;
-                let (sx, sy) = neighbour.iter().fold((0.0, 0.0), |(sx, sy), m| {
-                    let p = m[k].apply(joint);
-                    (sx + p.x, sy + p.y)
-                });
-                ImagePoint::new(sx / n, sy / n)
+                let at: Vec<ImagePoint> = neighbour
+                    .iter()
+                    .filter_map(|m| m[k].map(|m| m.apply(joint)))
+                    .collect();
+                let n = at.len() as f64;
+                (n > 0.0).then(|| {
+                    ImagePoint::new(
+                        at.iter().map(|p| p.x).sum::<f64>() / n,
+                        at.iter().map(|p| p.y).sum::<f64>() / n,
+                    )
+                })
             })
             .collect();
         let tolerance = JOINT_TOLERANCE_PX + JOINT_TOLERANCE_FRACTION * length;
+        // The largest distance over the frames both were followed in; none unless they share
+        // half of the frames.
         let gap = |f: &Followed| {
-            f.motions
+            let d: Vec<f64> = f
+                .motions
                 .iter()
                 .zip(&carried)
-                .map(|(m, c)| m.apply(joint).to(*c).length_px())
-                .fold(0.0f64, f64::max)
+                .filter_map(|(m, c)| Some(m.as_ref()?.apply(joint).to((*c)?).length_px()))
+                .collect();
+            if 2 * d.len() < frames {
+                f64::INFINITY
+            } else {
+                d.into_iter().fold(0.0f64, f64::max)
+            }
         };
         // Per patch of the segment: its own place if that passes, else the passing copy
         // nearest the joint's track.
-        let choice: Vec<Option<&Followed>> = mine
-            .iter()
-            .map(|&i| {
-                followed
-                    .iter()
-                    .filter(|f| f.of == i && f.motions.len() == frames)
-                    .map(|f| (f, gap(f), f.spec == original[i]))
-                    .filter(|&(_, g, _)| g <= tolerance)
-                    .min_by(|a, b| b.2.cmp(&a.2).then(a.1.total_cmp(&b.1)))
-                    .map(|(f, _, _)| f)
-            })
-            .collect();
+        // Those followed through every frame first; only where none of the segment's passes,
+        // those lost on the way (an arm coming over the pelvis's end in one direction of time).
+        let choose = |whole: bool| -> Vec<Option<&Followed>> {
+            mine.iter()
+                .map(|&i| {
+                    followed
+                        .iter()
+                        .filter(|f| f.of == i && f.motions.len() == frames)
+                        .filter(|f| !whole || f.motions.iter().all(Option::is_some))
+                        .map(|f| (f, gap(f), f.spec == original[i]))
+                        .filter(|&(_, g, _)| g <= tolerance)
+                        .min_by(|a, b| b.2.cmp(&a.2).then(a.1.total_cmp(&b.1)))
+                        .map(|(f, _, _)| f)
+                })
+                .collect()
+        };
+        let mut choice = choose(true);
+        if choice.iter().all(Option::is_none) {
+            choice = choose(false);
+        }
         if choice.iter().all(Option::is_none) {
             // Nothing passes: the check cannot tell; they stay as they were.
-            let kept: Vec<&[RigidTransform]> = mine
+            let kept: Vec<&[Option<RigidTransform>]> = mine
                 .iter()
                 .filter_map(|&i| originals(i).map(|f| f.motions.as_slice()))
                 .collect();
@@ -389,6 +415,76 @@ mod tests {
             &SearchParams::default(),
         );
         (setup, changed)
+    }
+
+    /// A patch followed until something covers it: its motions up to that frame in that
+    /// direction of time, none after; the other direction whole. Covered in over half the
+    /// frames, it is not followed at all.
+    #[test]
+    fn a_patch_is_followed_until_something_covers_it() {
+        let mut rng = Lcg::new(3);
+        let wall = Texture::new(&mut rng, 200.0, 900, 100.0);
+        // The plane moves right by 2 px a frame; from `covered_from` on, frame k's patch
+        // region (around (100, 100)) is hidden by a plain board.
+        let frame = |k: f64, covered: bool| {
+            FloatImage::from_fn(200, 200, |x, y| {
+                let (x, y) = (f64::from(x), f64::from(y));
+                let v = if covered && (x - 100.0 - 2.0 * k).abs() < 20.0 && (y - 100.0).abs() < 20.0
+                {
+                    200.0
+                } else {
+                    wall.at(x - 2.0 * k, y)
+                };
+                image::Luma([v as f32])
+            })
+        };
+        let spec = PatchSpec {
+            segment: Segment::Thigh,
+            role: PatchRole::Main,
+            center: ImagePoint::new(100.0, 100.0),
+            size_px: [24, 16],
+            angle_deg: 0.0,
+        };
+        let reference = frame(0.0, false);
+        let before: Vec<FloatImage> = (1..=6).map(|k| frame(-f64::from(k), false)).collect();
+        let after: Vec<FloatImage> = (1..=6).map(|k| frame(f64::from(k), k >= 4)).collect();
+        let mut scratch = SearchScratch::default();
+        let params = SearchParams::default();
+        let motions = follow(
+            &reference,
+            None,
+            &[&before, &after],
+            &spec,
+            &params,
+            &mut scratch,
+        )
+        .expect("followed through 9 of 12 frames");
+        for (i, m) in motions.iter().enumerate() {
+            let k = if i < 6 {
+                -(i as f64 + 1.0)
+            } else {
+                i as f64 - 5.0
+            };
+            if i >= 9 {
+                assert!(m.is_none(), "frame {k}: covered");
+            } else {
+                let m = m.expect("seen");
+                let p = m.apply(spec.center);
+                assert!((p.x - 100.0 - 2.0 * k).abs() < 0.2, "frame {k}: {p:?}");
+                assert!((p.y - 100.0).abs() < 0.2, "frame {k}: {p:?}");
+            }
+        }
+        let after: Vec<FloatImage> = (1..=6).map(|k| frame(f64::from(k), true)).collect();
+        let before: Vec<FloatImage> = (1..=6).map(|k| frame(-f64::from(k), k >= 2)).collect();
+        assert!(follow(
+            &reference,
+            None,
+            &[&before, &after],
+            &spec,
+            &params,
+            &mut scratch
+        )
+        .is_none());
     }
 
     /// With nothing in front of the leg the suggested patches stay as they are; with an arm
