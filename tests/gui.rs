@@ -1140,3 +1140,107 @@ fn a_hybrid_trial_is_reviewed_with_its_axes_and_the_garments_and_skeleton_overla
         .is_some());
     assert!(h.query_by_label("underwear blobs").is_none());
 }
+
+#[test]
+fn suggested_patches_are_the_ones_tracking_places_and_come_back_in_one_undo_step() {
+    use sagitta_engine::tracking::suggest_patches;
+    let mut h = harness(new_app(Prefs::default()));
+    h.state_mut().push(AppCommand::OpenDemo);
+    h.step();
+    tab(&mut h, "Reference frame");
+    let operators = h.state().state.session().expect("demo").trials[0]
+        .patches
+        .clone();
+    assert!(
+        !operators.is_empty(),
+        "the demo ships the operator's patches"
+    );
+    h.get_by_label("Suggest patches").scroll_to_me();
+    h.step();
+    h.get_by_label("Suggest patches").click();
+    wait_for(&mut h, "the suggestion job", |a| a.jobs.suggest.is_some());
+    wait_for(&mut h, "the suggested patches", |a| {
+        a.jobs.suggest.is_none()
+    });
+    let session = h.state().state.session().expect("demo").clone();
+    let trial = session.trials[0].clone();
+
+    // What `sagitta run` tracks when the trial has no patches.
+    let mut bare = trial.clone();
+    bare.patches.clear();
+    let mut source = sagitta_engine::pipeline::open_trial_video(&session, &bare).expect("video");
+    let frames = sagitta_engine::pipeline::frames_to_process(&bare, source.info().frame_count)
+        .expect("frames");
+    let (setup, _, suggested) = sagitta_engine::pipeline::prepared_setup(
+        source.as_mut(),
+        &bare,
+        &frames,
+        &sagitta_engine::tracking::TrackerParams::default(),
+    );
+    assert!(suggested);
+    assert_eq!(trial.patches.len(), setup.patches.len());
+    for (shown, run) in trial.patches.iter().zip(&setup.patches) {
+        assert_eq!((shown.segment, shown.role), (run.segment, run.role));
+        assert_eq!(shown.center, run.center);
+        assert_eq!(shown.size, run.size_px);
+        assert_eq!(shown.angle_deg, run.angle_deg);
+    }
+    // Fitted to the silhouette: not where the landmarks alone put them.
+    let landmark_only = suggest_patches(trial.protocol, trial.direction, &bare_landmarks(&trial));
+    let moved = trial
+        .patches
+        .iter()
+        .zip(&landmark_only)
+        .filter(|(a, b)| a.center.to(b.center).length_px() > 0.5 || a.size != b.size_px)
+        .count();
+    eprintln!(
+        "demo: {} patches suggested, {moved} moved from the landmark-only placement",
+        trial.patches.len()
+    );
+    assert!(moved > 0, "the clip was read");
+    assert!(h
+        .state()
+        .state
+        .messages
+        .iter()
+        .any(|m| m.text.contains("checked against the frames")));
+
+    // One undo step gives the operator's patches back.
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    h.step();
+    assert_eq!(
+        h.state().state.session().expect("demo").trials[0].patches,
+        operators
+    );
+
+    // A landmark moved while the job runs: its answer is stale and dropped.
+    h.get_by_label("Suggest patches").click();
+    wait_for(&mut h, "the second suggestion job", |a| {
+        a.jobs.suggest.is_some()
+    });
+    let (name, p) = {
+        let t = &h.state().state.session().expect("demo").trials[0];
+        let (k, v) = t.landmarks.first().expect("landmark");
+        (k.clone(), *v)
+    };
+    h.state_mut().push(AppCommand::SetLandmark {
+        trial: 0,
+        name,
+        at: Some(ImagePoint::new(p.x + 3.0, p.y)),
+    });
+    h.step();
+    wait_for(&mut h, "the stale suggestion", |a| a.jobs.suggest.is_none());
+    assert_eq!(
+        h.state().state.session().expect("demo").trials[0].patches,
+        operators
+    );
+}
+
+fn bare_landmarks(trial: &Trial) -> std::collections::BTreeMap<String, ImagePoint> {
+    trial
+        .landmarks
+        .iter()
+        .map(|(k, v)| (k.clone(), *v))
+        .collect()
+}

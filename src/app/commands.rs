@@ -17,11 +17,12 @@ use sagitta_engine::io::session::{
 };
 use sagitta_engine::kinematics::{Protocol, Segment};
 use sagitta_engine::pipeline;
-use sagitta_engine::tracking::suggest::fit_patches_to_mask;
 use sagitta_engine::tracking::{suggest_patches, RigidTransform};
 use sagitta_engine::video;
 
-use super::jobs::{spawn_tracking, JobEvent, TrackingItem};
+use super::jobs::{
+    landmarks_of, spawn_suggest, spawn_tracking, JobEvent, SuggestedPatches, TrackingItem,
+};
 use super::state::{
     autosave_path, AppState, Correction, Doc, Recovery, Screen, SegmentationSettings, Snapshot,
 };
@@ -304,47 +305,28 @@ pub fn apply(app: &mut SagittaApp, command: AppCommand) {
             });
         }
         AppCommand::SuggestPatches(trial) => {
-            let Some(t) = s.session().and_then(|x| x.trials.get(trial)) else {
+            let Some((session, t)) = s
+                .session()
+                .and_then(|x| x.trials.get(trial).map(|t| (x.clone(), t.clone())))
+            else {
                 return;
             };
             let landmarks = t.landmarks.iter().map(|(k, v)| (k.clone(), *v)).collect();
-            let mut specs = suggest_patches(t.protocol, t.direction, &landmarks);
-            if specs.is_empty() {
+            if suggest_patches(t.protocol, t.direction, &landmarks).is_empty() {
                 s.error("No patches suggested: place the landmarks of the protocol first");
                 return;
             }
-            // Fitted to the silhouette when the mask of the reference frame is shown, as
-            // `sagitta run` fits the patches it places.
-            let mask = app.view.mask.as_ref().filter(|m| {
-                m.key.frame == t.reference_frame
-                    && s.session()
-                        .is_some_and(|x| x.resolve(&t.video) == m.key.video)
-                    && m.key.settings == SegmentationSettings::of_trial(t)
-            });
-            let fitted = mask.map_or(0, |m| {
-                fit_patches_to_mask(&mut specs, t.protocol, &landmarks, &m.mask)
-            });
-            if fitted > 0 {
-                s.info(format!(
-                    "Patches suggested and fitted to the silhouette of {fitted} segment(s)"
-                ));
+            // In the background, as `sagitta run` places them: fitted to the silhouette and
+            // checked against the frames beside the reference frame.
+            if let Some(job) = app.jobs.suggest.take() {
+                job.cancel();
             }
-            let patches = specs
-                .into_iter()
-                .map(|p| Patch {
-                    segment: p.segment,
-                    role: p.role,
-                    center: p.center,
-                    size: p.size_px,
-                    angle_deg: p.angle_deg,
-                    extra: Default::default(),
-                })
-                .collect();
-            edit(app, None, |session| {
-                if let Some(t) = session.trials.get_mut(trial) {
-                    t.patches = patches;
-                }
-            });
+            match spawn_suggest(session, t, app.waker.clone()) {
+                Ok(job) => app.jobs.suggest = Some(job),
+                Err(e) => app
+                    .state
+                    .error(format!("Cannot start the patch suggestion: {e}")),
+            }
         }
         AppCommand::StartTracking(trials) => start_tracking(app, &trials, false),
         AppCommand::CancelJob => {
@@ -428,6 +410,64 @@ pub fn apply(app: &mut SagittaApp, command: AppCommand) {
             }
         }
     }
+}
+
+/// Takes the suggested patches when they come: they replace the trial's patches (one undo
+/// step) unless its landmarks or protocol changed meanwhile.
+pub fn poll_suggest(app: &mut SagittaApp) {
+    let Some(job) = &mut app.jobs.suggest else {
+        return;
+    };
+    let mut finished = false;
+    for event in job.poll() {
+        match event {
+            JobEvent::Item {
+                result: Ok(out), ..
+            } => take_suggestion(app, out),
+            JobEvent::Item { result: Err(e), .. } => app.state.error(e),
+            JobEvent::Finished => finished = true,
+            JobEvent::Progress { .. } => {}
+        }
+    }
+    if finished {
+        app.jobs.suggest = None;
+    }
+}
+
+fn take_suggestion(app: &mut SagittaApp, out: SuggestedPatches) {
+    let s = &mut app.state;
+    let index = s
+        .session()
+        .and_then(|x| x.trials.iter().position(|t| t.name == out.trial));
+    let current = index.and_then(|i| s.session().map(|x| &x.trials[i]));
+    let Some((index, t)) = index.zip(current) else {
+        return;
+    };
+    if t.protocol != out.protocol || landmarks_of(t) != out.landmarks {
+        s.info(format!(
+            "{}: the suggested patches were dropped, the landmarks changed meanwhile",
+            out.trial
+        ));
+        return;
+    }
+    match &out.unchecked {
+        None => s.info(format!(
+            "{}: {} patches suggested, fitted to the silhouette and checked against the \
+             frames beside the reference frame",
+            out.trial,
+            out.patches.len()
+        )),
+        Some(why) => s.error(format!(
+            "{}: patches placed from the landmarks alone ({why})",
+            out.trial
+        )),
+    }
+    let patches = out.patches;
+    edit(app, None, |session| {
+        if let Some(t) = session.trials.get_mut(index) {
+            t.patches = patches;
+        }
+    });
 }
 
 /// Takes what the running job sent; results go in through the undo history.

@@ -16,7 +16,7 @@ use image::{GrayImage, RgbImage};
 use sagitta_engine::edit::retrack_from;
 use sagitta_engine::geometry::ImagePoint;
 use sagitta_engine::hybrid::HybridFrameResult;
-use sagitta_engine::io::session::{Session, Trial};
+use sagitta_engine::io::session::{Patch, Session, Trial};
 use sagitta_engine::job::Progress;
 use sagitta_engine::kinematics::Protocol;
 use sagitta_engine::pipeline;
@@ -364,6 +364,99 @@ fn run_items(session: &Session, items: Vec<TrackingItem>, tx: &JobSender<TrialRe
     }
 }
 
+/// What the suggest job sends: the patches it placed on a trial, with the trial's name,
+/// protocol and landmarks as they were asked for (an answer to landmarks since moved is
+/// stale), and whether they were checked against the clip.
+#[derive(Clone, Debug)]
+pub struct SuggestedPatches {
+    /// The trial's name.
+    pub trial: String,
+    /// The landmarks the patches were placed from.
+    pub landmarks: Vec<(String, ImagePoint)>,
+    /// The protocol they were placed for.
+    pub protocol: Protocol,
+    /// The patches, as the session stores them.
+    pub patches: Vec<Patch>,
+    /// Why they are placed from the landmarks alone (the video could not be read), if so.
+    pub unchecked: Option<String>,
+}
+
+/// Starts the suggestion of `trial`'s patches as `sagitta run` places them when a trial has
+/// none ([`pipeline::prepared_setup`]): beside each axis from the landmarks, fitted to the
+/// reference frame's silhouette against the clip's background, then slid along or dropped
+/// where they do not move with their segment in the frames either side. When the video
+/// cannot be read, the landmark-only suggestion comes back with the reason.
+///
+/// # Errors
+/// The thread could not be spawned.
+pub fn spawn_suggest(
+    session: Session,
+    trial: Trial,
+    waker: Waker,
+) -> std::io::Result<JobHandle<SuggestedPatches>> {
+    JobHandle::spawn(
+        "sagitta-suggest",
+        vec![trial.name.clone()],
+        waker,
+        move |tx| {
+            let result = suggest(&session, &trial);
+            let _ = tx.send(JobEvent::Item {
+                item: trial.name.clone(),
+                result: Ok(result),
+            });
+            let _ = tx.send(JobEvent::Finished);
+        },
+    )
+}
+
+/// A trial's landmarks in order, as a suggestion is keyed by them.
+pub fn landmarks_of(trial: &Trial) -> Vec<(String, ImagePoint)> {
+    trial
+        .landmarks
+        .iter()
+        .map(|(k, v)| (k.clone(), *v))
+        .collect()
+}
+
+/// The patches `sagitta run` would place on `trial`.
+fn suggest(session: &Session, trial: &Trial) -> SuggestedPatches {
+    let mut bare = trial.clone();
+    bare.patches.clear();
+    let defaults = TrackerParams::default();
+    let placed = pipeline::open_trial_video(session, &bare)
+        .map_err(|e| e.to_string())
+        .and_then(|mut source| {
+            let frames = pipeline::frames_to_process(&bare, source.info().frame_count)
+                .map_err(|e| e.to_string())?;
+            Ok(pipeline::prepared_setup(source.as_mut(), &bare, &frames, &defaults).0)
+        });
+    let (setup, unchecked) = match placed {
+        Ok(setup) => (setup, None),
+        Err(e) => {
+            let frames = bare.reference_frame..=bare.reference_frame;
+            (pipeline::tracking_setup(&bare, &frames).0, Some(e))
+        }
+    };
+    SuggestedPatches {
+        trial: trial.name.clone(),
+        landmarks: landmarks_of(trial),
+        protocol: trial.protocol,
+        patches: setup
+            .patches
+            .into_iter()
+            .map(|p| Patch {
+                segment: p.segment,
+                role: p.role,
+                center: p.center,
+                size: p.size_px,
+                angle_deg: p.angle_deg,
+                extra: Default::default(),
+            })
+            .collect(),
+        unchecked,
+    }
+}
+
 /// Frames sampled over the clip for the mask preview's background, as `sagitta run` samples
 /// them for the suggested patches.
 pub const MASK_BACKGROUND_SAMPLES: usize = 25;
@@ -601,4 +694,6 @@ pub struct Jobs {
     pub mask: Option<(MaskKey, JobHandle<MaskOutput>)>,
     /// The hybrid overlay of the frame shown, with what it computes.
     pub hybrid_overlay: Option<(HybridOverlayKey, JobHandle<HybridOverlayOutput>)>,
+    /// Patches being suggested.
+    pub suggest: Option<JobHandle<SuggestedPatches>>,
 }

@@ -228,6 +228,7 @@ impl SagittaApp {
         self.apply_pending();
         let was_running = self.jobs.tracking.is_some();
         poll_jobs(self);
+        commands::poll_suggest(self);
         if was_running && self.jobs.tracking.is_none() {
             self.log_frame_times();
         }

@@ -277,12 +277,21 @@ fn tools_ui(app: &mut SagittaApp, ui: &mut egui::Ui, index: usize, trial: &Trial
     ui.separator();
     ui.heading("Patches");
     ui.horizontal(|ui| {
+        let suggesting = app.jobs.suggest.is_some();
         if ui
-            .button("Suggest patches")
-            .on_hover_text("Front and rear patches beside each axis, placed by the engine")
+            .add_enabled(!suggesting, egui::Button::new("Suggest patches"))
+            .on_hover_text(
+                "Front and rear patches beside each axis, placed by the engine as tracking \
+                 places them: fitted to the silhouette and checked against the frames beside \
+                 this one",
+            )
             .clicked()
         {
             app.pending.push(AppCommand::SuggestPatches(index));
+        }
+        if suggesting {
+            ui.spinner();
+            ui.weak("Suggesting patches…");
         }
         if ui.button("Clear").clicked() {
             app.pending.push(AppCommand::SetPatches {
