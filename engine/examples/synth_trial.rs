@@ -14,7 +14,7 @@
 //! `--protocol hybrid` renders a walker in white underwear and ankle socks instead
 //! (`sagitta_engine::synth::hybrid`), with the subject's M1 and M2 and a scale calibration
 //! (default 3.5 mm per pixel, 480x360) in the session; it takes `--direction`, `--side`,
-//! `--mm-per-px`, `--size`, `--noise`, `--drift`, `--clutter`, `--arm`, `--crouch`,
+//! `--mm-per-px`, `--size`, `--noise`, `--drift`, `--jpeg`, `--clutter`, `--arm`, `--crouch`,
 //! `--frames`, `--seed` and `--realistic` (the clinic-like scene: clutter, arm, noise, blur,
 //! JPEG-like blocks, drifting light).
 //!
@@ -142,9 +142,11 @@ fn run() -> Result<(), String> {
         scene.mm_per_px = 3.0 * 480.0 / f64::from(scene.height_px);
     }
     if scene.protocol == Protocol::Hybrid {
-        if c3d.is_some() || child || jpeg_files || scene.jpeg_quality.is_some() {
+        if c3d.is_some() || child || jpeg_files {
             return Err(
-                "--c3d, --child, --jpeg and --jpeg-files are not for --protocol hybrid".into(),
+                "--c3d, --child and --jpeg-files are not for --protocol hybrid (its \
+                 walker is a child of about 1.3 m already)"
+                    .into(),
             );
         }
         let (w, h) = size.unwrap_or((480, 360));
@@ -173,6 +175,7 @@ fn run() -> Result<(), String> {
             side: scene.side,
             frames,
             crouch: crouch > 0.0,
+            jpeg_quality: scene.jpeg_quality,
             ..HybridTrialParams::default()
         };
         let session = write_hybrid_trial(&out, "synth", &params)?;

@@ -1016,4 +1016,79 @@ mod hybrid_tests {
             .expect_err("past the end");
         assert!(matches!(err, PipelineError::Frames { field: "frame", .. }));
     }
+
+    /// A clinic-like walk (clutter, the arm, noise) under strong lighting drift (gain
+    /// through 1 ± 0.3) with every frame JPEG-compressed at quality 60, written as PNG frames
+    /// and run as `sagitta run` runs it. The near sock shares its blob with a second track
+    /// after the socks part; that track's foot, kept from before it lost the sock, was more
+    /// than 14 degrees from every later one and left the ankle unmeasured from frame 54 on:
+    /// 51 of 90 frames, RMSD 8.2 degrees by `sagitta run` (now 78 frames, 0.98 there and 1.34
+    /// against the rendered poses here).
+    #[test]
+    fn a_jpeg_walk_under_drifting_light_keeps_its_ankle_after_the_socks_part() {
+        use crate::synth::hybrid::{
+            dims_for_width, render_hybrid_walk, scene_for_size, write_hybrid_trial,
+            HybridTrialParams,
+        };
+        let dir = tempfile::tempdir().expect("tempdir");
+        let direction = crate::geometry::WalkingDirection::LeftToRight;
+        let params = HybridTrialParams {
+            scene: Scene {
+                ground_y_px: scene_for_size(480, 360, direction).ground_y_px,
+                lighting_drift: 0.3,
+                seed: 43,
+                ..Scene::realistic(direction)
+            },
+            dims: dims_for_width(480),
+            jpeg_quality: Some(60),
+            ..HybridTrialParams::default()
+        };
+        let session = write_hybrid_trial(dir.path(), "drift", &params).expect("written");
+        let trial = &session.trials[0];
+        let mut source = open_trial_video(&session, trial).expect("frames");
+        let frames = frames_to_process(trial, params.frames).expect("frames");
+        let run = measure_trial(
+            source.as_mut(),
+            &session,
+            trial,
+            frames,
+            &TrackerParams::default(),
+            &mut ignore_progress,
+        )
+        .expect("run");
+        let truth: Vec<f64> = render_hybrid_walk(&params)
+            .expect("renders")
+            .poses
+            .iter()
+            .map(|p| p.near.ankle_dorsiflexion_deg)
+            .collect();
+        let column = Protocol::Hybrid
+            .angles()
+            .iter()
+            .position(|&a| a == crate::kinematics::Angle::AnkleDorsiflexion)
+            .expect("ankle column");
+        let pairs: Vec<(f64, f64)> = run
+            .angles
+            .iter()
+            .filter_map(|a| a.angles_deg[column].map(|v| (v, truth[a.frame])))
+            .collect();
+        let n = pairs.len() as f64;
+        let bias = pairs.iter().map(|(m, t)| m - t).sum::<f64>() / n;
+        let rmsd = (pairs
+            .iter()
+            .map(|(m, t)| (m - t - bias).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        eprintln!(
+            "drift 0.3 + JPEG 60: ankle on {} of {} frames, RMSD {rmsd:.2} deg, delta {bias:.2}",
+            pairs.len(),
+            truth.len()
+        );
+        assert!(pairs.len() >= 75, "ankle on {} frames", pairs.len());
+        assert!(
+            rmsd <= 1.5 && bias.abs() <= 1.0,
+            "rmsd {rmsd}, delta {bias}"
+        );
+    }
 }

@@ -1987,6 +1987,8 @@ struct SockTrack {
     own_frames: usize,
     /// The last foot seen, for frames where the socks merge.
     foot_prior: Option<FootPrior>,
+    /// The frame position it was seen at.
+    foot_prior_pos: usize,
 }
 
 impl SockTrack {
@@ -2305,7 +2307,14 @@ fn track_frame(
             (spec.measurement.clone(), spec.foot_prior)
         } else {
             let hint = Some(analysis.to_crop(tracks[ti].last_ankle));
-            let prior = if own { None } else { tracks[ti].foot_prior };
+            // The previous frames' foot, not one from before the sock was lost.
+            let t = &tracks[ti];
+            let fresh = pos - t.foot_prior_pos <= MAX_FOOT_PRIOR_AGE_FRAMES;
+            let prior = if own {
+                None
+            } else {
+                t.foot_prior.filter(|_| fresh)
+            };
             let (mut m, leg) = measure_leg(analysis, label, hint, prior, setup, params);
             analysis.shift_out(&mut m);
             (m, leg.foot_prior)
@@ -2316,7 +2325,10 @@ fn track_frame(
             t.last_ankle = a;
             t.last_pos = pos;
         }
-        t.foot_prior = foot_prior.or(t.foot_prior);
+        if foot_prior.is_some() {
+            t.foot_prior = foot_prior;
+            t.foot_prior_pos = pos;
+        }
         if own {
             t.grey_sum += grey;
             t.own_frames += 1;
@@ -2338,9 +2350,17 @@ fn track_frame(
             grey_sum: spec.grey,
             own_frames: 1,
             foot_prior: spec.foot_prior,
+            foot_prior_pos: pos,
         });
     }
 }
+
+/// Frames after the last one a track's foot was seen in that its foot still guides the
+/// next (a sock sharing its blob with another track). Older, the sock is measured whole:
+/// a foot kept from before a track lost its sock turned more than [`PRIOR_MAX_TURN_DEG`]
+/// from every later one, and under lighting drift with JPEG compression the near foot went
+/// unmeasured for the last 34 of 90 frames.
+pub const MAX_FOOT_PRIOR_AGE_FRAMES: usize = 2;
 
 /// Frames on either side of a frame that its segment angles are checked against.
 pub const OUTLIER_WINDOW_FRAMES: usize = 3;

@@ -997,6 +997,7 @@ fn sock_track(frames: std::ops::Range<usize>, grey: f64) -> SockTrack {
         grey_sum: grey * frames.len() as f64,
         own_frames: frames.len(),
         foot_prior: None,
+        foot_prior_pos: 0,
     }
 }
 

@@ -35,6 +35,9 @@ pub struct HybridTrialParams {
     pub crouch: bool,
     /// The Schwartz 2008 free-speed means instead of the made-up smooth curves.
     pub normative: bool,
+    /// Each frame compressed as JPEG at this quality (1–100) before it is written, as a
+    /// camera or a video codec leaves it (`None`: lossless).
+    pub jpeg_quality: Option<u8>,
 }
 
 impl Default for HybridTrialParams {
@@ -49,6 +52,7 @@ impl Default for HybridTrialParams {
             frames_per_cycle: 66.0,
             crouch: false,
             normative: true,
+            jpeg_quality: None,
         }
     }
 }
@@ -89,9 +93,11 @@ pub fn write_hybrid_trial(
     for k in 0..walk.poses.len() {
         let frame = walk.source.frame(k).map_err(|e| e.to_string())?;
         let path = frames_dir.join(format!("{k:04}.png"));
-        frame
-            .rgb
-            .save(&path)
+        let rgb = match params.jpeg_quality {
+            Some(q) => super::jpeg_round_trip((*frame.rgb).clone(), q),
+            None => (*frame.rgb).clone(),
+        };
+        rgb.save(&path)
             .map_err(|e| format!("{e}: {}", path.display()))?;
     }
     let mut csv = String::from("time_s");

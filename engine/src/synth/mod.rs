@@ -679,17 +679,24 @@ fn rasterise(
         }
         *px = Rgb(v);
     }
-    if let Some(q) = scene.jpeg_quality {
-        let mut bytes = Vec::new();
-        let encoder =
-            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, q.clamp(1, 100));
-        if out.write_with_encoder(encoder).is_ok() {
-            if let Ok(decoded) = image::load_from_memory(&bytes) {
-                out = decoded.to_rgb8();
-            }
+    match scene.jpeg_quality {
+        Some(q) => jpeg_round_trip(out, q),
+        None => out,
+    }
+}
+
+/// `img` as a camera's JPEG compression at `quality` (1–100) leaves it: encoded and decoded
+/// again (unchanged if the encoder fails).
+pub(crate) fn jpeg_round_trip(img: RgbImage, quality: u8) -> RgbImage {
+    let mut bytes = Vec::new();
+    let encoder =
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality.clamp(1, 100));
+    if img.write_with_encoder(encoder).is_ok() {
+        if let Ok(decoded) = image::load_from_memory(&bytes) {
+            return decoded.to_rgb8();
         }
     }
-    out
+    img
 }
 
 /// The operator's patches on the reference frame: two per protocol segment (front and
