@@ -262,8 +262,12 @@ fn open_and_place(h: &mut Harness<'_, SagittaApp>, session: &Path) {
         );
     }
     h.get_by_label("Suggest patches").click();
-    h.step();
-    h.step();
+    wait_for(h, "the suggested patches", |a| {
+        a.jobs.suggest.is_none()
+            && a.state
+                .selected_trial()
+                .is_some_and(|t| !t.patches.is_empty())
+    });
     let trial = h.state().state.selected_trial().expect("trial");
     assert!(
         trial.patches.len() >= 2,

@@ -276,8 +276,8 @@ fn tools_ui(app: &mut SagittaApp, ui: &mut egui::Ui, index: usize, trial: &Trial
         });
     ui.separator();
     ui.heading("Patches");
+    let suggesting = app.jobs.suggest.is_some();
     ui.horizontal(|ui| {
-        let suggesting = app.jobs.suggest.is_some();
         if ui
             .add_enabled(!suggesting, egui::Button::new("Suggest patches"))
             .on_hover_text(
@@ -289,10 +289,6 @@ fn tools_ui(app: &mut SagittaApp, ui: &mut egui::Ui, index: usize, trial: &Trial
         {
             app.pending.push(AppCommand::SuggestPatches(index));
         }
-        if suggesting {
-            ui.spinner();
-            ui.weak("Suggesting patches…");
-        }
         if ui.button("Clear").clicked() {
             app.pending.push(AppCommand::SetPatches {
                 trial: index,
@@ -301,6 +297,12 @@ fn tools_ui(app: &mut SagittaApp, ui: &mut egui::Ui, index: usize, trial: &Trial
             });
         }
     });
+    if suggesting {
+        ui.horizontal(|ui| {
+            ui.spinner();
+            ui.weak("Suggesting patches from the clip…");
+        });
+    }
     if trial.patches.is_empty() {
         ui.weak("No patches: tracking will place front and rear patches itself");
     }
