@@ -1076,6 +1076,15 @@ fn taking_out_a_thick_dim_blob_leaves_the_thin_rim_it_touches() {
     assert!(untouched.as_raw().iter().all(|&v| v == ON));
 }
 
+/// Paints columns `x0..x1` of rows `y0..y1` of `img` in `rgb`.
+fn fill_rect(img: &mut RgbImage, x0: u32, x1: u32, y0: u32, y1: u32, rgb: [u8; 3]) {
+    for y in y0..y1 {
+        for x in x0..x1 {
+            img.put_pixel(x, y, image::Rgb(rgb));
+        }
+    }
+}
+
 /// A white sock over a pale box of the background differs from it by less than the
 /// threshold: it is foreground where it joins the leg (brighter in every channel by over
 /// half the threshold), and such a white patch on its own, or a grey one by the leg, is not.
@@ -1084,22 +1093,15 @@ fn a_white_sock_over_a_pale_box_is_foreground_where_it_joins_the_leg() {
     let (w, h) = (60, 60);
     let mut background = RgbImage::from_pixel(w, h, image::Rgb([100, 100, 100]));
     let mut frame = background.clone();
-    let fill = |img: &mut RgbImage, x0: u32, x1: u32, y0: u32, y1: u32, rgb: [u8; 3]| {
-        for y in y0..y1 {
-            for x in x0..x1 {
-                img.put_pixel(x, y, image::Rgb(rgb));
-            }
-        }
-    };
     // The pale box behind the foot.
-    fill(&mut background, 15, 50, 30, 55, [214, 205, 208]);
-    fill(&mut frame, 15, 50, 30, 55, [214, 205, 208]);
+    fill_rect(&mut background, 15, 50, 30, 55, [214, 205, 208]);
+    fill_rect(&mut frame, 15, 50, 30, 55, [214, 205, 208]);
     // The leg, brown, down to the box; the sock, white, on the box below it.
-    fill(&mut frame, 25, 31, 0, 36, [110, 70, 50]);
-    fill(&mut frame, 22, 40, 36, 46, [230, 230, 228]);
+    fill_rect(&mut frame, 25, 31, 0, 36, [110, 70, 50]);
+    fill_rect(&mut frame, 22, 40, 36, 46, [230, 230, 228]);
     // A white patch on the box, apart from the leg; a grey one by the leg, on the wall.
-    fill(&mut frame, 44, 48, 48, 52, [230, 230, 228]);
-    fill(&mut frame, 31, 36, 5, 15, [122, 122, 122]);
+    fill_rect(&mut frame, 44, 48, 48, 52, [230, 230, 228]);
+    fill_rect(&mut frame, 31, 36, 5, 15, [122, 122, 122]);
     let mask = foreground_from_background(&frame, &background, 30);
     let on = |x: u32, y: u32| mask.get_pixel(x, y)[0] != 0;
     for y in 36..46 {
@@ -1120,23 +1122,16 @@ fn a_white_sock_over_a_pale_box_is_foreground_where_it_joins_the_leg() {
 fn a_sock_over_a_pale_box_in_a_brightened_frame_is_foreground() {
     let (w, h) = (60, 60);
     let mut background = RgbImage::from_pixel(w, h, image::Rgb([80, 100, 90]));
-    let fill = |img: &mut RgbImage, x0: u32, x1: u32, y0: u32, y1: u32, rgb: [u8; 3]| {
-        for y in y0..y1 {
-            for x in x0..x1 {
-                img.put_pixel(x, y, image::Rgb(rgb));
-            }
-        }
-    };
     // A lavender box behind the foot.
-    fill(&mut background, 10, 55, 30, 58, [196, 200, 237]);
+    fill_rect(&mut background, 10, 55, 30, 58, [196, 200, 237]);
     // The frame 20 % brighter, the box's blue clipped at 255.
     let mut frame = RgbImage::from_fn(w, h, |x, y| {
         let p = background.get_pixel(x, y).0;
         image::Rgb(p.map(|c| (f64::from(c) * 1.2).round().min(255.0) as u8))
     });
     // The leg, brown, down to the box; the sock, white and clipped, on the box below it.
-    fill(&mut frame, 25, 31, 0, 36, [120, 80, 60]);
-    fill(&mut frame, 22, 40, 36, 46, [255, 255, 255]);
+    fill_rect(&mut frame, 25, 31, 0, 36, [120, 80, 60]);
+    fill_rect(&mut frame, 22, 40, 36, 46, [255, 255, 255]);
     let mask = foreground_from_background(&frame, &background, 30);
     let on = |x: u32, y: u32| mask.get_pixel(x, y)[0] != 0;
     for y in 36..46 {

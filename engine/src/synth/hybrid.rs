@@ -93,12 +93,11 @@ pub fn write_hybrid_trial(
     for k in 0..walk.poses.len() {
         let frame = walk.source.frame(k).map_err(|e| e.to_string())?;
         let path = frames_dir.join(format!("{k:04}.png"));
-        let rgb = match params.jpeg_quality {
-            Some(q) => super::jpeg_round_trip((*frame.rgb).clone(), q),
-            None => (*frame.rgb).clone(),
+        let saved = match params.jpeg_quality {
+            Some(q) => super::jpeg_round_trip((*frame.rgb).clone(), q).save(&path),
+            None => frame.rgb.save(&path),
         };
-        rgb.save(&path)
-            .map_err(|e| format!("{e}: {}", path.display()))?;
+        saved.map_err(|e| format!("{e}: {}", path.display()))?;
     }
     let mut csv = String::from("time_s");
     for a in Protocol::Hybrid.angles() {

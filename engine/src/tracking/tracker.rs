@@ -1972,6 +1972,10 @@ fn measure_frame(
             .unwrap_or(0.0)
             .max(axis_length_px(setup, b).unwrap_or(0.0))
     };
+    // A joint its two segments carry within REACQUIRE_GAP_FRACTION of the longer axis.
+    let kept_closed = |a: Segment, b: Segment, gap_px: f64| {
+        gap_px <= (REACQUIRE_GAP_FRACTION * longer_of(a, b)).max(MIN_JOINT_GAP_PX)
+    };
     // A segment that keeps its other joint closed with a third segment, at one of the
     // [`BACKING_JOINTS`], is backed by it.
     let backed = |s: Segment, other: Segment| {
@@ -1983,18 +1987,15 @@ fn measure_frame(
             } else {
                 return false;
             };
-            third != other
-                && BACKING_JOINTS.contains(&name)
-                && gap_px <= (REACQUIRE_GAP_FRACTION * longer_of(a, b)).max(MIN_JOINT_GAP_PX)
+            third != other && BACKING_JOINTS.contains(&name) && kept_closed(a, b, gap_px)
         })
     };
     // The pelvis has no other joint to back it: where it opens the hip by more than
     // REACQUIRE_GAP_FRACTION of the longer axis while the thigh keeps the knee closed with the
     // shank, the pelvis is the one gone (onto an arm swinging across it).
     let closed = |name: &str| {
-        gaps.iter().any(|&(a, b, n, gap_px)| {
-            n == name && gap_px <= (REACQUIRE_GAP_FRACTION * longer_of(a, b)).max(MIN_JOINT_GAP_PX)
-        })
+        gaps.iter()
+            .any(|&(a, b, n, gap_px)| n == name && kept_closed(a, b, gap_px))
     };
     let measured = |name: &str| gaps.iter().any(|&(_, _, n, _)| n == name);
     if measured("GT") && !closed("GT") && closed("LE") {
@@ -2632,19 +2633,7 @@ mod tests {
     #[test]
     fn a_pelvis_turned_further_than_walking_turns_it_gives_no_hip() {
         let p = ImagePoint::new;
-        let landmarks: BTreeMap<String, ImagePoint> = [
-            ("PSIS", p(170.0, 95.0)),
-            ("ASIS", p(230.0, 105.0)),
-            ("GT", p(200.0, 130.0)),
-            ("LE", p(205.0, 330.0)),
-            ("HF", p(203.0, 340.0)),
-            ("LM", p(200.0, 520.0)),
-            ("CA", p(180.0, 550.0)),
-            ("TOE", p(280.0, 552.0)),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), v))
-        .collect();
+        let landmarks = lower_limb_landmarks();
         let setup = TrialSetup {
             protocol: Protocol::LowerLimb,
             direction: WalkingDirection::LeftToRight,
@@ -3058,6 +3047,70 @@ mod tests {
 
     /// The ankle-foot landmarks of a stance foot seen close: shank `HF`–`LM` 200 px, rearfoot
     /// `CA`–`VM` 100 px, forefoot `VM`–`TOE` 40 px.
+    /// The lower-limb landmarks of a standing leg: thigh `GT`–`LE` 200 px, shank `HF`–`LM`
+    /// 180 px, pelvis `PSIS`–`ASIS` 60 px.
+    fn lower_limb_landmarks() -> BTreeMap<String, ImagePoint> {
+        let p = ImagePoint::new;
+        [
+            ("PSIS", p(170.0, 95.0)),
+            ("ASIS", p(230.0, 105.0)),
+            ("GT", p(200.0, 130.0)),
+            ("LE", p(205.0, 330.0)),
+            ("HF", p(203.0, 340.0)),
+            ("LM", p(200.0, 520.0)),
+            ("CA", p(180.0, 550.0)),
+            ("TOE", p(280.0, 552.0)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect()
+    }
+
+    /// A main patch.
+    fn main_patch(
+        segment: Segment,
+        center: ImagePoint,
+        size_px: [u32; 2],
+        angle_deg: f64,
+    ) -> PatchSpec {
+        PatchSpec {
+            segment,
+            role: PatchRole::Main,
+            center,
+            size_px,
+            angle_deg,
+        }
+    }
+
+    /// The angles of a frame where every patch of `setup` is found (score 0.95) at its
+    /// reference pose moved right by `dx_px(segment)`.
+    fn angles_with_segments_moved(
+        setup: &TrialSetup,
+        dx_px: impl Fn(Segment) -> f64,
+    ) -> Vec<Option<f64>> {
+        let matches: Vec<(Match, bool)> = setup
+            .patches
+            .iter()
+            .map(|spec| {
+                let mut pose = spec.pose();
+                pose.center.x += dx_px(spec.segment);
+                (Match { pose, score: 0.95 }, true)
+            })
+            .collect();
+        measure_frame(
+            setup,
+            &setup.protocol.segments(),
+            0,
+            0.0,
+            &matches,
+            &TrackerParams::default(),
+        )
+        .angles
+        .iter()
+        .map(|a| a.value_deg)
+        .collect()
+    }
+
     fn stance_foot_landmarks() -> BTreeMap<String, ImagePoint> {
         let p = ImagePoint::new;
         [
@@ -3079,13 +3132,6 @@ mod tests {
     fn a_segment_backed_by_its_other_joint_keeps_its_angles() {
         let p = ImagePoint::new;
         let landmarks = stance_foot_landmarks();
-        let patch = |segment, center: ImagePoint, size_px, angle_deg| PatchSpec {
-            segment,
-            role: PatchRole::Main,
-            center,
-            size_px,
-            angle_deg,
-        };
         let setup = TrialSetup {
             protocol: Protocol::AnkleFoot,
             direction: WalkingDirection::LeftToRight,
@@ -3093,37 +3139,17 @@ mod tests {
             frame_range: (0, 0),
             landmarks,
             patches: vec![
-                patch(Segment::Shank, p(205.0, 200.0), [14, 60], 88.0),
-                patch(Segment::Rearfoot, p(230.0, 330.0), [50, 12], 3.0),
-                patch(Segment::Forefoot, p(300.0, 334.0), [12, 8], -2.0),
+                main_patch(Segment::Shank, p(205.0, 200.0), [14, 60], 88.0),
+                main_patch(Segment::Rearfoot, p(230.0, 330.0), [50, 12], 3.0),
+                main_patch(Segment::Forefoot, p(300.0, 334.0), [12, 8], -2.0),
             ],
         };
-        let angles = |forefoot_dx: f64, shank_dx: f64| -> Vec<Option<f64>> {
-            let matches: Vec<(Match, bool)> = setup
-                .patches
-                .iter()
-                .map(|spec| {
-                    let mut pose = spec.pose();
-                    pose.center.x += match spec.segment {
-                        Segment::Forefoot => forefoot_dx,
-                        Segment::Shank => shank_dx,
-                        _ => 0.0,
-                    };
-                    (Match { pose, score: 0.95 }, true)
-                })
-                .collect();
-            measure_frame(
-                &setup,
-                &setup.protocol.segments(),
-                0,
-                0.0,
-                &matches,
-                &TrackerParams::default(),
-            )
-            .angles
-            .iter()
-            .map(|a| a.value_deg)
-            .collect()
+        let angles = |forefoot_dx: f64, shank_dx: f64| {
+            angles_with_segments_moved(&setup, |segment| match segment {
+                Segment::Forefoot => forefoot_dx,
+                Segment::Shank => shank_dx,
+                _ => 0.0,
+            })
         };
         let still = angles(0.0, 0.0);
         assert!(still.iter().all(Option::is_some), "{still:?}");
@@ -3142,26 +3168,7 @@ mod tests {
     #[test]
     fn a_pelvis_gone_from_a_thigh_backed_at_the_knee_gives_no_hip() {
         let p = ImagePoint::new;
-        let landmarks: BTreeMap<String, ImagePoint> = [
-            ("PSIS", p(170.0, 95.0)),
-            ("ASIS", p(230.0, 105.0)),
-            ("GT", p(200.0, 130.0)),
-            ("LE", p(205.0, 330.0)),
-            ("HF", p(203.0, 340.0)),
-            ("LM", p(200.0, 520.0)),
-            ("CA", p(180.0, 550.0)),
-            ("TOE", p(280.0, 552.0)),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), v))
-        .collect();
-        let patch = |segment, center, size_px, angle_deg| PatchSpec {
-            segment,
-            role: PatchRole::Main,
-            center,
-            size_px,
-            angle_deg,
-        };
+        let landmarks = lower_limb_landmarks();
         let setup = TrialSetup {
             protocol: Protocol::LowerLimb,
             direction: WalkingDirection::LeftToRight,
@@ -3169,38 +3176,18 @@ mod tests {
             frame_range: (0, 0),
             landmarks,
             patches: vec![
-                patch(Segment::Pelvis, p(200.0, 95.0), [30, 20], 10.0),
-                patch(Segment::Thigh, p(203.0, 230.0), [60, 20], 88.0),
-                patch(Segment::Shank, p(202.0, 430.0), [60, 18], 91.0),
-                patch(Segment::Foot, p(230.0, 550.0), [50, 12], 1.0),
+                main_patch(Segment::Pelvis, p(200.0, 95.0), [30, 20], 10.0),
+                main_patch(Segment::Thigh, p(203.0, 230.0), [60, 20], 88.0),
+                main_patch(Segment::Shank, p(202.0, 430.0), [60, 18], 91.0),
+                main_patch(Segment::Foot, p(230.0, 550.0), [50, 12], 1.0),
             ],
         };
-        let angles = |pelvis_dx: f64, shank_dx: f64| -> Vec<Option<f64>> {
-            let matches: Vec<(Match, bool)> = setup
-                .patches
-                .iter()
-                .map(|spec| {
-                    let mut pose = spec.pose();
-                    pose.center.x += match spec.segment {
-                        Segment::Pelvis => pelvis_dx,
-                        Segment::Shank | Segment::Foot => shank_dx,
-                        _ => 0.0,
-                    };
-                    (Match { pose, score: 0.95 }, true)
-                })
-                .collect();
-            measure_frame(
-                &setup,
-                &setup.protocol.segments(),
-                0,
-                0.0,
-                &matches,
-                &TrackerParams::default(),
-            )
-            .angles
-            .iter()
-            .map(|a| a.value_deg)
-            .collect()
+        let angles = |pelvis_dx: f64, shank_dx: f64| {
+            angles_with_segments_moved(&setup, |segment| match segment {
+                Segment::Pelvis => pelvis_dx,
+                Segment::Shank | Segment::Foot => shank_dx,
+                _ => 0.0,
+            })
         };
         let still = angles(0.0, 0.0);
         assert!(still.iter().all(Option::is_some), "{still:?}");
