@@ -20,9 +20,7 @@ use sagitta_engine::pipeline;
 use sagitta_engine::tracking::{suggest_patches, RigidTransform};
 use sagitta_engine::video;
 
-use super::jobs::{
-    landmarks_of, spawn_suggest, spawn_tracking, JobEvent, SuggestedPatches, TrackingItem,
-};
+use super::jobs::{spawn_suggest, spawn_tracking, JobEvent, SuggestedPatches, TrackingItem};
 use super::state::{
     autosave_path, AppState, Correction, Doc, Recovery, Screen, SegmentationSettings, Snapshot,
 };
@@ -436,17 +434,19 @@ pub fn poll_suggest(app: &mut SagittaApp) {
 
 fn take_suggestion(app: &mut SagittaApp, out: SuggestedPatches) {
     let s = &mut app.state;
-    let index = s
-        .session()
-        .and_then(|x| x.trials.iter().position(|t| t.name == out.trial));
-    let current = index.and_then(|i| s.session().map(|x| &x.trials[i]));
-    let Some((index, t)) = index.zip(current) else {
+    let asked = &out.trial;
+    let Some((index, t)) = s.session().and_then(|x| {
+        x.trials
+            .iter()
+            .enumerate()
+            .find(|(_, t)| t.name == asked.name)
+    }) else {
         return;
     };
-    if t.protocol != out.protocol || landmarks_of(t) != out.landmarks {
+    if t.protocol != asked.protocol || t.landmarks != asked.landmarks {
         s.info(format!(
             "{}: the suggested patches were dropped, the landmarks changed meanwhile",
-            out.trial
+            asked.name
         ));
         return;
     }
@@ -454,12 +454,12 @@ fn take_suggestion(app: &mut SagittaApp, out: SuggestedPatches) {
         None => s.info(format!(
             "{}: {} patches suggested, fitted to the silhouette and checked against the \
              frames beside the reference frame",
-            out.trial,
+            asked.name,
             out.patches.len()
         )),
         Some(why) => s.error(format!(
             "{}: patches placed from the landmarks alone ({why})",
-            out.trial
+            asked.name
         )),
     }
     let patches = out.patches;

@@ -364,17 +364,13 @@ fn run_items(session: &Session, items: Vec<TrackingItem>, tx: &JobSender<TrialRe
     }
 }
 
-/// What the suggest job sends: the patches it placed on a trial, with the trial's name,
-/// protocol and landmarks as they were asked for (an answer to landmarks since moved is
-/// stale), and whether they were checked against the clip.
+/// What the suggest job sends: the patches it placed on a trial, with the trial as it was
+/// asked for (an answer to landmarks since moved is stale), and whether they were checked
+/// against the clip.
 #[derive(Clone, Debug)]
 pub struct SuggestedPatches {
-    /// The trial's name.
-    pub trial: String,
-    /// The landmarks the patches were placed from.
-    pub landmarks: Vec<(String, ImagePoint)>,
-    /// The protocol they were placed for.
-    pub protocol: Protocol,
+    /// The trial as asked for.
+    pub trial: Trial,
     /// The patches, as the session stores them.
     pub patches: Vec<Patch>,
     /// Why they are placed from the landmarks alone (the video could not be read), if so.
@@ -399,9 +395,10 @@ pub fn spawn_suggest(
         vec![trial.name.clone()],
         waker,
         move |tx| {
-            let result = suggest(&session, &trial);
+            let item = trial.name.clone();
+            let result = suggest(&session, trial);
             let _ = tx.send(JobEvent::Item {
-                item: trial.name.clone(),
+                item,
                 result: Ok(result),
             });
             let _ = tx.send(JobEvent::Finished);
@@ -409,17 +406,8 @@ pub fn spawn_suggest(
     )
 }
 
-/// A trial's landmarks in order, as a suggestion is keyed by them.
-pub fn landmarks_of(trial: &Trial) -> Vec<(String, ImagePoint)> {
-    trial
-        .landmarks
-        .iter()
-        .map(|(k, v)| (k.clone(), *v))
-        .collect()
-}
-
 /// The patches `sagitta run` would place on `trial`.
-fn suggest(session: &Session, trial: &Trial) -> SuggestedPatches {
+fn suggest(session: &Session, trial: Trial) -> SuggestedPatches {
     let mut bare = trial.clone();
     bare.patches.clear();
     let defaults = TrackerParams::default();
@@ -438,9 +426,7 @@ fn suggest(session: &Session, trial: &Trial) -> SuggestedPatches {
         }
     };
     SuggestedPatches {
-        trial: trial.name.clone(),
-        landmarks: landmarks_of(trial),
-        protocol: trial.protocol,
+        trial,
         patches: setup
             .patches
             .into_iter()
