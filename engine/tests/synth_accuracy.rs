@@ -224,6 +224,47 @@ fn lower_limb_with_arm_swing() {
     check("lower-limb arm", &trial, &s, 1.0, 1.0, 0.98);
 }
 
+/// A child's crouch walk (20°) in the clinic-like scene (`synth_trial --protocol lower-limb
+/// --realistic --seed 53 --crouch 20 --child`): the near arm swings over the single pelvis
+/// patch, which then settles on the wall behind. Found again at the hip once the thigh is
+/// seen well, however long it was lost (the pelvis barely turns), the hip is measured on 52
+/// of 90 frames; searched again only within 5 frames of the hip last seen closed, on 36.
+/// Still short of the 98 % target: the arm covers the pelvis patch for whole stretches.
+#[test]
+fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
+    let dims = BodyDims::default().scaled(0.75);
+    let scene = SceneParams {
+        protocol: Protocol::LowerLimb,
+        mm_per_px: 3.0,
+        dims,
+        clutter: true,
+        arm: true,
+        noise_sigma: 3.0,
+        lighting_drift: 0.15,
+        jpeg_quality: Some(70),
+        seed: 53,
+        ..SceneParams::default()
+    };
+    let trial = render_trial(&normative(90, dims, 20.0), FPS, &scene).expect("render");
+    let s = run(&trial, true);
+    print("lower-limb child crouch arm", &trial, &s);
+    for a in &s {
+        let (rmsd, coverage) = if a.angle.column() == "hip_flexion_deg" {
+            (2.0, 0.55)
+        } else {
+            (1.0, 0.8)
+        };
+        assert!(
+            a.rmsd_deg <= rmsd && a.delta_deg <= 1.0 && a.coverage >= coverage,
+            "{}: rmsd {:.3} |Δ| {:.3} coverage {:.3}",
+            a.angle.column(),
+            a.rmsd_deg,
+            a.delta_deg,
+            a.coverage
+        );
+    }
+}
+
 #[test]
 fn ankle_foot_zoomed() {
     let scene = SceneParams {

@@ -236,7 +236,22 @@ pub const HINGED_ROTATION_DEG: f64 = 20.0;
 
 /// A segment is searched again at a joint only within this many frames of the last frame
 /// the joint was seen closed (with its angle measured).
+/// The pelvis is the exception: it turns by a few degrees over a stride (its tilt), so a
+/// pelvis lost for longer is still searched again at the hip, turned as it was when the hip
+/// was last seen closed.
 pub const REACQUIRE_WITHIN_FRAMES: usize = 5;
+
+/// A joint of the chain when it was last seen closed with its angle measured
+/// ([`record_joint_turns`]).
+#[derive(Clone, Copy, Debug)]
+struct JointSeen {
+    /// The distal segment's turn less the proximal's, degrees.
+    turn_deg: f64,
+    /// The proximal segment's turn from the reference frame, degrees.
+    proximal_deg: f64,
+    /// The frame.
+    frame: usize,
+}
 
 /// The joint gap a segment searched again at its joint may leave, as a fraction of the longer
 /// axis (at least [`MIN_JOINT_GAP_PX`]).
@@ -605,9 +620,18 @@ pub fn track_trial(
         // Per joint of the chain, its angle (the second segment's turn less the first's) when
         // it was last seen closed, and that frame: where a lost segment is searched again. In
         // the reference frame every pose is the identity.
-        let mut joint_turns: BTreeMap<(Segment, Segment), (f64, usize)> = JOINTS
+        let mut joint_turns: BTreeMap<(Segment, Segment), JointSeen> = JOINTS
             .iter()
-            .map(|&(a, b, _)| ((a, b), (0.0, setup.reference_frame)))
+            .map(|&(a, b, _)| {
+                (
+                    (a, b),
+                    JointSeen {
+                        turn_deg: 0.0,
+                        proximal_deg: 0.0,
+                        frame: setup.reference_frame,
+                    },
+                )
+            })
             .collect();
         for frame_index in pass {
             let frame = source.frame(frame_index)?;
@@ -1579,7 +1603,7 @@ fn reacquire_at_joints(
     setup: &TrialSetup,
     states: &[PatchState],
     scratches: &mut [SearchScratch],
-    joint_turns: &BTreeMap<(Segment, Segment), (f64, usize)>,
+    joint_turns: &BTreeMap<(Segment, Segment), JointSeen>,
     frame_index: usize,
     params: &TrackerParams,
     matches: &mut [(Match, bool)],
@@ -1635,20 +1659,27 @@ fn reacquire_at_joints(
         {
             continue;
         }
-        // Only a joint seen closed lately: after a long loss its angle is not known.
-        let Some(&(turn, seen_at)) = joint_turns.get(&(a, b)) else {
+        // Only a joint seen closed lately: after a long loss its angle is not known. But the
+        // pelvis barely turns: a single pelvis patch under a swinging arm that had settled on
+        // the background stayed there long after the arm had gone (a child's crouch walk:
+        // hip measured on 36 of 90 frames).
+        let Some(&seen) = joint_turns.get(&(a, b)) else {
             continue;
         };
-        if frame_index.abs_diff(seen_at) > REACQUIRE_WITHIN_FRAMES {
+        let recent = frame_index.abs_diff(seen.frame) <= REACQUIRE_WITHIN_FRAMES;
+        if !recent && lost != Segment::Pelvis {
             continue;
         }
         // Turned with its neighbour, at the joint's angle when it was last seen closed (a joint
         // turns by a few degrees a frame, a segment by the sum of its own and its neighbour's
-        // turns; the last poses may be the wrong ones that opened the joint).
-        let angle_deg = if lost == b {
-            found.angle_deg + turn
+        // turns; the last poses may be the wrong ones that opened the joint); a pelvis lost
+        // for longer, at its own turn then.
+        let angle_deg = if !recent {
+            seen.proximal_deg
+        } else if lost == b {
+            found.angle_deg + seen.turn_deg
         } else {
-            found.angle_deg - turn
+            found.angle_deg - seen.turn_deg
         };
         let target = found.apply(joint);
         // Taken back only on matches as good as ones that keep the usual window.
@@ -1717,7 +1748,7 @@ fn record_joint_turns(
     setup: &TrialSetup,
     measured: &FrameTracking,
     frame_index: usize,
-    joint_turns: &mut BTreeMap<(Segment, Segment), (f64, usize)>,
+    joint_turns: &mut BTreeMap<(Segment, Segment), JointSeen>,
 ) {
     let pose = |s: Segment| pose_of(&measured.segments, s);
     let unmeasured = |angle: Angle| {
@@ -1742,7 +1773,14 @@ fn record_joint_turns(
         };
         let tolerance = (REACQUIRE_GAP_FRACTION * la.max(lb)).max(MIN_JOINT_GAP_PX);
         if !unmeasured(angle) && ta.apply(joint).to(tb.apply(joint)).length_px() <= tolerance {
-            joint_turns.insert((a, b), (tb.angle_deg - ta.angle_deg, frame_index));
+            joint_turns.insert(
+                (a, b),
+                JointSeen {
+                    turn_deg: tb.angle_deg - ta.angle_deg,
+                    proximal_deg: ta.angle_deg,
+                    frame: frame_index,
+                },
+            );
         }
     }
 }
