@@ -700,6 +700,7 @@ pub fn track_trial(
                     setup,
                     &states,
                     &mut scratches,
+                    &history,
                     &joint_turns,
                     frame_index,
                     params,
@@ -1603,6 +1604,7 @@ fn reacquire_at_joints(
     setup: &TrialSetup,
     states: &[PatchState],
     scratches: &mut [SearchScratch],
+    history: &BTreeMap<Segment, SegmentHistory>,
     joint_turns: &BTreeMap<(Segment, Segment), JointSeen>,
     frame_index: usize,
     params: &TrackerParams,
@@ -1633,15 +1635,35 @@ fn reacquire_at_joints(
         ) {
             (Some(ta), None) => (b, ta),
             (None, Some(tb)) => (a, tb),
-            // Both posed, but too far apart: the weaker is lost.
+            // Both posed, but too far apart: the weaker is lost; seen by as many patches, the
+            // one that carries the joint farther from where its motion so far puts it (not at
+            // the hip, whose landmark lies centimetres off the joint's centre). A shank patch
+            // that slid 21° onto the other leg, scoring 0.94 beside its foot's 0.93, had kept
+            // the shank and sent the foot to be searched at its wrong ankle: knee and ankle
+            // 18° off.
             (Some(ta), Some(tb)) => {
                 let gap_px = ta.apply(joint).to(tb.apply(joint)).length_px();
                 let weaker = less_seen(setup, matches, a, b);
-                let other = if weaker == a { tb } else { ta };
-                if open(gap_px)
-                    || weakly_open(setup, matches, name, weaker, gap_px, la.max(lb), params)
-                {
-                    (weaker, other)
+                let other = |lost: Segment| if lost == a { tb } else { ta };
+                if open(gap_px) {
+                    let moved = |s: Segment, t: RigidTransform| {
+                        predict_transform(history.get(&s), params)
+                            .apply(joint)
+                            .to(t.apply(joint))
+                            .length_px()
+                    };
+                    let lost = if name == "GT"
+                        || support(setup, matches, a).0 != support(setup, matches, b).0
+                    {
+                        weaker
+                    } else if moved(a, ta) > moved(b, tb) {
+                        a
+                    } else {
+                        b
+                    };
+                    (lost, other(lost))
+                } else if weakly_open(setup, matches, name, weaker, gap_px, la.max(lb), params) {
+                    (weaker, other(weaker))
                 } else {
                     continue;
                 }
