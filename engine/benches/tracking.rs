@@ -304,6 +304,7 @@ fn leg_trial() -> (MemorySource, TrialSetup, Vec<f64>) {
         center,
         size_px: [40, 48],
         angle_deg: 0.0,
+        backup: false,
     };
     let setup = TrialSetup {
         protocol: Protocol::Knee,

@@ -431,6 +431,7 @@ mod tests {
             center,
             size_px: [30, 30],
             angle_deg: 0.0,
+            backup: false,
         };
         TrialSetup {
             protocol: Protocol::Knee,

@@ -27,7 +27,9 @@ use crate::io::session::{Session, Trial};
 use crate::job::ProgressFn;
 use crate::kinematics::Protocol;
 use crate::segmentation::{background_from_source, MogModel, MogParams};
-use crate::tracking::probe::{keep_patches_moving_with_their_segment, PROBE_FRAMES};
+use crate::tracking::probe::{
+    backup_patches, keep_patches_moving_with_their_segment, PROBE_FRAMES,
+};
 use crate::tracking::suggest::fit_patches_to_mask;
 use crate::tracking::{float_from_gray, FloatImage};
 use crate::tracking::{
@@ -197,6 +199,7 @@ pub fn tracking_setup(trial: &Trial, frames: &RangeInclusive<usize>) -> (TrialSe
                 center: p.center,
                 size_px: p.size,
                 angle_deg: p.angle_deg,
+                backup: false,
             })
             .collect(),
     };
@@ -394,8 +397,45 @@ pub fn prepared_setup(
     let params = trial_tracker_params(trial, params);
     if patches_suggested {
         fit_suggested_patches(source, &mut setup, &params);
+    } else {
+        add_backup_patches(source, &mut setup, &params);
     }
     (setup, params, patches_suggested)
+}
+
+/// Adds to the operator's patches those of the program's own suggestion (placed as for a trial
+/// without patches, [`fit_suggested_patches`]) that move as the operator's patches of the same
+/// segment move in the frames beside the reference frame and lie clear of every patch
+/// ([`crate::tracking::probe::backup_patches`]): a thigh whose two patches the swinging arm
+/// covers is still carried by one nearer the knee. The operator's patches keep their indices;
+/// the backups follow them. Nothing is added when the frames cannot be read.
+pub fn add_backup_patches(
+    source: &mut dyn FrameSource,
+    setup: &mut TrialSetup,
+    params: &TrackerParams,
+) {
+    let Some(mask) = reference_silhouette(source, setup, params) else {
+        return;
+    };
+    let mut suggestion = setup.clone();
+    suggestion.patches = suggest_patches(setup.protocol, setup.direction, &setup.landmarks);
+    fit_suggested_patches(source, &mut suggestion, params);
+    let candidates = suggestion.patches;
+    let Some((reference, before, after)) = probe_frames(source, setup) else {
+        return;
+    };
+    let mut mask_f = FloatImage::new(1, 1);
+    float_from_gray(&mask, &mut mask_f);
+    let backups = backup_patches(
+        setup,
+        &candidates,
+        &reference,
+        Some(&mask_f),
+        &before,
+        &after,
+        &params.search,
+    );
+    setup.patches.extend(backups);
 }
 
 /// Frames sampled over the clip for the background that suggested patches are fitted to.
@@ -413,29 +453,59 @@ pub fn fit_suggested_patches(
     setup: &mut TrialSetup,
     params: &TrackerParams,
 ) {
-    let count = source.info().frame_count;
-    if count < 3 {
-        return;
-    }
-    let Ok(background) = background_from_source(source, 0..=count - 1, SUGGEST_BACKGROUND_SAMPLES)
-    else {
+    let Some(mask) = reference_silhouette(source, setup, params) else {
         return;
     };
-    let Ok(reference) = source.frame(setup.reference_frame) else {
-        return;
-    };
-    let background = at_exposure_of(&background, &reference.rgb);
-    let Ok(mut model) = MogModel::from_background_rgb(&background, params.mog.clone()) else {
-        return;
-    };
-    let mut mask = GrayImage::new(1, 1);
-    if model.apply_rgb(&reference.rgb, &mut mask).is_err() {
-        return;
-    }
     fit_patches_to_mask(&mut setup.patches, setup.protocol, &setup.landmarks, &mask);
     let mut mask_f = FloatImage::new(1, 1);
     float_from_gray(&mask, &mut mask_f);
     keep_suggested_patches_moving(source, setup, &mask_f, params);
+}
+
+/// The reference frame's silhouette (0/255) against the temporal median of frames sampled
+/// over the whole clip, at the reference frame's exposure; `None` when the clip has fewer
+/// than three frames or they cannot be read.
+fn reference_silhouette(
+    source: &mut dyn FrameSource,
+    setup: &TrialSetup,
+    params: &TrackerParams,
+) -> Option<GrayImage> {
+    let count = source.info().frame_count;
+    if count < 3 {
+        return None;
+    }
+    let background =
+        background_from_source(source, 0..=count - 1, SUGGEST_BACKGROUND_SAMPLES).ok()?;
+    let reference = source.frame(setup.reference_frame).ok()?;
+    let background = at_exposure_of(&background, &reference.rgb);
+    let mut model = MogModel::from_background_rgb(&background, params.mog.clone()).ok()?;
+    let mut mask = GrayImage::new(1, 1);
+    model.apply_rgb(&reference.rgb, &mut mask).ok()?;
+    Some(mask)
+}
+
+/// The reference frame (grey) and the [`PROBE_FRAMES`] frames before it (nearest first) and
+/// after it, within the trial's frames; `None` when the reference frame cannot be read.
+type ProbeFrames = (FloatImage, Vec<FloatImage>, Vec<FloatImage>);
+
+fn probe_frames(source: &mut dyn FrameSource, setup: &TrialSetup) -> Option<ProbeFrames> {
+    let r = setup.reference_frame;
+    let (first, last) = setup.frame_range;
+    let read = |source: &mut dyn FrameSource, k: usize| -> Option<FloatImage> {
+        let frame = source.frame(k).ok()?;
+        let mut f = FloatImage::new(1, 1);
+        float_from_gray(&frame.gray(), &mut f);
+        Some(f)
+    };
+    let reference = read(source, r)?;
+    let before: Vec<FloatImage> = (r.saturating_sub(PROBE_FRAMES).max(first)..r)
+        .rev()
+        .map_while(|k| read(source, k))
+        .collect();
+    let after: Vec<FloatImage> = (r + 1..=(r + PROBE_FRAMES).min(last))
+        .map_while(|k| read(source, k))
+        .collect();
+    Some((reference, before, after))
 }
 
 /// Checks the fitted suggested patches against the [`PROBE_FRAMES`] frames either side of the
@@ -448,24 +518,9 @@ fn keep_suggested_patches_moving(
     mask: &FloatImage,
     params: &TrackerParams,
 ) {
-    let r = setup.reference_frame;
-    let (first, last) = setup.frame_range;
-    let read = |source: &mut dyn FrameSource, k: usize| -> Option<FloatImage> {
-        let frame = source.frame(k).ok()?;
-        let mut f = FloatImage::new(1, 1);
-        float_from_gray(&frame.gray(), &mut f);
-        Some(f)
-    };
-    let Some(reference) = read(source, r) else {
+    let Some((reference, before, after)) = probe_frames(source, setup) else {
         return;
     };
-    let before: Vec<FloatImage> = (r.saturating_sub(PROBE_FRAMES).max(first)..r)
-        .rev()
-        .map_while(|k| read(source, k))
-        .collect();
-    let after: Vec<FloatImage> = (r + 1..=(r + PROBE_FRAMES).min(last))
-        .map_while(|k| read(source, k))
-        .collect();
     keep_patches_moving_with_their_segment(
         setup,
         &reference,

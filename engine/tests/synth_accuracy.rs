@@ -384,6 +384,29 @@ fn suggested_patches_lower_limb_left_leg_right_to_left_crouch() {
     }
 }
 
+/// The clinic-like knee scene (`synth_trial --protocol knee --realistic --seed 56`): the
+/// swinging arm covers both of the operator's thigh patches, high on the thigh, on 3 of 50
+/// frames (knee measured on 47, RMSD 0.53°). The program's own thigh patches nearer the knee,
+/// kept because they move as the operator's do beside the reference frame, carry the thigh
+/// there: knee on 50 of 50, RMSD 0.15°.
+#[test]
+fn knee_thigh_under_the_arm_is_carried_by_the_program_s_backup_patches() {
+    let scene = SceneParams {
+        protocol: Protocol::Knee,
+        clutter: true,
+        arm: true,
+        noise_sigma: 3.0,
+        lighting_drift: 0.15,
+        jpeg_quality: Some(70),
+        seed: 56,
+        ..SceneParams::default()
+    };
+    let trial =
+        render_trial(&normative(90, BodyDims::default(), 0.0), FPS, &scene).expect("render");
+    let s = run(&trial, true);
+    check("knee arm, backup patches", &trial, &s, 1.0, 1.0, 0.98);
+}
+
 /// The zoomed ankle-foot view with the program's own patches.
 #[test]
 fn suggested_patches_ankle_foot() {

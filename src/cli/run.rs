@@ -138,6 +138,20 @@ fn run_trial(session: &Session, trial: &Trial, args: &RunArgs) -> anyhow::Result
             run.patch_specs.len()
         );
     }
+    let backups: Vec<String> = run
+        .patch_specs
+        .iter()
+        .filter(|p| p.backup)
+        .map(|p| p.segment.as_str().to_string())
+        .collect();
+    if !backups.is_empty() {
+        eprintln!(
+            "note: trial {:?}: the program added {} patches of its own beside the operator's ({}), listed in tracking.csv after them",
+            trial.name,
+            backups.len(),
+            backups.join(", ")
+        );
+    }
     for warning in &run.report.warnings {
         eprintln!("warning: trial {:?}: {warning}", trial.name);
     }

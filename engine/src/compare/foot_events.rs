@@ -528,6 +528,7 @@ mod tests {
             center: ImagePoint::new(100.0, 100.0),
             size_px: [20, 30],
             angle_deg: 0.0,
+            backup: false,
         }];
         let pose = |frame, x, y, angle_deg, active| PatchPose {
             frame,

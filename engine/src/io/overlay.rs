@@ -519,6 +519,7 @@ mod tests {
             center: ImagePoint::new(0.0, 0.0),
             size_px: [10, 10],
             angle_deg: 0.0,
+            backup: false,
         }];
         let p = PatchPose {
             frame: 0,

@@ -20,7 +20,7 @@ use crate::kinematics::Segment;
 
 use super::ncc::Template;
 use super::search::{sample_patch, search_patch, Pose, SearchParams, SearchScratch};
-use super::tracker::{PatchSpec, RigidTransform, TrialSetup};
+use super::tracker::{fit_rigid, PatchSpec, RigidTransform, TrialSetup};
 use super::FloatImage;
 
 /// Frames followed on either side of the reference frame.
@@ -82,6 +82,27 @@ fn follow(
     params: &SearchParams,
     scratch: &mut SearchScratch,
 ) -> Option<Vec<Option<RigidTransform>>> {
+    follow_scoring(
+        reference,
+        mask,
+        sequences,
+        spec,
+        params,
+        MIN_PROBE_SCORE,
+        scratch,
+    )
+}
+
+/// [`follow`], lost where it scores under `min_score`.
+fn follow_scoring(
+    reference: &FloatImage,
+    mask: Option<&FloatImage>,
+    sequences: &[&[FloatImage]],
+    spec: &PatchSpec,
+    params: &SearchParams,
+    min_score: f64,
+    scratch: &mut SearchScratch,
+) -> Option<Vec<Option<RigidTransform>>> {
     let [w, h] = spec.size_px;
     let start = Pose {
         center: spec.center,
@@ -107,7 +128,7 @@ fn follow(
         for frame in frames.iter() {
             pose = pose.and_then(|p| {
                 let m = search_patch(frame, &template, p, params, scratch).ok()?;
-                (m.score >= MIN_PROBE_SCORE).then_some(m.pose)
+                (m.score >= min_score).then_some(m.pose)
             });
             motions.push(pose.map(|p| motion_between(start, p)));
         }
@@ -125,6 +146,201 @@ fn motion_between(from: Pose, to: Pose) -> RigidTransform {
         tx_px: to.center.x - (c * from.center.x - s * from.center.y),
         ty_px: to.center.y - (s * from.center.x + c * from.center.y),
     }
+}
+
+/// The segment's axis in the reference frame: its two landmarks and its length, when at
+/// least 8 px.
+fn axis_of(setup: &TrialSetup, segment: Segment) -> Option<(ImagePoint, ImagePoint, f64)> {
+    let axis = setup
+        .protocol
+        .axes()
+        .iter()
+        .find(|a| a.segment == segment)?;
+    let a = *setup.landmarks.get(axis.from)?;
+    let b = *setup.landmarks.get(axis.to)?;
+    let length = a.to(b).length_px();
+    (length >= 8.0).then_some((a, b, length))
+}
+
+/// `p` and its copies slid along its segment's axis by [`SLIDE_FRACTIONS`], those that stay
+/// within [`ALONG_SPAN`] ([`PELVIS_ALONG_SPAN`] for the pelvis); `p` first.
+fn slid_copies(setup: &TrialSetup, p: &PatchSpec) -> Vec<PatchSpec> {
+    let Some((a, b, length)) = axis_of(setup, p.segment) else {
+        return vec![p.clone()];
+    };
+    let (ux, uy) = ((b.x - a.x) / length, (b.y - a.y) / length);
+    let along = (p.center.x - a.x) * ux + (p.center.y - a.y) * uy;
+    let span = if p.segment == Segment::Pelvis {
+        PELVIS_ALONG_SPAN
+    } else {
+        ALONG_SPAN
+    };
+    SLIDE_FRACTIONS
+        .iter()
+        .filter(|&&f| f == 0.0 || (span.0..=span.1).contains(&(along / length + f)))
+        .map(|&f| {
+            let d = f * length;
+            let mut c = p.clone();
+            c.center = ImagePoint::new(p.center.x + d * ux, p.center.y + d * uy);
+            c
+        })
+        .collect()
+}
+
+/// A backup patch, and the operator's patches it is compared with, score at least this in
+/// every probed frame they are compared in (an operator's patch is followed up to the frame
+/// something covers it).
+const MIN_BACKUP_SCORE: f64 = 0.8;
+
+/// A backup patch's centre and corners stay within this many pixels of where its segment's
+/// operator patches carry them, in every probed frame both are followed in.
+const BACKUP_TOLERANCE_PX: f64 = 1.5;
+
+/// The least number of probed frames a backup patch is compared in.
+const MIN_BACKUP_FRAMES: usize = 4;
+
+/// A backup patch covers at most this fraction of its area with any other patch.
+pub const MAX_BACKUP_OVERLAP_FRACTION: f64 = 0.2;
+
+/// Backup patches for the operator's `setup.patches`: those of the program's `candidates` (its
+/// own suggestion) on a segment the operator placed patches on that move as the operator's
+/// patches of that segment move through the probed frames (centre and corners within
+/// [`BACKUP_TOLERANCE_PX`] of where the operator's patches carry them, both scoring
+/// [`MIN_BACKUP_SCORE`] or more, compared in at least [`MIN_BACKUP_FRAMES`] frames) and lie
+/// clear of every other patch (at most [`MAX_BACKUP_OVERLAP_FRACTION`] of their area on one),
+/// marked [`PatchSpec::backup`]. The operator's patches are the truth here: a candidate on an
+/// arm hanging in front of the pelvis moves with the arm and is left out. `reference`,
+/// `mask`, `before` and `after` as for [`keep_patches_moving_with_their_segment`].
+pub fn backup_patches(
+    setup: &TrialSetup,
+    candidates: &[PatchSpec],
+    reference: &FloatImage,
+    mask: Option<&FloatImage>,
+    before: &[FloatImage],
+    after: &[FloatImage],
+    params: &SearchParams,
+) -> Vec<PatchSpec> {
+    let sequences: Vec<&[FloatImage]> = [before, after]
+        .into_iter()
+        .filter(|s| !s.is_empty())
+        .collect();
+    if sequences.is_empty() {
+        return Vec::new();
+    }
+    let frames = before.len() + after.len();
+    let follow_all = |specs: Vec<(usize, PatchSpec)>| -> Vec<Followed> {
+        specs
+            .into_par_iter()
+            .map_init(SearchScratch::default, |scratch, (of, spec)| {
+                follow_scoring(
+                    reference,
+                    mask,
+                    &sequences,
+                    &spec,
+                    params,
+                    MIN_BACKUP_SCORE,
+                    scratch,
+                )
+                .map(|motions| Followed { of, spec, motions })
+            })
+            .flatten()
+            .collect()
+    };
+    let operators = follow_all(setup.patches.iter().cloned().enumerate().collect());
+    let followed = follow_all(
+        candidates
+            .iter()
+            .filter(|c| setup.patches.iter().any(|p| p.segment == c.segment))
+            .cloned()
+            .enumerate()
+            .collect(),
+    );
+    // Per probed frame, the motion of the segment's operator patches (fitted to their centres
+    // and corners) where one of them was followed.
+    let motion_of = |segment: Segment| -> Vec<Option<RigidTransform>> {
+        (0..frames)
+            .map(|k| {
+                let pairs: Vec<(ImagePoint, ImagePoint, f64)> = operators
+                    .iter()
+                    .filter(|f| f.spec.segment == segment)
+                    .filter_map(|f| Some((f, f.motions.get(k).copied().flatten()?)))
+                    .flat_map(|(f, m)| corners(&f.spec).map(|c| (c, m.apply(c), 1.0)))
+                    .collect();
+                fit_rigid(&pairs)
+            })
+            .collect()
+    };
+    let moves_with_its_segment = |f: &Followed| {
+        let truth = motion_of(f.spec.segment);
+        let off: Vec<f64> = f
+            .motions
+            .iter()
+            .zip(&truth)
+            .filter_map(|(m, t)| {
+                let (m, t) = (m.as_ref()?, t.as_ref()?);
+                Some(
+                    corners(&f.spec)
+                        .into_iter()
+                        .map(|c| m.apply(c).to(t.apply(c)).length_px())
+                        .fold(0.0f64, f64::max),
+                )
+            })
+            .collect();
+        off.len() >= MIN_BACKUP_FRAMES && off.iter().all(|&d| d <= BACKUP_TOLERANCE_PX)
+    };
+    let mut chosen: Vec<PatchSpec> = Vec::new();
+    for f in followed.iter().filter(|f| moves_with_its_segment(f)) {
+        let clear = setup
+            .patches
+            .iter()
+            .chain(&chosen)
+            .all(|p| overlap_fraction(&f.spec, p) <= MAX_BACKUP_OVERLAP_FRACTION);
+        if clear {
+            chosen.push(PatchSpec {
+                backup: true,
+                ..f.spec.clone()
+            });
+        }
+    }
+    chosen
+}
+
+/// A patch's centre and corners in the reference frame.
+fn corners(spec: &PatchSpec) -> [ImagePoint; 5] {
+    let pose = Pose {
+        center: spec.center,
+        angle_deg: spec.angle_deg,
+    };
+    let (hw, hh) = (
+        f64::from(spec.size_px[0]) / 2.0,
+        f64::from(spec.size_px[1]) / 2.0,
+    );
+    [(0.0, 0.0), (-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)].map(|(dx, dy)| pose.point_at(dx, dy))
+}
+
+/// The fraction of `a`'s area that lies inside `b` (both rotated rectangles), sampled on an
+/// 8×8 grid over `a`.
+pub fn overlap_fraction(a: &PatchSpec, b: &PatchSpec) -> f64 {
+    const N: usize = 8;
+    let (s, c) = b.angle_deg.to_radians().sin_cos();
+    let inside_b = |p: ImagePoint| {
+        let (dx, dy) = (p.x - b.center.x, p.y - b.center.y);
+        let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
+        u.abs() <= f64::from(b.size_px[0]) / 2.0 && v.abs() <= f64::from(b.size_px[1]) / 2.0
+    };
+    let pose = Pose {
+        center: a.center,
+        angle_deg: a.angle_deg,
+    };
+    let (w, h) = (f64::from(a.size_px[0]), f64::from(a.size_px[1]));
+    let hits = (0..N * N)
+        .filter(|k| {
+            let dx = ((k % N) as f64 + 0.5) / N as f64 - 0.5;
+            let dy = ((k / N) as f64 + 0.5) / N as f64 - 0.5;
+            inside_b(pose.point_at(dx * w, dy * h))
+        })
+        .count();
+    hits as f64 / (N * N) as f64
 }
 
 /// Checks the trial's suggested patches against the frames beside the reference frame (see
@@ -147,46 +363,17 @@ pub fn keep_patches_moving_with_their_segment(
     if sequences.is_empty() {
         return 0;
     }
-    let axis_of = |segment: Segment| {
-        let axis = setup
-            .protocol
-            .axes()
-            .iter()
-            .find(|a| a.segment == segment)?;
-        let a = *setup.landmarks.get(axis.from)?;
-        let b = *setup.landmarks.get(axis.to)?;
-        let length = a.to(b).length_px();
-        (length >= 8.0).then_some((a, b, length))
-    };
+    let axis_of = |segment: Segment| axis_of(setup, segment);
     // Every candidate of every patch, followed (on both cores).
     let jobs: Vec<(usize, PatchSpec)> = setup
         .patches
         .iter()
         .enumerate()
         .flat_map(|(i, p)| {
-            let Some((a, b, length)) = axis_of(p.segment) else {
-                return vec![(i, p.clone())];
-            };
-            let (ux, uy) = ((b.x - a.x) / length, (b.y - a.y) / length);
-            let along = (p.center.x - a.x) * ux + (p.center.y - a.y) * uy;
-            SLIDE_FRACTIONS
-                .iter()
-                .filter_map(|&f| {
-                    let t = along / length + f;
-                    let span = if p.segment == Segment::Pelvis {
-                        PELVIS_ALONG_SPAN
-                    } else {
-                        ALONG_SPAN
-                    };
-                    let inside = (span.0..=span.1).contains(&t);
-                    (f == 0.0 || inside).then(|| {
-                        let d = f * length;
-                        let mut c = p.clone();
-                        c.center = ImagePoint::new(p.center.x + d * ux, p.center.y + d * uy);
-                        (i, c)
-                    })
-                })
-                .collect()
+            slid_copies(setup, p)
+                .into_iter()
+                .map(move |c| (i, c))
+                .collect::<Vec<_>>()
         })
         .collect();
     let followed: Vec<Followed> =
@@ -384,6 +571,7 @@ mod tests {
             center: p(x, y),
             size_px,
             angle_deg: 90.0,
+            backup: false,
         };
         TrialSetup {
             protocol: Protocol::Knee,
@@ -444,6 +632,7 @@ mod tests {
             center: ImagePoint::new(100.0, 100.0),
             size_px: [24, 16],
             angle_deg: 0.0,
+            backup: false,
         };
         let reference = frame(0.0, false);
         let before: Vec<FloatImage> = (1..=6).map(|k| frame(-f64::from(k), false)).collect();
@@ -514,5 +703,66 @@ mod tests {
             .find(|p| p.segment == Segment::Shank)
             .expect("shank");
         assert_eq!(shank, &setup().patches[2]);
+    }
+
+    /// Beside the operator's patch low on the thigh, of the program's candidates only the one
+    /// on the thigh clear of it is added: the one on the arm swinging over the upper thigh
+    /// moves with the arm, the one half on the operator's patch overlaps it, and the shank's
+    /// is not compared with anything (the operator placed none there).
+    #[test]
+    fn backup_patches_are_the_candidates_moving_with_the_operator_s_patches() {
+        let p = ImagePoint::new;
+        let patch = |segment, x, y| PatchSpec {
+            segment,
+            role: PatchRole::Main,
+            center: p(x, y),
+            size_px: [24, 12],
+            angle_deg: 90.0,
+            backup: false,
+        };
+        let mut operator = setup();
+        operator.patches = vec![patch(Segment::Thigh, 100.0, 145.0)];
+        let candidates = vec![
+            patch(Segment::Thigh, 100.0, 70.0),
+            patch(Segment::Thigh, 100.0, 120.0),
+            patch(Segment::Thigh, 100.0, 141.0),
+            patch(Segment::Shank, 100.0, 225.0),
+        ];
+        let reference = frame(0.0, true);
+        let before: Vec<FloatImage> = (1..=PROBE_FRAMES)
+            .map(|k| frame(-(k as f64), true))
+            .collect();
+        let after: Vec<FloatImage> = (1..=PROBE_FRAMES).map(|k| frame(k as f64, true)).collect();
+        let backups = backup_patches(
+            &operator,
+            &candidates,
+            &reference,
+            None,
+            &before,
+            &after,
+            &SearchParams::default(),
+        );
+        assert_eq!(
+            backups,
+            vec![PatchSpec {
+                backup: true,
+                ..candidates[1].clone()
+            }]
+        );
+        // Without the arm the upper-thigh candidate moves with the thigh and is added too.
+        let plain = |k: f64| frame(k, false);
+        let before: Vec<FloatImage> = (1..=PROBE_FRAMES).map(|k| plain(-(k as f64))).collect();
+        let after: Vec<FloatImage> = (1..=PROBE_FRAMES).map(|k| plain(k as f64)).collect();
+        let backups = backup_patches(
+            &operator,
+            &candidates,
+            &plain(0.0),
+            None,
+            &before,
+            &after,
+            &SearchParams::default(),
+        );
+        let centres: Vec<ImagePoint> = backups.iter().map(|b| b.center).collect();
+        assert_eq!(centres, vec![p(100.0, 70.0), p(100.0, 120.0)]);
     }
 }

@@ -86,6 +86,7 @@ pub fn suggest_patches(
                 center,
                 size_px: size,
                 angle_deg,
+                backup: false,
             });
         }
     }

@@ -56,6 +56,10 @@ pub struct PatchSpec {
     pub size_px: [u32; 2],
     /// Orientation in the reference frame, degrees (sense as in [`Pose`]).
     pub angle_deg: f64,
+    /// A patch the program added beside the operator's ([`crate::pipeline::add_backup_patches`]);
+    /// tracked as the others are.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub backup: bool,
 }
 
 impl PatchSpec {
@@ -2270,6 +2274,7 @@ mod tests {
             center,
             size_px: [12, 18],
             angle_deg: 0.0,
+            backup: false,
         };
         TrialSetup {
             protocol: Protocol::Knee,
@@ -2872,6 +2877,7 @@ mod tests {
             center: ImagePoint::new(cx, y),
             size_px: [20, 30],
             angle_deg: 0.0,
+            backup: false,
         };
         let setup = TrialSetup {
             protocol: Protocol::Knee,
@@ -3139,6 +3145,7 @@ mod tests {
             center,
             size_px,
             angle_deg,
+            backup: false,
         }
     }
 
@@ -3335,6 +3342,7 @@ mod tests {
             center,
             size_px,
             angle_deg,
+            backup: false,
         };
         let setup = TrialSetup {
             protocol: Protocol::AnkleFoot,
