@@ -209,10 +209,10 @@ fn lower_limb_clutter_noise_jpeg() {
 }
 
 /// The near arm swinging over the pelvis and thigh patches: a patch half covered by the
-/// skin of the arm keeps a fair score and drags its segment (hip errors of tens of degrees).
-/// Known weak; run with `--ignored` to see the numbers.
+/// skin of the arm keeps a fair score and drags its segment. Once hip errors of tens of
+/// degrees and ignored as known weak; the arm-clear operator patches of the renderer, the
+/// background, cell and joint checks brought it to RMSD 0.07-0.14° on every frame.
 #[test]
-#[ignore = "known weak: arm occlusion of the pelvis and thigh patches"]
 fn lower_limb_with_arm_swing() {
     let trial = render_trial(
         &normative(80, BodyDims::default(), 0.0),
@@ -228,8 +228,9 @@ fn lower_limb_with_arm_swing() {
 /// --realistic --seed 53 --crouch 20 --child`): the near arm swings over the single pelvis
 /// patch, which then settles on the wall behind. Found again at the hip once the thigh is
 /// seen well, however long it was lost (the pelvis barely turns), the hip is measured on 52
-/// of 90 frames; searched again only within 5 frames of the hip last seen closed, on 36.
-/// Still short of the 98 % target: the arm covers the pelvis patch for whole stretches.
+/// of 90 frames; searched again only within 5 frames of the hip last seen closed, on 36; with
+/// the program's backup patches beside the operator's, on 59 (RMSD 1.21°). Still short of the
+/// 98 % target: the arm covers the pelvis for whole stretches.
 #[test]
 fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
     let dims = BodyDims::default().scaled(0.75);
@@ -388,7 +389,7 @@ fn suggested_patches_lower_limb_left_leg_right_to_left_crouch() {
 /// swinging arm covers both of the operator's thigh patches, high on the thigh, on 3 of 50
 /// frames (knee measured on 47, RMSD 0.53°). The program's own thigh patches nearer the knee,
 /// kept because they move as the operator's do beside the reference frame, carry the thigh
-/// there: knee on 50 of 50, RMSD 0.15°.
+/// there: knee on 50 of 50, RMSD 0.53°.
 #[test]
 fn knee_thigh_under_the_arm_is_carried_by_the_program_s_backup_patches() {
     let scene = SceneParams {

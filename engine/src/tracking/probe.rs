@@ -247,12 +247,18 @@ pub fn backup_patches(
             .collect()
     };
     let operators = follow_all(setup.patches.iter().cloned().enumerate().collect());
+    // Each candidate and its copies slid along the axis, nearest first.
     let followed = follow_all(
         candidates
             .iter()
             .filter(|c| setup.patches.iter().any(|p| p.segment == c.segment))
-            .cloned()
             .enumerate()
+            .flat_map(|(i, c)| {
+                slid_copies(setup, c)
+                    .into_iter()
+                    .map(move |copy| (i, copy))
+                    .collect::<Vec<_>>()
+            })
             .collect(),
     );
     // Per probed frame, the motion of the segment's operator patches (fitted to their centres
@@ -288,14 +294,20 @@ pub fn backup_patches(
             .collect();
         off.len() >= MIN_BACKUP_FRAMES && off.iter().all(|&d| d <= BACKUP_TOLERANCE_PX)
     };
+    // Per candidate, the first of its copies that passes and lies clear.
     let mut chosen: Vec<PatchSpec> = Vec::new();
+    let mut done: Vec<usize> = Vec::new();
     for f in followed.iter().filter(|f| moves_with_its_segment(f)) {
+        if done.contains(&f.of) {
+            continue;
+        }
         let clear = setup
             .patches
             .iter()
             .chain(&chosen)
             .all(|p| overlap_fraction(&f.spec, p) <= MAX_BACKUP_OVERLAP_FRACTION);
         if clear {
+            done.push(f.of);
             chosen.push(PatchSpec {
                 backup: true,
                 ..f.spec.clone()
@@ -705,10 +717,13 @@ mod tests {
         assert_eq!(shank, &setup().patches[2]);
     }
 
-    /// Beside the operator's patch low on the thigh, of the program's candidates only the one
-    /// on the thigh clear of it is added: the one on the arm swinging over the upper thigh
-    /// moves with the arm, the one half on the operator's patch overlaps it, and the shank's
-    /// is not compared with anything (the operator placed none there).
+    /// Beside the operator's patch low on the thigh, the program's candidates are added where
+    /// they, or their copies slid along the thigh, move as the operator's patch does and lie
+    /// clear of it and of each other: with the arm swinging over the upper thigh, the candidate
+    /// on the arm is added slid down clear of it (and the one half on the operator's patch, slid
+    /// up, would then overlap it); the shank's is not compared with anything (the operator
+    /// placed none there). Without the arm the upper-thigh candidate is added where it is, and
+    /// the other slid up by 0.15 of the thigh, clear of the operator's patch.
     #[test]
     fn backup_patches_are_the_candidates_moving_with_the_operator_s_patches() {
         let p = ImagePoint::new;
@@ -724,7 +739,6 @@ mod tests {
         operator.patches = vec![patch(Segment::Thigh, 100.0, 145.0)];
         let candidates = vec![
             patch(Segment::Thigh, 100.0, 70.0),
-            patch(Segment::Thigh, 100.0, 120.0),
             patch(Segment::Thigh, 100.0, 141.0),
             patch(Segment::Shank, 100.0, 225.0),
         ];
@@ -742,13 +756,11 @@ mod tests {
             &after,
             &SearchParams::default(),
         );
-        assert_eq!(
-            backups,
-            vec![PatchSpec {
-                backup: true,
-                ..candidates[1].clone()
-            }]
-        );
+        assert_eq!(backups.len(), 1, "{backups:?}");
+        let b = &backups[0];
+        assert!(b.backup && b.segment == Segment::Thigh);
+        // The arm covers rows 45-100; the operator's patch rows 139-151.
+        assert!(b.center.x == 100.0 && b.center.y - 6.0 >= 100.0 && b.center.y + 6.0 < 139.0);
         // Without the arm the upper-thigh candidate moves with the thigh and is added too.
         let plain = |k: f64| frame(k, false);
         let before: Vec<FloatImage> = (1..=PROBE_FRAMES).map(|k| plain(-(k as f64))).collect();
@@ -763,6 +775,6 @@ mod tests {
             &SearchParams::default(),
         );
         let centres: Vec<ImagePoint> = backups.iter().map(|b| b.center).collect();
-        assert_eq!(centres, vec![p(100.0, 70.0), p(100.0, 120.0)]);
+        assert_eq!(centres, vec![p(100.0, 70.0), p(100.0, 123.0)]);
     }
 }

@@ -1133,7 +1133,9 @@ fn match_with_policy(
 
 /// Marks inactive the active patches of each segment that disagree with the segment's
 /// best-scoring patch by more than `max_residual_px` at any corner: a patch that slid onto an
-/// occluder or onto the other leg, even with a fair score.
+/// occluder or onto the other leg, even with a fair score. The operator's patches come before
+/// the program's [`PatchSpec::backup`] ones: a backup only adds to them where it agrees, and
+/// carries the segment alone where they are all lost.
 fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_residual_px: f64) {
     let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
     segments.sort();
@@ -1145,7 +1147,11 @@ fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_re
             .zip(matches.iter())
             .enumerate()
             .filter(|(_, (spec, (_, active)))| spec.segment == segment && *active)
-            .max_by(|a, b| a.1 .1 .0.score.total_cmp(&b.1 .1 .0.score))
+            .max_by(|a, b| {
+                (!a.1 .0.backup)
+                    .cmp(&!b.1 .0.backup)
+                    .then(a.1 .1 .0.score.total_cmp(&b.1 .1 .0.score))
+            })
             .map(|(i, _)| i);
         let Some(best) = best else { continue };
         let reference = setup.patches[best].pose();

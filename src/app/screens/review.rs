@@ -167,6 +167,9 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
         .resizable(true)
         .default_size(280.0)
         .show(ui, |ui| {
+            // Scrolls: a trial with the program's backup patches beside the operator's lists
+            // enough of them to push the event buttons below the window.
+            egui::ScrollArea::vertical().auto_shrink([false, false]).show(ui, |ui| {
             ui.heading(format!("Frame {frame}"));
             let count = all_flags.iter().filter(|(_, f)| !f.is_empty()).count();
             ui.label(format!("{count} flagged frames of {}", all_flags.len()));
@@ -229,17 +232,27 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                     hybrid_frame_ui(ui, &result, frame);
                 }
                 ui.separator();
+                egui::CollapsingHeader::new(format!("{} patches on this frame", f.patches.len()))
+                    .id_salt("patches_here_header")
+                    .show(ui, |ui| {
                 egui::Grid::new("patches_here").num_columns(3).striped(true).show(ui, |ui| {
                     for p in &f.patches {
+                        let backup = result.setup.patches.get(p.patch).is_some_and(|s| s.backup);
                         ui.colored_label(
                             overlay::segment_color(p.segment),
-                            format!("{} {}", p.segment.as_str(), p.role.as_str()),
+                            format!(
+                                "{} {}{}",
+                                p.segment.as_str(),
+                                p.role.as_str(),
+                                if backup { " (program's)" } else { "" }
+                            ),
                         );
                         ui.label(format!("{:.2}", p.score));
                         ui.label(if p.active { "active" } else { "inactive" });
                         ui.end_row();
                     }
                 });
+                    });
             }
             ui.separator();
             if !hybrid {
@@ -279,6 +292,7 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                     ui.add(egui::ProgressBar::new(c.progress.done as f32 / total as f32).text("re-tracking"));
                 }
             }
+            });
         });
     egui::CentralPanel::default().show(ui, |ui| {
         frame_nav_ui(app, ui);
@@ -336,6 +350,10 @@ fn draw_tracked(
                 spec.segment.as_str(),
                 spec.role.as_str()
             )
+        } else if spec.backup {
+            // The program's own patches beside the operator's: outlined, not labelled (the
+            // patch list on the right names them).
+            String::new()
         } else {
             format!(
                 "{} {} {score:.2}",

@@ -142,7 +142,8 @@ pub enum PatchLook {
     Corrected,
 }
 
-/// A patch as a rotated rectangle with its role, and handles when editable.
+/// A patch as a rotated rectangle with its role (no label when `text` is empty), and handles
+/// when editable.
 #[allow(clippy::too_many_arguments)]
 pub fn patch(
     painter: &Painter,
@@ -193,7 +194,9 @@ pub fn patch(
             color,
         );
     }
-    labels.add(painter, corners[0], text, color);
+    if !text.is_empty() {
+        labels.add(painter, corners[0], text, color);
+    }
 }
 
 /// What part of a patch a screen point is on.
