@@ -229,7 +229,8 @@ fn lower_limb_with_arm_swing() {
 /// patch, which then settles on the wall behind. Found again at the hip once the thigh is
 /// seen well, however long it was lost (the pelvis barely turns), the hip is measured on 52
 /// of 90 frames; searched again only within 5 frames of the hip last seen closed, on 36; with
-/// the program's backup patches beside the operator's, on 59 (RMSD 1.21°). Still short of the
+/// the program's backup patches beside the operator's, on 59 (RMSD 1.21°), and the knee on
+/// 82 (75 while a backup was taken at the operator's least score, 0.6). Still short of the
 /// 98 % target: the arm covers the pelvis for whole stretches.
 #[test]
 fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
@@ -253,7 +254,7 @@ fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
         let (rmsd, coverage) = if a.angle.column() == "hip_flexion_deg" {
             (2.0, 0.55)
         } else {
-            (1.0, 0.8)
+            (1.0, 0.88)
         };
         assert!(
             a.rmsd_deg <= rmsd && a.delta_deg <= 1.0 && a.coverage >= coverage,

@@ -238,6 +238,17 @@ const MAX_JOINT_GAP_FOR_ANGLES: f64 = 0.5;
 /// degrees.
 pub const HINGED_ROTATION_DEG: f64 = 20.0;
 
+/// The least score at which a patch's match is active: `min_score`, or for the program's
+/// [`PatchSpec::backup`] patches at least [`TrackerParams::widen_below_score`]: a backup shank
+/// patch at 0.67, 4° off the operator's at 0.97, had pulled the ankle 2.5° off.
+fn least_score(spec: &PatchSpec, min_score: f64, params: &TrackerParams) -> f64 {
+    if spec.backup {
+        min_score.max(params.widen_below_score)
+    } else {
+        min_score
+    }
+}
+
 /// A segment is searched again at a joint only within this many frames of the last frame
 /// the joint was seen closed (with its angle measured).
 /// The pelvis is the exception: it turns by a few degrees over a stride (its tilt), so a
@@ -668,15 +679,15 @@ pub fn track_trial(
             let mut matches = Vec::with_capacity(states.len());
             let mut next_templates = Vec::with_capacity(states.len());
             let mut on_background = Vec::with_capacity(states.len());
-            for outcome in outcomes {
+            for (outcome, spec) in outcomes.into_iter().zip(&setup.patches) {
                 let Matched {
                     found: m,
                     next,
                     covered_fraction,
                     on_background: behind,
                 } = outcome?;
-                let active =
-                    m.score >= params.min_score && covered_fraction <= params.max_covered_fraction;
+                let active = m.score >= least_score(spec, params.min_score, params)
+                    && covered_fraction <= params.max_covered_fraction;
                 matches.push((m, active));
                 next_templates.push(if covered_fraction > 0.0 { None } else { next });
                 on_background.push(behind && m.score >= params.min_score);
@@ -1599,7 +1610,8 @@ fn rematch_hinged(
         let m = match_patch(frame, background, &fresh, at, &search, &mut scratches[i])?;
         again[i] = (
             m.found,
-            m.found.score >= min_score && m.covered_fraction <= params.max_covered_fraction,
+            m.found.score >= least_score(&setup.patches[i], min_score, params)
+                && m.covered_fraction <= params.max_covered_fraction,
         );
     }
     Ok((again, indices))
