@@ -77,17 +77,9 @@ fn segment_from_reference(
         if spec.segment != segment || !*active {
             continue;
         }
-        let reference = Pose {
-            center: spec.center,
-            angle_deg: spec.angle_deg,
-        };
-        let (hw, hh) = (
-            f64::from(spec.size_px[0]) / 2.0,
-            f64::from(spec.size_px[1]) / 2.0,
-        );
-        for (dx, dy) in [(0.0, 0.0), (-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)] {
-            pairs.push((reference.point_at(dx, dy), pose.point_at(dx, dy), 1.0));
-        }
+        let from = spec.points_at(spec.pose());
+        let to = spec.points_at(*pose);
+        pairs.extend(from.into_iter().zip(to).map(|(a, b)| (a, b, 1.0)));
     }
     fit_rigid(&pairs)
 }

@@ -414,25 +414,22 @@ pub fn add_backup_patches(
     setup: &mut TrialSetup,
     params: &TrackerParams,
 ) {
-    let Some(mask) = reference_silhouette(source, setup, params) else {
+    let Some(view) = ReferenceView::read(source, setup, params) else {
+        return;
+    };
+    let Some((reference, before, after)) = &view.frames else {
         return;
     };
     let mut suggestion = setup.clone();
     suggestion.patches = suggest_patches(setup.protocol, setup.direction, &setup.landmarks);
-    fit_suggested_patches(source, &mut suggestion, params);
-    let candidates = suggestion.patches;
-    let Some((reference, before, after)) = probe_frames(source, setup) else {
-        return;
-    };
-    let mut mask_f = FloatImage::new(1, 1);
-    float_from_gray(&mask, &mut mask_f);
+    view.fit_and_probe(&mut suggestion, params);
     let backups = backup_patches(
         setup,
-        &candidates,
-        &reference,
-        Some(&mask_f),
-        &before,
-        &after,
+        &suggestion.patches,
+        reference,
+        Some(&view.mask_f),
+        before,
+        after,
         &params.search,
     );
     setup.patches.extend(backups);
@@ -443,7 +440,8 @@ const SUGGEST_BACKGROUND_SAMPLES: usize = 25;
 
 /// Fits the landmark-only suggested patches to the subject's silhouette on the reference
 /// frame ([`fit_patches_to_mask`]), then moves or drops the ones that do not move with their
-/// segment in the frames beside it (`keep_suggested_patches_moving`): the background is the
+/// segment in the frames beside it
+/// ([`crate::tracking::probe::keep_patches_moving_with_their_segment`]): the background is the
 /// temporal median of frames sampled over the whole clip and the reference frame is segmented
 /// against it. When the frames
 /// cannot be read or the mask misses the segment axes (e.g. a subject who never moves), the
@@ -453,40 +451,73 @@ pub fn fit_suggested_patches(
     setup: &mut TrialSetup,
     params: &TrackerParams,
 ) {
-    let Some(mask) = reference_silhouette(source, setup, params) else {
-        return;
-    };
-    fit_patches_to_mask(&mut setup.patches, setup.protocol, &setup.landmarks, &mask);
-    let mut mask_f = FloatImage::new(1, 1);
-    float_from_gray(&mask, &mut mask_f);
-    keep_suggested_patches_moving(source, setup, &mask_f, params);
-}
-
-/// The reference frame's silhouette (0/255) against the temporal median of frames sampled
-/// over the whole clip, at the reference frame's exposure; `None` when the clip has fewer
-/// than three frames or they cannot be read.
-fn reference_silhouette(
-    source: &mut dyn FrameSource,
-    setup: &TrialSetup,
-    params: &TrackerParams,
-) -> Option<GrayImage> {
-    let count = source.info().frame_count;
-    if count < 3 {
-        return None;
+    if let Some(view) = ReferenceView::read(source, setup, params) {
+        view.fit_and_probe(setup, params);
     }
-    let background =
-        background_from_source(source, 0..=count - 1, SUGGEST_BACKGROUND_SAMPLES).ok()?;
-    let reference = source.frame(setup.reference_frame).ok()?;
-    let background = at_exposure_of(&background, &reference.rgb);
-    let mut model = MogModel::from_background_rgb(&background, params.mog.clone()).ok()?;
-    let mut mask = GrayImage::new(1, 1);
-    model.apply_rgb(&reference.rgb, &mut mask).ok()?;
-    Some(mask)
 }
 
 /// The reference frame (grey) and the [`PROBE_FRAMES`] frames before it (nearest first) and
-/// after it, within the trial's frames; `None` when the reference frame cannot be read.
+/// after it, within the trial's frames.
 type ProbeFrames = (FloatImage, Vec<FloatImage>, Vec<FloatImage>);
+
+/// What the suggested and the backup patches are placed and checked on, read once.
+struct ReferenceView {
+    /// The reference frame's silhouette (0/255) against the temporal median of frames sampled
+    /// over the whole clip, at the reference frame's exposure.
+    mask: GrayImage,
+    /// The same as a float image, as the probe matches on it.
+    mask_f: FloatImage,
+    /// The probed frames; `None` when the reference frame cannot be read as grey.
+    frames: Option<ProbeFrames>,
+}
+
+impl ReferenceView {
+    /// `None` when the clip has fewer than three frames or they cannot be read.
+    fn read(
+        source: &mut dyn FrameSource,
+        setup: &TrialSetup,
+        params: &TrackerParams,
+    ) -> Option<Self> {
+        let count = source.info().frame_count;
+        if count < 3 {
+            return None;
+        }
+        let background =
+            background_from_source(source, 0..=count - 1, SUGGEST_BACKGROUND_SAMPLES).ok()?;
+        let reference = source.frame(setup.reference_frame).ok()?;
+        let background = at_exposure_of(&background, &reference.rgb);
+        let mut model = MogModel::from_background_rgb(&background, params.mog.clone()).ok()?;
+        let mut mask = GrayImage::new(1, 1);
+        model.apply_rgb(&reference.rgb, &mut mask).ok()?;
+        let mut mask_f = FloatImage::new(1, 1);
+        float_from_gray(&mask, &mut mask_f);
+        Some(Self {
+            mask,
+            mask_f,
+            frames: probe_frames(source, setup),
+        })
+    }
+
+    /// `setup`'s patches fitted to the silhouette, then slid or dropped by the probe.
+    fn fit_and_probe(&self, setup: &mut TrialSetup, params: &TrackerParams) {
+        fit_patches_to_mask(
+            &mut setup.patches,
+            setup.protocol,
+            &setup.landmarks,
+            &self.mask,
+        );
+        if let Some((reference, before, after)) = &self.frames {
+            keep_patches_moving_with_their_segment(
+                setup,
+                reference,
+                Some(&self.mask_f),
+                before,
+                after,
+                &params.search,
+            );
+        }
+    }
+}
 
 fn probe_frames(source: &mut dyn FrameSource, setup: &TrialSetup) -> Option<ProbeFrames> {
     let r = setup.reference_frame;
@@ -506,29 +537,6 @@ fn probe_frames(source: &mut dyn FrameSource, setup: &TrialSetup) -> Option<Prob
         .map_while(|k| read(source, k))
         .collect();
     Some((reference, before, after))
-}
-
-/// Checks the fitted suggested patches against the [`PROBE_FRAMES`] frames either side of the
-/// reference frame (within the trial's frames): the ones that move with something in front of
-/// their segment are slid along it or dropped
-/// ([`crate::tracking::probe::keep_patches_moving_with_their_segment`]).
-fn keep_suggested_patches_moving(
-    source: &mut dyn FrameSource,
-    setup: &mut TrialSetup,
-    mask: &FloatImage,
-    params: &TrackerParams,
-) {
-    let Some((reference, before, after)) = probe_frames(source, setup) else {
-        return;
-    };
-    keep_patches_moving_with_their_segment(
-        setup,
-        &reference,
-        Some(mask),
-        &before,
-        &after,
-        &params.search,
-    );
 }
 
 /// `background` brightened or darkened to the exposure of `frame`: scaled by the frame's

@@ -270,22 +270,35 @@ pub fn backup_patches(
                     .iter()
                     .filter(|f| f.spec.segment == segment)
                     .filter_map(|f| Some((f, f.motions.get(k).copied().flatten()?)))
-                    .flat_map(|(f, m)| corners(&f.spec).map(|c| (c, m.apply(c), 1.0)))
+                    .flat_map(|(f, m)| {
+                        f.spec
+                            .points_at(f.spec.pose())
+                            .map(|c| (c, m.apply(c), 1.0))
+                    })
                     .collect();
                 fit_rigid(&pairs)
             })
             .collect()
     };
+    let truths: Vec<(Segment, Vec<Option<RigidTransform>>)> = {
+        let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
+        segments.sort();
+        segments.dedup();
+        segments.into_iter().map(|s| (s, motion_of(s))).collect()
+    };
     let moves_with_its_segment = |f: &Followed| {
-        let truth = motion_of(f.spec.segment);
+        let Some((_, truth)) = truths.iter().find(|(s, _)| *s == f.spec.segment) else {
+            return false;
+        };
         let off: Vec<f64> = f
             .motions
             .iter()
-            .zip(&truth)
+            .zip(truth)
             .filter_map(|(m, t)| {
                 let (m, t) = (m.as_ref()?, t.as_ref()?);
                 Some(
-                    corners(&f.spec)
+                    f.spec
+                        .points_at(f.spec.pose())
                         .into_iter()
                         .map(|c| m.apply(c).to(t.apply(c)).length_px())
                         .fold(0.0f64, f64::max),
@@ -317,19 +330,6 @@ pub fn backup_patches(
     chosen
 }
 
-/// A patch's centre and corners in the reference frame.
-fn corners(spec: &PatchSpec) -> [ImagePoint; 5] {
-    let pose = Pose {
-        center: spec.center,
-        angle_deg: spec.angle_deg,
-    };
-    let (hw, hh) = (
-        f64::from(spec.size_px[0]) / 2.0,
-        f64::from(spec.size_px[1]) / 2.0,
-    );
-    [(0.0, 0.0), (-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)].map(|(dx, dy)| pose.point_at(dx, dy))
-}
-
 /// The fraction of `a`'s area that lies inside `b` (both rotated rectangles), sampled on an
 /// 8×8 grid over `a`.
 pub fn overlap_fraction(a: &PatchSpec, b: &PatchSpec) -> f64 {
@@ -340,10 +340,7 @@ pub fn overlap_fraction(a: &PatchSpec, b: &PatchSpec) -> f64 {
         let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
         u.abs() <= f64::from(b.size_px[0]) / 2.0 && v.abs() <= f64::from(b.size_px[1]) / 2.0
     };
-    let pose = Pose {
-        center: a.center,
-        angle_deg: a.angle_deg,
-    };
+    let pose = a.pose();
     let (w, h) = (f64::from(a.size_px[0]), f64::from(a.size_px[1]));
     let hits = (0..N * N)
         .filter(|k| {

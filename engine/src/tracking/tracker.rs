@@ -63,11 +63,23 @@ pub struct PatchSpec {
 }
 
 impl PatchSpec {
-    fn pose(&self) -> Pose {
+    /// Its pose in the reference frame.
+    pub fn pose(&self) -> Pose {
         Pose {
             center: self.center,
             angle_deg: self.angle_deg,
         }
+    }
+
+    /// The centre and the four corners of the patch placed at `pose`, in that order: the
+    /// points a segment's rigid fit uses.
+    pub fn points_at(&self, pose: Pose) -> [ImagePoint; 5] {
+        let (hw, hh) = (
+            f64::from(self.size_px[0]) / 2.0,
+            f64::from(self.size_px[1]) / 2.0,
+        );
+        [(0.0, 0.0), (-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)]
+            .map(|(dx, dy)| pose.point_at(dx, dy))
     }
 }
 
@@ -1870,17 +1882,9 @@ fn segment_points(
             continue;
         }
         let weight = m.score.max(0.0).powi(2);
-        let (hw, hh) = (
-            f64::from(spec.size_px[0]) / 2.0,
-            f64::from(spec.size_px[1]) / 2.0,
-        );
-        for (dx, dy) in [(0.0, 0.0), (-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)] {
-            pairs.push((
-                spec.pose().point_at(dx, dy),
-                m.pose.point_at(dx, dy),
-                weight,
-            ));
-        }
+        let from = spec.points_at(spec.pose());
+        let to = spec.points_at(m.pose);
+        pairs.extend(from.into_iter().zip(to).map(|(a, b)| (a, b, weight)));
     }
     pairs
 }
