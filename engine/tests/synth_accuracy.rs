@@ -230,8 +230,10 @@ fn lower_limb_with_arm_swing() {
 /// seen well, however long it was lost (the pelvis barely turns), the hip is measured on 52
 /// of 90 frames; searched again only within 5 frames of the hip last seen closed, on 36; with
 /// the program's backup patches beside the operator's, on 59 (RMSD 1.21°), and the knee on
-/// 82 (75 while a backup was taken at the operator's least score, 0.6). Still short of the
-/// 98 % target: the arm covers the pelvis for whole stretches.
+/// 82 (75 while a backup was taken at the operator's least score, 0.6). With backups over the
+/// whole pelvis and the operator's patch no longer preferred to a backup scoring 0.05 better,
+/// the hip on 82 (RMSD 0.45°), the knee at 0.26°. Still short of the 98 % target: in the
+/// reference frame the arm covers the rear of the pelvis, where no backup can be placed.
 #[test]
 fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
     let dims = BodyDims::default().scaled(0.75);
@@ -252,7 +254,7 @@ fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
     print("lower-limb child crouch arm", &trial, &s);
     for a in &s {
         let (rmsd, coverage) = if a.angle.column() == "hip_flexion_deg" {
-            (2.0, 0.55)
+            (1.0, 0.85)
         } else {
             (1.0, 0.88)
         };
@@ -341,6 +343,34 @@ fn suggested_patches_lower_limb() {
         render_trial(&normative(90, BodyDims::default(), 0.0), FPS, &scene).expect("render");
     let s = run(&trial, false);
     check("lower-limb suggested patches", &trial, &s, 1.5, 1.5, 0.98);
+}
+
+/// The clinic-like scene, the left leg walking right to left in a 15° crouch
+/// (`synth_trial --protocol lower-limb --realistic --seed 62 --direction right-to-left --side
+/// left --crouch 15`): the arm swings forward over the operator's single pelvis patch and
+/// keeps it covered for 25 frames. The hip was measured on 34 of 59 frames; with backup
+/// patches anywhere on the pelvis, the one farthest from the operator's first (here behind
+/// the arm, past PSIS), and checked by the hip joint in the probed frames where the operator's
+/// patch is already covered, on all 59 at RMSD 0.30°.
+#[test]
+fn a_pelvis_patch_under_the_arm_is_carried_by_a_backup_behind_it() {
+    let scene = SceneParams {
+        protocol: Protocol::LowerLimb,
+        direction: WalkingDirection::RightToLeft,
+        side: Side::Left,
+        mm_per_px: 3.0,
+        clutter: true,
+        arm: true,
+        noise_sigma: 3.0,
+        lighting_drift: 0.15,
+        jpeg_quality: Some(70),
+        seed: 62,
+        ..SceneParams::default()
+    };
+    let trial =
+        render_trial(&normative(90, BodyDims::default(), 15.0), FPS, &scene).expect("render");
+    let s = run(&trial, true);
+    check("lower-limb L R→L crouch arm", &trial, &s, 1.0, 1.0, 0.98);
 }
 
 /// The clinic-like scene, the left leg walking right to left in a 15° crouch, with the

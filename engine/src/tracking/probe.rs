@@ -187,6 +187,55 @@ fn slid_copies(setup: &TrialSetup, p: &PatchSpec) -> Vec<PatchSpec> {
         .collect()
 }
 
+/// Where backup patches on the pelvis may be centred, as fractions of its axis length: from
+/// [`PELVIS_BACKUP_ALONG`]`.0` to `.1` along it from its first landmark, and from 0 to
+/// [`PELVIS_BACKUP_ACROSS`] across it, away from the hip joint (where the thigh overlaps the
+/// pelvis), in steps of 0.1. Wider (to 1.2 and 0.2) put a child's pelvis backup on its edge:
+/// child crouch hip 0.45° → 0.97°.
+const PELVIS_BACKUP_ALONG: (f64, f64) = (-0.2, 1.1);
+const PELVIS_BACKUP_ACROSS: f64 = 0.1;
+
+/// Where a backup patch for candidate `p` may go, nearest first: its slid copies
+/// ([`slid_copies`]) and, on the pelvis, copies over the whole of it
+/// ([`PELVIS_BACKUP_ALONG`], [`PELVIS_BACKUP_ACROSS`]).
+fn backup_places(setup: &TrialSetup, p: &PatchSpec) -> Vec<PatchSpec> {
+    let mut places = slid_copies(setup, p);
+    if p.segment != Segment::Pelvis {
+        return places;
+    }
+    let (Some((a, b, length)), Some(&gt)) = (axis_of(setup, p.segment), setup.landmarks.get("GT"))
+    else {
+        return places;
+    };
+    let (amin, amax) = PELVIS_BACKUP_ALONG;
+    let (ux, uy) = ((b.x - a.x) / length, (b.y - a.y) / length);
+    // The normal to the pelvis line pointing away from the hip joint.
+    let side = if (gt.x - a.x) * -uy + (gt.y - a.y) * ux > 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
+    let (nx, ny) = (-uy * side, ux * side);
+    let mut grid: Vec<(f64, PatchSpec)> = Vec::new();
+    let steps_along = ((amax - amin) / 0.1).round() as i32;
+    let steps_across = (PELVIS_BACKUP_ACROSS / 0.1).round() as i32;
+    for i in 0..=steps_along {
+        for j in 0..=steps_across {
+            let (f, g) = (amin + f64::from(i) * 0.1, f64::from(j) * 0.1);
+            let centre = ImagePoint::new(
+                a.x + f * length * ux + g * length * nx,
+                a.y + f * length * uy + g * length * ny,
+            );
+            let mut c = p.clone();
+            c.center = centre;
+            grid.push((p.center.to(centre).length_px(), c));
+        }
+    }
+    grid.sort_by(|x, y| x.0.total_cmp(&y.0));
+    places.extend(grid.into_iter().map(|(_, c)| c));
+    places
+}
+
 /// A backup patch, and the operator's patches it is compared with, score at least this in
 /// every probed frame they are compared in (an operator's patch is followed up to the frame
 /// something covers it).
@@ -196,8 +245,13 @@ const MIN_BACKUP_SCORE: f64 = 0.8;
 /// operator patches carry them, in every probed frame both are followed in.
 const BACKUP_TOLERANCE_PX: f64 = 1.5;
 
-/// The least number of probed frames a backup patch is compared in.
+/// The least number of probed frames a backup patch is compared in, and of those, the least
+/// number it is compared in with its own segment's operator patches (the others by a joint).
 const MIN_BACKUP_FRAMES: usize = 4;
+const MIN_BACKUP_RIGID_FRAMES: usize = 2;
+
+/// At most this many backup patches on the pelvis.
+const PELVIS_BACKUPS: usize = 2;
 
 /// A backup patch covers at most this fraction of its area with any other patch.
 pub const MAX_BACKUP_OVERLAP_FRACTION: f64 = 0.2;
@@ -254,7 +308,7 @@ pub fn backup_patches(
             .filter(|c| setup.patches.iter().any(|p| p.segment == c.segment))
             .enumerate()
             .flat_map(|(i, c)| {
-                slid_copies(setup, c)
+                backup_places(setup, c)
                     .into_iter()
                     .map(move |copy| (i, copy))
                     .collect::<Vec<_>>()
@@ -286,46 +340,111 @@ pub fn backup_patches(
         segments.dedup();
         segments.into_iter().map(|s| (s, motion_of(s))).collect()
     };
+    let truth_of = |segment: Segment| truths.iter().find(|(s, _)| *s == segment).map(|(_, t)| t);
+    // The joints a segment shares with a neighbour the operator placed patches on.
+    let joints_of = |segment: Segment| -> Vec<(ImagePoint, &Vec<Option<RigidTransform>>, f64)> {
+        OUTWARDS
+            .iter()
+            .filter_map(|&(a, b, landmark)| {
+                let other = if a == segment {
+                    b
+                } else if b == segment {
+                    a
+                } else {
+                    return None;
+                };
+                let joint = *setup.landmarks.get(landmark)?;
+                let length = axis_of(setup, segment).map_or(0.0, |(_, _, l)| l);
+                let tolerance = JOINT_TOLERANCE_PX + JOINT_TOLERANCE_FRACTION * length;
+                Some((joint, truth_of(other)?, tolerance))
+            })
+            .collect()
+    };
+    // A candidate is compared with its segment's operator patches where they are followed and,
+    // where they are lost (e.g. under an arm), by the joint it shares with a neighbour whose
+    // operator patches are followed.
     let moves_with_its_segment = |f: &Followed| {
-        let Some((_, truth)) = truths.iter().find(|(s, _)| *s == f.spec.segment) else {
+        let Some(truth) = truth_of(f.spec.segment) else {
             return false;
         };
-        let off: Vec<f64> = f
-            .motions
-            .iter()
-            .zip(truth)
-            .filter_map(|(m, t)| {
-                let (m, t) = (m.as_ref()?, t.as_ref()?);
-                Some(
-                    f.spec
-                        .points_at(f.spec.pose())
-                        .into_iter()
-                        .map(|c| m.apply(c).to(t.apply(c)).length_px())
-                        .fold(0.0f64, f64::max),
-                )
-            })
-            .collect();
-        off.len() >= MIN_BACKUP_FRAMES && off.iter().all(|&d| d <= BACKUP_TOLERANCE_PX)
-    };
-    // Per candidate, the first of its copies that passes and lies clear.
-    let mut chosen: Vec<PatchSpec> = Vec::new();
-    let mut done: Vec<usize> = Vec::new();
-    for f in followed.iter().filter(|f| moves_with_its_segment(f)) {
-        if done.contains(&f.of) {
-            continue;
+        let joints = joints_of(f.spec.segment);
+        let (mut rigid, mut jointed) = (0, 0);
+        for (k, m) in f.motions.iter().enumerate() {
+            let Some(m) = m else { continue };
+            if let Some(t) = &truth[k] {
+                let off = f
+                    .spec
+                    .points_at(f.spec.pose())
+                    .into_iter()
+                    .map(|c| m.apply(c).to(t.apply(c)).length_px())
+                    .fold(0.0f64, f64::max);
+                if off > BACKUP_TOLERANCE_PX {
+                    return false;
+                }
+                rigid += 1;
+                continue;
+            }
+            for (joint, other, tolerance) in &joints {
+                if let Some(o) = &other[k] {
+                    if m.apply(*joint).to(o.apply(*joint)).length_px() > *tolerance {
+                        return false;
+                    }
+                    jointed += 1;
+                    break;
+                }
+            }
         }
-        let clear = setup
+        rigid >= MIN_BACKUP_RIGID_FRAMES && rigid + jointed >= MIN_BACKUP_FRAMES
+    };
+    let passing: Vec<&Followed> = followed
+        .iter()
+        .filter(|f| moves_with_its_segment(f))
+        .collect();
+    let clear = |spec: &PatchSpec, chosen: &[PatchSpec]| {
+        setup
             .patches
             .iter()
-            .chain(&chosen)
-            .all(|p| overlap_fraction(&f.spec, p) <= MAX_BACKUP_OVERLAP_FRACTION);
-        if clear {
+            .chain(chosen)
+            .all(|p| overlap_fraction(spec, p) <= MAX_BACKUP_OVERLAP_FRACTION)
+    };
+    let mut chosen: Vec<PatchSpec> = Vec::new();
+    // Per candidate on a limb, the first of its copies that passes and lies clear.
+    let mut done: Vec<usize> = Vec::new();
+    for f in passing.iter().filter(|f| f.spec.segment != Segment::Pelvis) {
+        if !done.contains(&f.of) && clear(&f.spec, &chosen) {
             done.push(f.of);
             chosen.push(PatchSpec {
                 backup: true,
                 ..f.spec.clone()
             });
         }
+    }
+    // On the pelvis, which one arm can cover most of, the passing places farthest from the
+    // pelvis patches already placed, one after the other.
+    for _ in 0..PELVIS_BACKUPS {
+        let placed: Vec<ImagePoint> = setup
+            .patches
+            .iter()
+            .chain(&chosen)
+            .filter(|p| p.segment == Segment::Pelvis)
+            .map(|p| p.center)
+            .collect();
+        let farthest = passing
+            .iter()
+            .filter(|f| f.spec.segment == Segment::Pelvis && clear(&f.spec, &chosen))
+            .map(|f| {
+                let d = placed
+                    .iter()
+                    .map(|c| c.to(f.spec.center).length_px())
+                    .fold(f64::INFINITY, f64::min);
+                (d, f)
+            })
+            .max_by(|a, b| a.0.total_cmp(&b.0));
+        let Some((_, f)) = farthest else { break };
+        chosen.push(PatchSpec {
+            backup: true,
+            ..f.spec.clone()
+        });
     }
     chosen
 }
@@ -721,6 +840,60 @@ mod tests {
     /// up, would then overlap it); the shank's is not compared with anything (the operator
     /// placed none there). Without the arm the upper-thigh candidate is added where it is, and
     /// the other slid up by 0.15 of the thigh, clear of the operator's patch.
+    #[test]
+    fn pelvis_backups_may_go_anywhere_on_the_pelvis_away_from_the_hip() {
+        let p = ImagePoint::new;
+        let mut lower = setup();
+        lower.protocol = Protocol::LowerLimb;
+        // PSIS → ASIS 60 px along +x, the hip below the line (+y in the image).
+        for (k, v) in [("PSIS", p(40.0, 30.0)), ("ASIS", p(100.0, 30.0))] {
+            lower.landmarks.insert(k.to_string(), v);
+        }
+        let pelvis = PatchSpec {
+            segment: Segment::Pelvis,
+            role: PatchRole::Main,
+            center: p(75.0, 24.0),
+            size_px: [20, 12],
+            angle_deg: 0.0,
+            backup: false,
+        };
+        let places = backup_places(&lower, &pelvis);
+        // Its slid copies first, then the grid nearest first.
+        assert_eq!(places[0].center, pelvis.center);
+        let grid = &places[slid_copies(&lower, &pelvis).len()..];
+        assert_eq!(grid.len(), 14 * 2);
+        for w in grid.windows(2) {
+            assert!(
+                pelvis.center.to(w[0].center).length_px()
+                    <= pelvis.center.to(w[1].center).length_px() + 1e-9
+            );
+        }
+        let (xs, ys): (Vec<f64>, Vec<f64>) = grid.iter().map(|c| (c.center.x, c.center.y)).unzip();
+        let range = |v: &[f64]| {
+            (
+                v.iter().copied().fold(f64::INFINITY, f64::min),
+                v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            )
+        };
+        let (x0, x1) = range(&xs);
+        let (y0, y1) = range(&ys);
+        // Along: PSIS − 0.2 × 60 to PSIS + 1.1 × 60; across: on the line or 6 px above it.
+        assert!(
+            (x0 - 28.0).abs() < 1e-9 && (x1 - 106.0).abs() < 1e-9,
+            "{x0} {x1}"
+        );
+        assert!(
+            (y0 - 24.0).abs() < 1e-9 && (y1 - 30.0).abs() < 1e-9,
+            "{y0} {y1}"
+        );
+        // A thigh patch gets only its slid copies.
+        let thigh = &lower.patches[0];
+        assert_eq!(
+            backup_places(&lower, thigh).len(),
+            slid_copies(&lower, thigh).len()
+        );
+    }
+
     #[test]
     fn backup_patches_are_the_candidates_moving_with_the_operator_s_patches() {
         let p = ImagePoint::new;

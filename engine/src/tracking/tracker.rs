@@ -1154,12 +1154,29 @@ fn match_with_policy(
     })
 }
 
+/// The score by which the program's [`PatchSpec::backup`] patch must beat the operator's to be
+/// the one a segment's other patches are measured against in [`reject_inconsistent`]. With the
+/// operator's always first, a child's pelvis patch half under the arm at 0.87 had thrown out
+/// a backup at 0.97 (hip 6° off): child crouch hip 1.20° → 0.45°, knee 0.59° → 0.26°. The
+/// right-to-left walk where a backup shank patch on the other leg had once thrown out the
+/// operator's is unchanged.
+pub const OPERATOR_LEAD_SCORE: f64 = 0.05;
+
 /// Marks inactive the active patches of each segment that disagree with the segment's
 /// best-scoring patch by more than `max_residual_px` at any corner: a patch that slid onto an
-/// occluder or onto the other leg, even with a fair score. The operator's patches come before
-/// the program's [`PatchSpec::backup`] ones: a backup only adds to them where it agrees, and
-/// carries the segment alone where they are all lost.
+/// occluder or onto the other leg, even with a fair score. The operator's patches lead the
+/// program's [`PatchSpec::backup`] ones by [`OPERATOR_LEAD_SCORE`]: a backup adds to them
+/// where it agrees, carries the segment where they are lost, and outweighs one that scores
+/// clearly worse.
 fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_residual_px: f64) {
+    let lead = |spec: &PatchSpec, m: &Match| {
+        m.score
+            + if spec.backup {
+                0.0
+            } else {
+                OPERATOR_LEAD_SCORE
+            }
+    };
     let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
     segments.sort();
     segments.dedup();
@@ -1170,11 +1187,7 @@ fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_re
             .zip(matches.iter())
             .enumerate()
             .filter(|(_, (spec, (_, active)))| spec.segment == segment && *active)
-            .max_by(|a, b| {
-                (!a.1 .0.backup)
-                    .cmp(&!b.1 .0.backup)
-                    .then(a.1 .1 .0.score.total_cmp(&b.1 .1 .0.score))
-            })
+            .max_by(|a, b| lead(a.1 .0, &a.1 .1 .0).total_cmp(&lead(b.1 .0, &b.1 .1 .0)))
             .map(|(i, _)| i);
         let Some(best) = best else { continue };
         let reference = setup.patches[best].pose();
