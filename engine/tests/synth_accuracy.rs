@@ -232,8 +232,8 @@ fn lower_limb_with_arm_swing() {
 /// the program's backup patches beside the operator's, on 59 (RMSD 1.21°), and the knee on
 /// 82 (75 while a backup was taken at the operator's least score, 0.6). With backups over the
 /// whole pelvis and the operator's patch no longer preferred to a backup scoring 0.05 better,
-/// the hip on 82 (RMSD 0.45°), the knee at 0.26°. Still short of the 98 % target: in the
-/// reference frame the arm covers the rear of the pelvis, where no backup can be placed.
+/// the hip on 82 (RMSD 0.45°), the knee at 0.26°; with two more thigh backups, each the
+/// passing place farthest from the thigh's patches, hip and knee on all 90 (0.45°, 0.21°).
 #[test]
 fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
     let dims = BodyDims::default().scaled(0.75);
@@ -251,15 +251,41 @@ fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
     };
     let trial = render_trial(&normative(90, dims, 20.0), FPS, &scene).expect("render");
     let s = run(&trial, true);
-    print("lower-limb child crouch arm", &trial, &s);
+    check("lower-limb child crouch arm", &trial, &s, 1.0, 1.0, 0.98);
+}
+
+/// A child walking left to right in the clinic-like scene (`synth_trial --protocol lower-limb
+/// --realistic --seed 61 --child`): the arm covers the upper thigh and, in the reference
+/// frame, the rear of the small pelvis. With two thigh backups farthest from the operator's
+/// thigh patches the knee is measured on 90 of 90 frames (83 before, RMSD 0.31 → 0.20°). The
+/// hip only on 67: no pelvis backup can be placed behind the arm in the reference frame, and
+/// once the arm swings forward it covers the rest of the pelvis.
+#[test]
+fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operator_s() {
+    let dims = BodyDims::default().scaled(0.75);
+    let scene = SceneParams {
+        protocol: Protocol::LowerLimb,
+        mm_per_px: 3.0,
+        dims,
+        clutter: true,
+        arm: true,
+        noise_sigma: 3.0,
+        lighting_drift: 0.15,
+        jpeg_quality: Some(70),
+        seed: 61,
+        ..SceneParams::default()
+    };
+    let trial = render_trial(&normative(90, dims, 0.0), FPS, &scene).expect("render");
+    let s = run(&trial, true);
+    print("lower-limb child arm", &trial, &s);
     for a in &s {
-        let (rmsd, coverage) = if a.angle.column() == "hip_flexion_deg" {
-            (1.0, 0.85)
+        let coverage = if a.angle.column() == "hip_flexion_deg" {
+            0.7
         } else {
-            (1.0, 0.88)
+            0.98
         };
         assert!(
-            a.rmsd_deg <= rmsd && a.delta_deg <= 1.0 && a.coverage >= coverage,
+            a.rmsd_deg <= 1.0 && a.delta_deg <= 1.0 && a.coverage >= coverage,
             "{}: rmsd {:.3} |Δ| {:.3} coverage {:.3}",
             a.angle.column(),
             a.rmsd_deg,

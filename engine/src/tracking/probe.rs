@@ -250,21 +250,30 @@ const BACKUP_TOLERANCE_PX: f64 = 1.5;
 const MIN_BACKUP_FRAMES: usize = 4;
 const MIN_BACKUP_RIGID_FRAMES: usize = 2;
 
-/// At most this many backup patches on the pelvis.
-const PELVIS_BACKUPS: usize = 2;
+/// Per segment the arm swings over, this many backup patches more, each the passing place
+/// farthest from the segment's patches already placed (beside the nearest passing copy of
+/// each candidate). Two on the thigh: a child's knee 82–83 → 90 of 90 frames on three renders
+/// (crouch RMSD 0.26 → 0.21°, R→L 0.90 → 0.56°), the hip 62 → 67 of 90 on two; one gave the
+/// same coverage, on the shank and foot none passed.
+const FARTHEST_BACKUPS: &[(Segment, usize)] = &[(Segment::Pelvis, 2), (Segment::Thigh, 2)];
 
 /// A backup patch covers at most this fraction of its area with any other patch.
 pub const MAX_BACKUP_OVERLAP_FRACTION: f64 = 0.2;
 
-/// Backup patches for the operator's `setup.patches`: those of the program's `candidates` (its
-/// own suggestion) on a segment the operator placed patches on that move as the operator's
-/// patches of that segment move through the probed frames (centre and corners within
-/// [`BACKUP_TOLERANCE_PX`] of where the operator's patches carry them, both scoring
-/// [`MIN_BACKUP_SCORE`] or more, compared in at least [`MIN_BACKUP_FRAMES`] frames) and lie
-/// clear of every other patch (at most [`MAX_BACKUP_OVERLAP_FRACTION`] of their area on one),
-/// marked [`PatchSpec::backup`]. The operator's patches are the truth here: a candidate on an
-/// arm hanging in front of the pelvis moves with the arm and is left out. `reference`,
-/// `mask`, `before` and `after` as for [`keep_patches_moving_with_their_segment`].
+/// Backup patches for the operator's `setup.patches`, marked [`PatchSpec::backup`]: copies of
+/// the program's `candidates` (its own suggestion) on a segment the operator placed patches
+/// on ([`backup_places`]) that move as the operator's patches of that segment move through the
+/// probed frames (centre and corners within [`BACKUP_TOLERANCE_PX`] of where the operator's
+/// patches carry them, both scoring [`MIN_BACKUP_SCORE`] or more), where those are covered
+/// carry the joint shared with a neighbour the operator placed patches on where the neighbour's
+/// patches carry it (within [`JOINT_TOLERANCE_PX`] + [`JOINT_TOLERANCE_FRACTION`] of the axis),
+/// are compared in at least [`MIN_BACKUP_FRAMES`] frames ([`MIN_BACKUP_RIGID_FRAMES`] with
+/// their own segment), and lie clear of every other patch (at most
+/// [`MAX_BACKUP_OVERLAP_FRACTION`] of their area on one). Per candidate, the nearest such copy;
+/// then on the segments of [`FARTHEST_BACKUPS`], the farthest from the segment's patches. The
+/// operator's patches are the truth here: a candidate on an arm hanging in front of the pelvis
+/// moves with the arm and is left out. `reference`, `mask`, `before` and `after` as for
+/// [`keep_patches_moving_with_their_segment`].
 pub fn backup_patches(
     setup: &TrialSetup,
     candidates: &[PatchSpec],
@@ -419,19 +428,22 @@ pub fn backup_patches(
             });
         }
     }
-    // On the pelvis, which one arm can cover most of, the passing places farthest from the
-    // pelvis patches already placed, one after the other.
-    for _ in 0..PELVIS_BACKUPS {
+    // On the pelvis and the thigh, which the swinging arm covers, the passing places farthest
+    // from the patches of the segment already placed, one after the other.
+    let rounds = FARTHEST_BACKUPS
+        .iter()
+        .flat_map(|&(segment, n)| std::iter::repeat_n(segment, n));
+    for segment in rounds {
         let placed: Vec<ImagePoint> = setup
             .patches
             .iter()
             .chain(&chosen)
-            .filter(|p| p.segment == Segment::Pelvis)
+            .filter(|p| p.segment == segment)
             .map(|p| p.center)
             .collect();
         let farthest = passing
             .iter()
-            .filter(|f| f.spec.segment == Segment::Pelvis && clear(&f.spec, &chosen))
+            .filter(|f| f.spec.segment == segment && clear(&f.spec, &chosen))
             .map(|f| {
                 let d = placed
                     .iter()
@@ -440,7 +452,7 @@ pub fn backup_patches(
                 (d, f)
             })
             .max_by(|a, b| a.0.total_cmp(&b.0));
-        let Some((_, f)) = farthest else { break };
+        let Some((_, f)) = farthest else { continue };
         chosen.push(PatchSpec {
             backup: true,
             ..f.spec.clone()
