@@ -136,8 +136,27 @@ fn run_on_an_image_folder_session() {
         header,
         "frame,patch,segment,role,x,y,angle_deg,score,active"
     );
-    assert_eq!(rows.len(), 8 * 4, "every patch in every frame");
+    // Four placed (front and rear per segment), then any backups beside them, named on stderr.
+    let patches = rows
+        .iter()
+        .map(|r| r[1].parse::<usize>().expect("patch"))
+        .max()
+        .expect("rows")
+        + 1;
+    assert!(patches >= 4, "{patches} patches");
+    assert_eq!(rows.len(), 8 * patches, "every patch in every frame");
     assert_eq!(rows[0][..4], ["2", "0", "thigh", "front"]);
+    assert!(
+        stderr(&o).contains("the program placed 4 (front and rear per segment"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(
+        stderr(&o).contains(&format!("and {} backups beside them", patches - 4)),
+        patches > 4,
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]

@@ -1182,8 +1182,10 @@ fn suggested_patches_are_the_ones_tracking_places_and_come_back_in_one_undo_step
         &sagitta_engine::tracking::TrackerParams::default(),
     );
     assert!(suggested);
-    assert_eq!(trial.patches.len(), setup.patches.len());
-    for (shown, run) in trial.patches.iter().zip(&setup.patches) {
+    // All but the backups the tracker adds beside them.
+    let placed: Vec<_> = setup.patches.iter().filter(|p| !p.backup).collect();
+    assert_eq!(trial.patches.len(), placed.len());
+    for (shown, run) in trial.patches.iter().zip(placed) {
         assert_eq!((shown.segment, shown.role), (run.segment, run.role));
         assert_eq!(shown.center, run.center);
         assert_eq!(shown.size, run.size_px);

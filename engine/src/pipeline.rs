@@ -453,6 +453,20 @@ pub fn fit_suggested_patches(
 ) {
     if let Some(view) = ReferenceView::read(source, setup, params) {
         view.fit_and_probe(setup, params);
+        // Then backups beside them, as beside an operator's patches.
+        if let Some((reference, before, after)) = &view.frames {
+            let candidates = setup.patches.clone();
+            let backups = backup_patches(
+                setup,
+                &candidates,
+                reference,
+                Some(&view.mask_f),
+                before,
+                after,
+                &params.search,
+            );
+            setup.patches.extend(backups);
+        }
     }
 }
 

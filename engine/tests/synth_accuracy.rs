@@ -354,6 +354,30 @@ fn suggested_patches_knee() {
     check("knee suggested patches", &trial, &s, 1.5, 1.5, 0.98);
 }
 
+/// The clinic-like scene with the program's own patches (`synth_trial --protocol lower-limb
+/// --realistic --seed 51`, patches removed). The arm hangs over the middle of the pelvis in
+/// the reference frame, and the suggested pelvis patch, checked only by its slid copies, stayed
+/// on the arm: hip 4.1° on 15 of 60 frames. Its places over the whole pelvis and the backups
+/// beside the suggestion (as beside an operator's patches) give it on every frame.
+#[test]
+fn suggested_patches_lower_limb_with_the_arm_over_the_pelvis() {
+    let scene = SceneParams {
+        protocol: Protocol::LowerLimb,
+        mm_per_px: 3.0,
+        clutter: true,
+        arm: true,
+        noise_sigma: 3.0,
+        lighting_drift: 0.15,
+        jpeg_quality: Some(70),
+        seed: 51,
+        ..SceneParams::default()
+    };
+    let trial =
+        render_trial(&normative(90, BodyDims::default(), 0.0), FPS, &scene).expect("render");
+    let s = run(&trial, false);
+    check("lower-limb suggested, arm", &trial, &s, 1.5, 1.5, 0.98);
+}
+
 /// The lower-limb setup with the program's own patches: the pelvis's lies above the middle of
 /// its line, clear of the top of the thigh (two at the line's ends, half on the thigh, had read
 /// the hip 2.5-4.7 degrees off).
@@ -406,7 +430,8 @@ fn a_pelvis_patch_under_the_arm_is_carried_by_a_backup_behind_it() {
 /// seen, it sent the foot to be searched at its wrong ankle and gave knee and ankle 18° off
 /// (RMSD 2.71° and 2.98°). Seen by as many patches, the one that left its motion so far is
 /// the one searched again: knee 1.23°, ankle 1.60°. The ankle's ~3° swings in stance and
-/// the hip, lost under the arm on half of the frames, are still short of the targets.
+/// the hip, lost under the arm on half of the frames (with the pelvis's places over all of it
+/// and backups beside the suggestion, 1.11° on 31 of 59), are still short of the targets.
 #[test]
 fn suggested_patches_lower_limb_left_leg_right_to_left_crouch() {
     let scene = SceneParams {

@@ -380,8 +380,10 @@ pub struct SuggestedPatches {
 /// Starts the suggestion of `trial`'s patches as `sagitta run` places them when a trial has
 /// none ([`pipeline::prepared_setup`]): beside each axis from the landmarks, fitted to the
 /// reference frame's silhouette against the clip's background, then slid along or dropped
-/// where they do not move with their segment in the frames either side. When the video
-/// cannot be read, the landmark-only suggestion comes back with the reason.
+/// where they do not move with their segment in the frames either side; not the backups it
+/// adds beside them ([`sagitta_engine::tracking::PatchSpec::backup`]), which tracking adds
+/// again beside the patches the operator keeps. When the video cannot be read, the
+/// landmark-only suggestion comes back with the reason.
 ///
 /// # Errors
 /// The thread could not be spawned.
@@ -430,6 +432,8 @@ fn suggest(session: &Session, trial: Trial) -> SuggestedPatches {
         patches: setup
             .patches
             .into_iter()
+            // The backups are the tracker's to add again beside whatever the operator keeps.
+            .filter(|p| !p.backup)
             .map(|p| Patch {
                 segment: p.segment,
                 role: p.role,

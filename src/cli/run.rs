@@ -131,20 +131,28 @@ fn run_trial(session: &Session, trial: &Trial, args: &RunArgs) -> anyhow::Result
     let tracking_path = dir.join("tracking.csv");
     write_tracking_csv(&tracking_path, &run.patches)
         .with_context(|| format!("cannot write {}", tracking_path.display()))?;
-    if run.patches_suggested {
-        eprintln!(
-            "note: trial {:?} has no patches; the program placed {} (front and rear per segment, listed in tracking.csv)",
-            trial.name,
-            run.patch_specs.len()
-        );
-    }
     let backups: Vec<String> = run
         .patch_specs
         .iter()
         .filter(|p| p.backup)
         .map(|p| p.segment.as_str().to_string())
         .collect();
-    if !backups.is_empty() {
+    if run.patches_suggested {
+        let beside = if backups.is_empty() {
+            String::new()
+        } else {
+            format!(
+                ", and {} backups beside them ({})",
+                backups.len(),
+                backups.join(", ")
+            )
+        };
+        eprintln!(
+            "note: trial {:?} has no patches; the program placed {} (front and rear per segment{beside}, listed in tracking.csv)",
+            trial.name,
+            run.patch_specs.len() - backups.len()
+        );
+    } else if !backups.is_empty() {
         eprintln!(
             "note: trial {:?}: the program added {} patches of its own beside the operator's ({}), listed in tracking.csv after them",
             trial.name,

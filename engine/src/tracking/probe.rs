@@ -198,7 +198,7 @@ const PELVIS_BACKUP_ACROSS: f64 = 0.1;
 /// Where a backup patch for candidate `p` may go, nearest first: its slid copies
 /// ([`slid_copies`]) and, on the pelvis, copies over the whole of it
 /// ([`PELVIS_BACKUP_ALONG`], [`PELVIS_BACKUP_ACROSS`]).
-fn backup_places(setup: &TrialSetup, p: &PatchSpec) -> Vec<PatchSpec> {
+fn candidate_places(setup: &TrialSetup, p: &PatchSpec) -> Vec<PatchSpec> {
     let mut places = slid_copies(setup, p);
     if p.segment != Segment::Pelvis {
         return places;
@@ -262,7 +262,7 @@ pub const MAX_BACKUP_OVERLAP_FRACTION: f64 = 0.2;
 
 /// Backup patches for the operator's `setup.patches`, marked [`PatchSpec::backup`]: copies of
 /// the program's `candidates` (its own suggestion) on a segment the operator placed patches
-/// on ([`backup_places`]) that move as the operator's patches of that segment move through the
+/// on ([`candidate_places`]) that move as the operator's patches of that segment move through the
 /// probed frames (centre and corners within [`BACKUP_TOLERANCE_PX`] of where the operator's
 /// patches carry them, both scoring [`MIN_BACKUP_SCORE`] or more), where those are covered
 /// carry the joint shared with a neighbour the operator placed patches on where the neighbour's
@@ -310,15 +310,23 @@ pub fn backup_patches(
             .collect()
     };
     let operators = follow_all(setup.patches.iter().cloned().enumerate().collect());
-    // Each candidate and its copies slid along the axis, nearest first.
+    let clear_of_operators = |spec: &PatchSpec| {
+        setup
+            .patches
+            .iter()
+            .all(|p| overlap_fraction(spec, p) <= MAX_BACKUP_OVERLAP_FRACTION)
+    };
+    // Each candidate and its copies slid along the axis, nearest first, those clear of the
+    // operator's patches (no other could be chosen).
     let followed = follow_all(
         candidates
             .iter()
             .filter(|c| setup.patches.iter().any(|p| p.segment == c.segment))
             .enumerate()
             .flat_map(|(i, c)| {
-                backup_places(setup, c)
+                candidate_places(setup, c)
                     .into_iter()
+                    .filter(clear_of_operators)
                     .map(move |copy| (i, copy))
                     .collect::<Vec<_>>()
             })
@@ -510,7 +518,7 @@ pub fn keep_patches_moving_with_their_segment(
         .iter()
         .enumerate()
         .flat_map(|(i, p)| {
-            slid_copies(setup, p)
+            candidate_places(setup, p)
                 .into_iter()
                 .map(move |c| (i, c))
                 .collect::<Vec<_>>()
@@ -869,7 +877,7 @@ mod tests {
             angle_deg: 0.0,
             backup: false,
         };
-        let places = backup_places(&lower, &pelvis);
+        let places = candidate_places(&lower, &pelvis);
         // Its slid copies first, then the grid nearest first.
         assert_eq!(places[0].center, pelvis.center);
         let grid = &places[slid_copies(&lower, &pelvis).len()..];
@@ -901,7 +909,7 @@ mod tests {
         // A thigh patch gets only its slid copies.
         let thigh = &lower.patches[0];
         assert_eq!(
-            backup_places(&lower, thigh).len(),
+            candidate_places(&lower, thigh).len(),
             slid_copies(&lower, thigh).len()
         );
     }
