@@ -7,7 +7,10 @@
 //! cargo run --release -p sagitta_engine --example peer_compare -- SESSION [--repeats 3]
 //! ```
 //! The peer's `--patches` argument for the same patches (axis-aligned boxes of the same
-//! centres and sizes) is printed too.
+//! centres and sizes) is printed too. With `--as-run`, the patches are the ones `sagitta run`
+//! tracks (`pipeline::prepared_setup`: the operator's and the program's backups beside them,
+//! or the program's suggestion), and the time that placing them took is printed as
+//! `setup_ms` (once, before the repeats).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -17,7 +20,7 @@ use image::GrayImage;
 use sagitta_engine::io::session::Session;
 use sagitta_engine::job::ignore_progress;
 use sagitta_engine::pipeline::{
-    frames_to_process, open_trial_video, tracking_setup, trial_tracker_params,
+    frames_to_process, open_trial_video, prepared_setup, tracking_setup, trial_tracker_params,
 };
 use sagitta_engine::segmentation::{MogModel, MogParams};
 use sagitta_engine::tracking::{track_trial, TrackerParams};
@@ -42,11 +45,14 @@ fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1);
     let path = PathBuf::from(
         args.next()
-            .ok_or("usage: peer_compare SESSION [--repeats N]")?,
+            .ok_or("usage: peer_compare SESSION [--repeats N] [--as-run]")?,
     );
     let mut repeats = 3usize;
+    let mut as_run = false;
     while let Some(a) = args.next() {
-        if a == "--repeats" {
+        if a == "--as-run" {
+            as_run = true;
+        } else if a == "--repeats" {
             repeats = args
                 .next()
                 .and_then(|v| v.parse().ok())
@@ -63,9 +69,21 @@ fn run() -> Result<(), String> {
         decoded.push(source.frame(f).map_err(|e| e.to_string())?.rgb.clone());
     }
     let fps = source.info().fps;
-    let (setup, _) = tracking_setup(trial, &frames);
     // As `sagitta run` tracks it: the defaults with the trial's own tracking settings.
-    let params = trial_tracker_params(trial, &TrackerParams::default());
+    let (setup, params, setup_ms) = if as_run {
+        let mut memory = MemorySource::from_shared(decoded.clone(), fps);
+        let t0 = Instant::now();
+        let (setup, params, _) =
+            prepared_setup(&mut memory, trial, &frames, &TrackerParams::default());
+        (setup, params, t0.elapsed().as_secs_f64() * 1000.0)
+    } else {
+        let (setup, _) = tracking_setup(trial, &frames);
+        (
+            setup,
+            trial_tracker_params(trial, &TrackerParams::default()),
+            0.0,
+        )
+    };
     let n = frames.end() - frames.start() + 1;
     let mut track_ms = Vec::new();
     for _ in 0..repeats {
@@ -119,7 +137,7 @@ fn run() -> Result<(), String> {
         .collect();
     let (t, m) = (median(&mut track_ms), median(&mut mog_ms));
     println!(
-        "{{\"frames\": {n}, \"size\": \"{w}x{h}\", \"patches\": {}, \"threads\": {}, \"track_ms_per_frame\": {t:.3}, \"mog_ms_per_frame\": {m:.3}, \"track_fps\": {:.1}, \"track_plus_mog_fps\": {:.1}, \"first_frame\": {}, \"peer_patches\": \"{}\"}}",
+        "{{\"frames\": {n}, \"size\": \"{w}x{h}\", \"patches\": {}, \"threads\": {}, \"track_ms_per_frame\": {t:.3}, \"mog_ms_per_frame\": {m:.3}, \"track_fps\": {:.1}, \"track_plus_mog_fps\": {:.1}, \"setup_ms\": {setup_ms:.0}, \"first_frame\": {}, \"peer_patches\": \"{}\"}}",
         setup.patches.len(),
         rayon::current_num_threads(),
         1000.0 / t,
