@@ -417,22 +417,13 @@ pub fn add_backup_patches(
     let Some(view) = ReferenceView::read(source, setup, params) else {
         return;
     };
-    let Some((reference, before, after)) = &view.frames else {
+    if view.frames.is_none() {
         return;
-    };
+    }
     let mut suggestion = setup.clone();
     suggestion.patches = suggest_patches(setup.protocol, setup.direction, &setup.landmarks);
     view.fit_and_probe(&mut suggestion, params);
-    let backups = backup_patches(
-        setup,
-        &suggestion.patches,
-        reference,
-        Some(&view.mask_f),
-        before,
-        after,
-        &params.search,
-    );
-    setup.patches.extend(backups);
+    view.add_backups(setup, &suggestion.patches, params);
 }
 
 /// Frames sampled over the clip for the background that suggested patches are fitted to.
@@ -454,19 +445,8 @@ pub fn fit_suggested_patches(
     if let Some(view) = ReferenceView::read(source, setup, params) {
         view.fit_and_probe(setup, params);
         // Then backups beside them, as beside an operator's patches.
-        if let Some((reference, before, after)) = &view.frames {
-            let candidates = setup.patches.clone();
-            let backups = backup_patches(
-                setup,
-                &candidates,
-                reference,
-                Some(&view.mask_f),
-                before,
-                after,
-                &params.search,
-            );
-            setup.patches.extend(backups);
-        }
+        let candidates = setup.patches.clone();
+        view.add_backups(setup, &candidates, params);
     }
 }
 
@@ -529,6 +509,28 @@ impl ReferenceView {
                 after,
                 &params.search,
             );
+        }
+    }
+
+    /// Adds to `setup`'s patches the backups found among `candidates`
+    /// ([`backup_patches`]); none when the probed frames could not be read.
+    fn add_backups(
+        &self,
+        setup: &mut TrialSetup,
+        candidates: &[PatchSpec],
+        params: &TrackerParams,
+    ) {
+        if let Some((reference, before, after)) = &self.frames {
+            let backups = backup_patches(
+                setup,
+                candidates,
+                reference,
+                Some(&self.mask_f),
+                before,
+                after,
+                &params.search,
+            );
+            setup.patches.extend(backups);
         }
     }
 }

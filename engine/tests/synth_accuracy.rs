@@ -183,6 +183,23 @@ fn knee_crouch_child() {
     check("knee crouch child", &trial, &s, 1.0, 1.0, 0.98);
 }
 
+/// The clinic-like lower-limb scene of `synth_trial --protocol lower-limb --realistic --seed
+/// SEED`: clutter, the near arm, sensor noise, drifting light, JPEG 70, the whole leg and pelvis
+/// in view at 3 mm/px.
+fn clinic_lower_limb(seed: u64) -> SceneParams {
+    SceneParams {
+        protocol: Protocol::LowerLimb,
+        mm_per_px: 3.0,
+        clutter: true,
+        arm: true,
+        noise_sigma: 3.0,
+        lighting_drift: 0.15,
+        jpeg_quality: Some(70),
+        seed,
+        ..SceneParams::default()
+    }
+}
+
 fn lower_limb_scene(arm: bool) -> SceneParams {
     SceneParams {
         protocol: Protocol::LowerLimb,
@@ -238,16 +255,8 @@ fn lower_limb_with_arm_swing() {
 fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
     let dims = BodyDims::default().scaled(0.75);
     let scene = SceneParams {
-        protocol: Protocol::LowerLimb,
-        mm_per_px: 3.0,
         dims,
-        clutter: true,
-        arm: true,
-        noise_sigma: 3.0,
-        lighting_drift: 0.15,
-        jpeg_quality: Some(70),
-        seed: 53,
-        ..SceneParams::default()
+        ..clinic_lower_limb(53)
     };
     let trial = render_trial(&normative(90, dims, 20.0), FPS, &scene).expect("render");
     let s = run(&trial, true);
@@ -264,16 +273,8 @@ fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
 fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operator_s() {
     let dims = BodyDims::default().scaled(0.75);
     let scene = SceneParams {
-        protocol: Protocol::LowerLimb,
-        mm_per_px: 3.0,
         dims,
-        clutter: true,
-        arm: true,
-        noise_sigma: 3.0,
-        lighting_drift: 0.15,
-        jpeg_quality: Some(70),
-        seed: 61,
-        ..SceneParams::default()
+        ..clinic_lower_limb(61)
     };
     let trial = render_trial(&normative(90, dims, 0.0), FPS, &scene).expect("render");
     let s = run(&trial, true);
@@ -361,17 +362,7 @@ fn suggested_patches_knee() {
 /// beside the suggestion (as beside an operator's patches) give it on every frame.
 #[test]
 fn suggested_patches_lower_limb_with_the_arm_over_the_pelvis() {
-    let scene = SceneParams {
-        protocol: Protocol::LowerLimb,
-        mm_per_px: 3.0,
-        clutter: true,
-        arm: true,
-        noise_sigma: 3.0,
-        lighting_drift: 0.15,
-        jpeg_quality: Some(70),
-        seed: 51,
-        ..SceneParams::default()
-    };
+    let scene = clinic_lower_limb(51);
     let trial =
         render_trial(&normative(90, BodyDims::default(), 0.0), FPS, &scene).expect("render");
     let s = run(&trial, false);
@@ -405,17 +396,9 @@ fn suggested_patches_lower_limb() {
 #[test]
 fn a_pelvis_patch_under_the_arm_is_carried_by_a_backup_behind_it() {
     let scene = SceneParams {
-        protocol: Protocol::LowerLimb,
         direction: WalkingDirection::RightToLeft,
         side: Side::Left,
-        mm_per_px: 3.0,
-        clutter: true,
-        arm: true,
-        noise_sigma: 3.0,
-        lighting_drift: 0.15,
-        jpeg_quality: Some(70),
-        seed: 62,
-        ..SceneParams::default()
+        ..clinic_lower_limb(62)
     };
     let trial =
         render_trial(&normative(90, BodyDims::default(), 15.0), FPS, &scene).expect("render");
@@ -435,17 +418,9 @@ fn a_pelvis_patch_under_the_arm_is_carried_by_a_backup_behind_it() {
 #[test]
 fn suggested_patches_lower_limb_left_leg_right_to_left_crouch() {
     let scene = SceneParams {
-        protocol: Protocol::LowerLimb,
         direction: WalkingDirection::RightToLeft,
         side: Side::Left,
-        mm_per_px: 3.0,
-        clutter: true,
-        arm: true,
-        noise_sigma: 3.0,
-        lighting_drift: 0.15,
-        jpeg_quality: Some(70),
-        seed: 62,
-        ..SceneParams::default()
+        ..clinic_lower_limb(62)
     };
     let trial =
         render_trial(&normative(90, BodyDims::default(), 15.0), FPS, &scene).expect("render");

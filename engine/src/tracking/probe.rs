@@ -310,10 +310,13 @@ pub fn backup_patches(
             .collect()
     };
     let operators = follow_all(setup.patches.iter().cloned().enumerate().collect());
-    let clear_of_operators = |spec: &PatchSpec| {
+    // Covers at most MAX_BACKUP_OVERLAP_FRACTION of its area with an operator's patch or one
+    // already chosen.
+    let clear = |spec: &PatchSpec, chosen: &[PatchSpec]| {
         setup
             .patches
             .iter()
+            .chain(chosen)
             .all(|p| overlap_fraction(spec, p) <= MAX_BACKUP_OVERLAP_FRACTION)
     };
     // Each candidate and its copies slid along the axis, nearest first, those clear of the
@@ -326,7 +329,7 @@ pub fn backup_patches(
             .flat_map(|(i, c)| {
                 candidate_places(setup, c)
                     .into_iter()
-                    .filter(clear_of_operators)
+                    .filter(|copy| clear(copy, &[]))
                     .map(move |copy| (i, copy))
                     .collect::<Vec<_>>()
             })
@@ -417,13 +420,6 @@ pub fn backup_patches(
         .iter()
         .filter(|f| moves_with_its_segment(f))
         .collect();
-    let clear = |spec: &PatchSpec, chosen: &[PatchSpec]| {
-        setup
-            .patches
-            .iter()
-            .chain(chosen)
-            .all(|p| overlap_fraction(spec, p) <= MAX_BACKUP_OVERLAP_FRACTION)
-    };
     let mut chosen: Vec<PatchSpec> = Vec::new();
     // Per candidate on a limb, the first of its copies that passes and lies clear.
     let mut done: Vec<usize> = Vec::new();
