@@ -305,6 +305,7 @@ fn leg_trial() -> (MemorySource, TrialSetup, Vec<f64>) {
         size_px: [40, 48],
         angle_deg: 0.0,
         backup: false,
+        late: false,
     };
     let setup = TrialSetup {
         protocol: Protocol::Knee,

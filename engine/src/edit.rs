@@ -424,6 +424,7 @@ mod tests {
             size_px: [30, 30],
             angle_deg: 0.0,
             backup: false,
+            late: false,
         };
         TrialSetup {
             protocol: Protocol::Knee,

@@ -28,7 +28,7 @@ use crate::job::ProgressFn;
 use crate::kinematics::Protocol;
 use crate::segmentation::{background_from_source, MogModel, MogParams};
 use crate::tracking::probe::{
-    backup_patches, keep_patches_moving_with_their_segment, PROBE_FRAMES,
+    backup_patches, keep_patches_moving_with_their_segment, late_patches, PROBE_FRAMES,
 };
 use crate::tracking::suggest::fit_patches_to_mask;
 use crate::tracking::{float_from_gray, FloatImage};
@@ -200,6 +200,7 @@ pub fn tracking_setup(trial: &Trial, frames: &RangeInclusive<usize>) -> (TrialSe
                 size_px: p.size,
                 angle_deg: p.angle_deg,
                 backup: false,
+                late: false,
             })
             .collect(),
     };
@@ -531,6 +532,8 @@ impl ReferenceView {
                 &params.search,
             );
             setup.patches.extend(backups);
+            let late = late_patches(setup, candidates);
+            setup.patches.extend(late);
         }
     }
 }

@@ -267,8 +267,10 @@ fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
 /// --realistic --seed 61 --child`): the arm covers the upper thigh and, in the reference
 /// frame, the rear of the small pelvis. With two thigh backups farthest from the operator's
 /// thigh patches the knee is measured on 90 of 90 frames (83 before, RMSD 0.31 → 0.20°). The
-/// hip only on 67: no pelvis backup can be placed behind the arm in the reference frame, and
-/// once the arm swings forward it covers the rest of the pelvis.
+/// hip was measured only on 67: no pelvis backup can be placed behind the arm in the reference
+/// frame, and once the arm swings forward it covers the rest of the pelvis. Two late pelvis
+/// patches there, their templates taken where the pelvis is well seen and the rear clear
+/// (`PatchSpec::late`), carry it under the arm: hip on 84 of 90 (RMSD 0.46 → 0.56°).
 #[test]
 fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operator_s() {
     let dims = BodyDims::default().scaled(0.75);
@@ -281,7 +283,7 @@ fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operato
     print("lower-limb child arm", &trial, &s);
     for a in &s {
         let coverage = if a.angle.column() == "hip_flexion_deg" {
-            0.7
+            0.9
         } else {
             0.98
         };

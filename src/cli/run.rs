@@ -135,7 +135,14 @@ fn run_trial(session: &Session, trial: &Trial, args: &RunArgs) -> anyhow::Result
         .patch_specs
         .iter()
         .filter(|p| p.backup)
-        .map(|p| p.segment.as_str().to_string())
+        .map(|p| {
+            // A late patch's template is taken during tracking, not on the reference frame.
+            if p.late {
+                format!("{} from a later frame", p.segment.as_str())
+            } else {
+                p.segment.as_str().to_string()
+            }
+        })
         .collect();
     if run.patches_suggested {
         let beside = if backups.is_empty() {

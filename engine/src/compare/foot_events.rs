@@ -529,6 +529,7 @@ mod tests {
             size_px: [20, 30],
             angle_deg: 0.0,
             backup: false,
+            late: false,
         }];
         let pose = |frame, x, y, angle_deg, active| PatchPose {
             frame,

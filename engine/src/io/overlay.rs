@@ -520,6 +520,7 @@ mod tests {
             size_px: [10, 10],
             angle_deg: 0.0,
             backup: false,
+            late: false,
         }];
         let p = PatchPose {
             frame: 0,

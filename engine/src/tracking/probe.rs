@@ -465,6 +465,62 @@ pub fn backup_patches(
     chosen
 }
 
+/// Per segment the arm swings over, this many late patches ([`PatchSpec::late`]).
+const LATE_PATCHES: &[(Segment, usize)] = &[(Segment::Pelvis, 2)];
+
+/// Late patches beside `setup.patches` (the operator's and the backups): on the segments of
+/// [`LATE_PATCHES`] the operator placed patches on, copies of the program's `candidates` of
+/// that segment ([`candidate_places`]) clear of every patch (at most
+/// [`MAX_BACKUP_OVERLAP_FRACTION`] of their area on one), each the farthest from the
+/// segment's patches already placed, marked [`PatchSpec::backup`] and [`PatchSpec::late`].
+/// Their templates are taken while tracking, where their segment is well seen and they move
+/// with it: a child's small pelvis whose rear the arm covers on the reference frame, and
+/// whose front it covers half a stride later.
+pub fn late_patches(setup: &TrialSetup, candidates: &[PatchSpec]) -> Vec<PatchSpec> {
+    let mut chosen: Vec<PatchSpec> = Vec::new();
+    let rounds = LATE_PATCHES
+        .iter()
+        .flat_map(|&(segment, n)| std::iter::repeat_n(segment, n));
+    for segment in rounds {
+        if !setup.patches.iter().any(|p| p.segment == segment) {
+            continue;
+        }
+        let placed: Vec<ImagePoint> = setup
+            .patches
+            .iter()
+            .chain(&chosen)
+            .filter(|p| p.segment == segment)
+            .map(|p| p.center)
+            .collect();
+        let farthest = candidates
+            .iter()
+            .filter(|c| c.segment == segment)
+            .flat_map(|c| candidate_places(setup, c))
+            .filter(|c| {
+                setup
+                    .patches
+                    .iter()
+                    .chain(&chosen)
+                    .all(|p| overlap_fraction(c, p) <= MAX_BACKUP_OVERLAP_FRACTION)
+            })
+            .map(|c| {
+                let d = placed
+                    .iter()
+                    .map(|p| p.to(c.center).length_px())
+                    .fold(f64::INFINITY, f64::min);
+                (d, c)
+            })
+            .max_by(|a, b| a.0.total_cmp(&b.0));
+        let Some((_, c)) = farthest else { continue };
+        chosen.push(PatchSpec {
+            backup: true,
+            late: true,
+            ..c
+        });
+    }
+    chosen
+}
+
 /// The fraction of `a`'s area that lies inside `b` (both rotated rectangles), sampled on an
 /// 8×8 grid over `a`.
 pub fn overlap_fraction(a: &PatchSpec, b: &PatchSpec) -> f64 {
@@ -716,6 +772,7 @@ mod tests {
             size_px,
             angle_deg: 90.0,
             backup: false,
+            late: false,
         };
         TrialSetup {
             protocol: Protocol::Knee,
@@ -777,6 +834,7 @@ mod tests {
             size_px: [24, 16],
             angle_deg: 0.0,
             backup: false,
+            late: false,
         };
         let reference = frame(0.0, false);
         let before: Vec<FloatImage> = (1..=6).map(|k| frame(-f64::from(k), false)).collect();
@@ -872,6 +930,7 @@ mod tests {
             size_px: [20, 12],
             angle_deg: 0.0,
             backup: false,
+            late: false,
         };
         let places = candidate_places(&lower, &pelvis);
         // Its slid copies first, then the grid nearest first.
@@ -920,6 +979,7 @@ mod tests {
             size_px: [24, 12],
             angle_deg: 90.0,
             backup: false,
+            late: false,
         };
         let mut operator = setup();
         operator.patches = vec![patch(Segment::Thigh, 100.0, 145.0)];

@@ -87,6 +87,7 @@ pub fn suggest_patches(
                 size_px: size,
                 angle_deg,
                 backup: false,
+                late: false,
             });
         }
     }

@@ -60,6 +60,13 @@ pub struct PatchSpec {
     /// tracked as the others are.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub backup: bool,
+    /// A backup whose template is not the reference frame's (something covers its place
+    /// there, e.g. the arm over the rear of the pelvis) but is taken during tracking, in each
+    /// direction of time, once its segment is well seen and its place has moved with the
+    /// segment for [`BIRTH_FRAMES`] frames ([`crate::tracking::probe::late_patches`]). Until
+    /// then it is not matched: score 0, inactive.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub late: bool,
 }
 
 impl PatchSpec {
@@ -254,7 +261,9 @@ pub const HINGED_ROTATION_DEG: f64 = 20.0;
 /// [`PatchSpec::backup`] patches at least [`TrackerParams::widen_below_score`]: a backup shank
 /// patch at 0.67, 4° off the operator's at 0.97, had pulled the ankle 2.5° off.
 fn least_score(spec: &PatchSpec, min_score: f64, params: &TrackerParams) -> f64 {
-    if spec.backup {
+    if spec.late {
+        min_score.max(LATE_MIN_SCORE)
+    } else if spec.backup {
         min_score.max(params.widen_below_score)
     } else {
         min_score
@@ -481,7 +490,14 @@ pub struct TrackingRun {
 
 struct PatchState {
     reference_pose: Pose,
+    /// For a [`PatchSpec::late`] patch, the template it was born with in this direction of
+    /// time (before that a placeholder, never matched).
     reference_template: Template,
+    /// Whether it is matched: always, except a late patch before its birth in this pass.
+    born: bool,
+    /// A late patch's place sampled in the last consecutive frames where its segment was well
+    /// seen, while all of them correlate with one another ([`BIRTH_FRAMES`]).
+    streak: Vec<Template>,
     current_template: Option<Template>,
     /// The patch's pixels on the subject in the reference frame, when masking is on.
     keep: Option<Vec<bool>>,
@@ -568,13 +584,21 @@ pub fn track_trial(
         );
         let keep = foreground
             .as_ref()
+            .filter(|_| !spec.late)
             .and_then(|m| patch_keep(m, spec.pose(), spec.size_px[0], spec.size_px[1]));
-        let reference_template = match &keep {
-            Some(keep) => Template::with_mask(&sample, keep).or_else(|_| Template::new(&sample)),
-            None => Template::new(&sample),
-        }?;
+        let reference_template = if spec.late {
+            // Whatever covers its place here may be flat; the placeholder is never matched.
+            Template::new(&sample).or_else(|_| Template::new(&ramp(&sample)))?
+        } else {
+            match &keep {
+                Some(keep) => {
+                    Template::with_mask(&sample, keep).or_else(|_| Template::new(&sample))
+                }
+                None => Template::new(&sample),
+            }?
+        };
         let reference_foreground = match (&background_gray, &params.background_check) {
-            (Some(bg), Some(check)) => {
+            (Some(bg), Some(check)) if !spec.late => {
                 let (w, h) = (spec.size_px[0], spec.size_px[1]);
                 let mut behind = FloatImage::new(w, h);
                 sample_patch(bg, spec.pose(), w, h, &mut behind);
@@ -594,6 +618,8 @@ pub fn track_trial(
         states.push(PatchState {
             reference_pose: spec.pose(),
             reference_template,
+            born: !spec.late,
+            streak: Vec::new(),
             current_template: None,
             keep,
             reference_foreground,
@@ -608,12 +634,13 @@ pub fn track_trial(
         .patches
         .iter()
         .map(|p| {
+            // A late patch's place is covered here: it is not seen.
             (
                 Match {
                     pose: p.pose(),
-                    score: 1.0,
+                    score: if p.late { 0.0 } else { 1.0 },
                 },
-                true,
+                !p.late,
             )
         })
         .collect();
@@ -639,9 +666,11 @@ pub fn track_trial(
         .map(|_| SearchScratch::default())
         .collect();
     for pass in [forward, backward] {
-        for state in &mut states {
+        for (state, spec) in states.iter_mut().zip(&setup.patches) {
             state.current_template = None;
             state.misses = 0;
+            state.born = !spec.late;
+            state.streak.clear();
         }
         let mut history: BTreeMap<Segment, SegmentHistory> = BTreeMap::new();
         // Per joint of the chain, its angle (the second segment's turn less the first's) when
@@ -678,6 +707,9 @@ pub fn track_trial(
                 .zip(scratches.par_iter_mut())
                 .zip(predictions.par_iter())
                 .map(|((state, scratch), &predicted)| {
+                    if !state.born {
+                        return Ok(unborn(predicted));
+                    }
                     match_patch(
                         &gray,
                         background_gray.as_ref(),
@@ -704,7 +736,8 @@ pub fn track_trial(
                 next_templates.push(if covered_fraction > 0.0 { None } else { next });
                 on_background.push(behind && m.score >= params.min_score);
             }
-            reject_inconsistent(setup, &mut matches, params.max_residual_px);
+            late_stand_by(setup, &mut matches, &predictions, params);
+            reject_inconsistent(setup, &mut matches, params);
             seen_again_at_joints(setup, &mut matches, &on_background);
             if let Some(fraction) = params.max_joint_gap_fraction {
                 repair_joints(
@@ -735,18 +768,32 @@ pub fn track_trial(
                     &mut next_templates,
                 )?;
             }
-            for ((state, (m, active)), next) in states.iter_mut().zip(&matches).zip(next_templates)
+            for (((state, (m, active)), next), spec) in states
+                .iter_mut()
+                .zip(&matches)
+                .zip(next_templates)
+                .zip(&setup.patches)
             {
                 if *active {
                     if let Some(t) = next {
                         state.current_template = Some(t);
                     }
                 }
-                state.misses = if m.score < params.widen_below_score || !*active {
+                // A late patch standing by where its segment's others are seen keeps its
+                // window.
+                let standing_by = spec.late && state.born && m.score >= params.widen_below_score;
+                state.misses = if m.score < params.widen_below_score || (!*active && !standing_by) {
                     state.misses + 1
                 } else {
                     0
                 };
+            }
+            let strayed = late_stand_by(setup, &mut matches, &predictions, params);
+            for (state, strayed) in states.iter_mut().zip(strayed) {
+                if strayed {
+                    state.born = false;
+                    state.streak.clear();
+                }
             }
             let measured = measure_frame(
                 setup,
@@ -757,6 +804,7 @@ pub fn track_trial(
                 params,
             );
             record_joint_turns(setup, &measured, frame_index, &mut joint_turns);
+            give_birth(setup, &gray, &measured, &mut states);
             for seg in &measured.segments {
                 if let Some(t) = seg.image_from_reference {
                     let previous = history.get(&seg.segment).map(|h| h.last);
@@ -908,6 +956,107 @@ fn predict(reference: Pose, history: Option<&SegmentHistory>, params: &TrackerPa
             last.center.y + g * (last.center.y - previous.center.y),
         ),
         angle_deg: last.angle_deg + g * (last.angle_deg - previous.angle_deg),
+    }
+}
+
+/// A late patch is born ([`PatchSpec::late`]) once its place, carried by its segment, has
+/// looked the same (every two samples correlating at [`BIRTH_MIN_CORRELATION`] or more) in
+/// this many consecutive frames where the segment was well seen ([`BIRTH_MIN_SCORE`]): it
+/// moves with the segment, not with an arm swinging past it.
+pub const BIRTH_FRAMES: usize = 4;
+/// See [`BIRTH_FRAMES`].
+pub const BIRTH_MIN_CORRELATION: f64 = 0.9;
+
+/// A segment is well seen for a late patch's birth when every angle of the frame is measured
+/// and one of its patches other than late ones scores at least this.
+pub const BIRTH_MIN_SCORE: f64 = 0.85;
+/// See [`BIRTH_MIN_SCORE`]: this many of its patches.
+pub const BIRTH_CARRIERS: usize = 1;
+
+/// What an unborn late patch gives: the pose its segment predicts, score 0, not seen.
+fn unborn(predicted: Pose) -> Matched {
+    Matched {
+        found: Match {
+            pose: predicted,
+            score: 0.0,
+        },
+        next: None,
+        covered_fraction: 1.0,
+        on_background: false,
+    }
+}
+
+/// A placeholder template for a late patch whose reference-frame place is flat: a ramp the
+/// size of `like`.
+fn ramp(like: &FloatImage) -> FloatImage {
+    FloatImage::from_fn(like.width(), like.height(), |x, y| {
+        image::Luma([(x + y) as f32])
+    })
+}
+
+/// Samples each unborn late patch's place where its segment carries it in this frame, when
+/// the segment is well seen ([`BIRTH_MIN_SCORE`]); a patch whose last [`BIRTH_FRAMES`]
+/// samples all correlate ([`BIRTH_MIN_CORRELATION`]) is born with the newest as its template.
+fn give_birth(
+    setup: &TrialSetup,
+    frame: &FloatImage,
+    measured: &FrameTracking,
+    states: &mut [PatchState],
+) {
+    let all_angles = measured.angles.iter().all(|a| a.value_deg.is_some());
+    let well_seen = |segment: Segment| -> Option<RigidTransform> {
+        if !all_angles {
+            return None;
+        }
+        let carried = setup
+            .patches
+            .iter()
+            .zip(&measured.patches)
+            .filter(|(spec, p)| {
+                spec.segment == segment && !spec.late && p.active && p.score >= BIRTH_MIN_SCORE
+            })
+            .count();
+        if carried < BIRTH_CARRIERS {
+            return None;
+        }
+        pose_of(&measured.segments, segment)
+    };
+    for (spec, state) in setup.patches.iter().zip(states.iter_mut()) {
+        if state.born {
+            continue;
+        }
+        let Some(t) = well_seen(spec.segment) else {
+            state.streak.clear();
+            continue;
+        };
+        let pose = t.apply_pose(state.reference_pose);
+        let c = pose.center;
+        let inside = c.x >= 0.0
+            && c.y >= 0.0
+            && c.x <= f64::from(frame.width()) - 1.0
+            && c.y <= f64::from(frame.height()) - 1.0;
+        let [w, h] = spec.size_px;
+        let mut sample = FloatImage::new(w, h);
+        sample_patch(frame, pose, w, h, &mut sample);
+        let Some(template) = inside.then(|| Template::new(&sample).ok()).flatten() else {
+            state.streak.clear();
+            continue;
+        };
+        if !state
+            .streak
+            .iter()
+            .all(|t| t.score(sample.as_raw()) >= BIRTH_MIN_CORRELATION)
+        {
+            state.streak.clear();
+        }
+        state.streak.push(template);
+        if state.streak.len() >= BIRTH_FRAMES {
+            state.reference_template = state.streak.pop().expect("a streak of BIRTH_FRAMES");
+            state.streak.clear();
+            state.born = true;
+            state.current_template = None;
+            state.misses = 0;
+        }
     }
 }
 
@@ -1168,7 +1317,8 @@ pub const OPERATOR_LEAD_SCORE: f64 = 0.05;
 /// program's [`PatchSpec::backup`] ones by [`OPERATOR_LEAD_SCORE`]: a backup adds to them
 /// where it agrees, carries the segment where they are lost, and outweighs one that scores
 /// clearly worse.
-fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_residual_px: f64) {
+fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], params: &TrackerParams) {
+    let max_residual_px = params.max_residual_px;
     let lead = |spec: &PatchSpec, m: &Match| {
         m.score
             + if spec.backup {
@@ -1226,6 +1376,108 @@ fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_re
             }
         }
     }
+}
+
+/// The least score at which a late patch ([`PatchSpec::late`]) is active: its template is a
+/// few frames old, so where it is right it scores high; one that had wandered to 0.80 on the
+/// background had thrown out an operator's patch at 0.75 and lost the hip for 4 frames.
+pub const LATE_MIN_SCORE: f64 = 0.9;
+
+/// See [`late_stand_by`]: with both near their predictions, the late patch is the one
+/// taken as wrong (on an adult's pelvis at 800×600, trusting the nearer one had put the hip
+/// 1.1° off on 6 frames).
+pub const LATE_JUMP_RESIDUALS: f64 = 2.0;
+
+/// A segment's late patches stand in for its others only where none of those scores this
+/// ([`late_stand_by`]).
+pub const LATE_STANDS_IN_BELOW: f64 = 0.85;
+
+/// Marks inactive the late patches ([`PatchSpec::late`]) of each segment that has another
+/// active patch scoring [`LATE_STANDS_IN_BELOW`] or more: they only stand in for the others.
+/// Their templates, taken a few frames back, outscore the reference frame's, and they carry
+/// the pose of the frame they were born in.
+///
+/// Where a late patch scoring [`TrackerParams::widen_below_score`] or more lies farther than
+/// `max_residual_px` (at a corner) from where the segment's well-seen others put it, one of
+/// them moved off the segment: the one farther from where the segment's motion predicted it
+/// (`predictions`, per patch). Where the late patch lies within `max_residual_px` of its
+/// prediction and every well-seen other farther than [`LATE_JUMP_RESIDUALS`] times that, the
+/// others jumped onto a look-alike: they are marked inactive and the late patch carries the
+/// segment. Otherwise the late patch strayed (born on an arm that
+/// moved with the pelvis for a few frames, one had followed the arm 30 px away) and its
+/// entry in the returned list is true.
+fn late_stand_by(
+    setup: &TrialSetup,
+    matches: &mut [(Match, bool)],
+    predictions: &[Pose],
+    params: &TrackerParams,
+) -> Vec<bool> {
+    let mut strayed = vec![false; setup.patches.len()];
+    // How far a patch was found from where it was predicted: the largest corner offset.
+    let off = |i: usize, pose: Pose| -> f64 {
+        let spec = &setup.patches[i];
+        spec.points_at(pose)
+            .iter()
+            .zip(spec.points_at(predictions[i]))
+            .map(|(a, b)| a.to(b).length_px())
+            .fold(0.0, f64::max)
+    };
+    let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
+    segments.sort();
+    segments.dedup();
+    for segment in segments {
+        let seen: Vec<usize> = (0..setup.patches.len())
+            .filter(|&i| {
+                let spec = &setup.patches[i];
+                spec.segment == segment
+                    && !spec.late
+                    && matches[i].1
+                    && matches[i].0.score >= LATE_STANDS_IN_BELOW
+            })
+            .collect();
+        if seen.is_empty() {
+            continue;
+        }
+        let late: Vec<usize> = (0..setup.patches.len())
+            .filter(|&i| setup.patches[i].segment == segment && setup.patches[i].late)
+            .collect();
+        for &i in &late {
+            matches[i].1 = false;
+        }
+        let Some(t) = segment_transform(setup, matches, segment) else {
+            continue;
+        };
+        for &i in &late {
+            let (m, _) = matches[i];
+            let spec = &setup.patches[i];
+            if m.score < params.widen_below_score {
+                continue;
+            }
+            let apart = spec
+                .points_at(t.apply_pose(spec.pose()))
+                .iter()
+                .zip(spec.points_at(m.pose))
+                .any(|(a, b)| a.to(b).length_px() > params.max_residual_px);
+            if !apart {
+                continue;
+            }
+            let others_off = seen
+                .iter()
+                .map(|&j| off(j, matches[j].0.pose))
+                .fold(f64::INFINITY, f64::min);
+            if off(i, m.pose) <= params.max_residual_px
+                && others_off > LATE_JUMP_RESIDUALS * params.max_residual_px
+            {
+                for &j in &seen {
+                    matches[j].1 = false;
+                }
+                matches[i].1 = true;
+            } else {
+                strayed[i] = true;
+            }
+        }
+    }
+    strayed
 }
 
 /// A seen segment's joint closed by a patch found on the static background within this
@@ -1623,12 +1875,19 @@ fn rematch_hinged(
         .collect();
     let mut again = matches.to_vec();
     for &i in &indices {
+        // Not a late patch: it stands in where its segment's others are not seen, and is not
+        // what finds them again.
         let state = &states[i];
+        if setup.patches[i].late {
+            again[i].1 = false;
+            continue;
+        }
         let fresh = PatchState {
             current_template: None,
             misses: 0,
             reference_template: state.reference_template.clone(),
             keep: state.keep.clone(),
+            streak: Vec::new(),
             ..*state
         };
         let at = hinged.apply_pose(state.reference_pose);
@@ -2310,6 +2569,7 @@ mod tests {
             size_px: [12, 18],
             angle_deg: 0.0,
             backup: false,
+            late: false,
         };
         TrialSetup {
             protocol: Protocol::Knee,
@@ -2527,6 +2787,86 @@ mod tests {
         assert_knee_within(&run, 0.5);
     }
 
+    /// A late thigh patch, covered on the reference frame and the two after it, is born once
+    /// its place has moved with the thigh for [`BIRTH_FRAMES`] frames, stands by while the
+    /// operator's thigh patch is seen, and carries the thigh once that one is covered.
+    #[test]
+    fn a_late_patch_is_born_where_its_place_is_clear_and_stands_in_for_a_covered_one() {
+        const LONG: usize = 20;
+        let leg = Leg::new();
+        let mut setup = knee_setup();
+        setup.frame_range = (0, LONG - 1);
+        let (hip, thigh_deg, _) = motion(REF);
+        let late_at = Pose {
+            center: hip,
+            angle_deg: thigh_deg,
+        }
+        .point_at(-6.0, 52.0);
+        // The operator's front thigh patch, the late one, and the shank's two.
+        setup.patches.remove(1);
+        setup.patches.push(PatchSpec {
+            center: late_at,
+            backup: true,
+            late: true,
+            ..setup.patches[0].clone()
+        });
+        let late = setup.patches.len() - 1;
+        let (clear_from, covered_from) = (REF + 3, 14);
+        let frames = (0..LONG)
+            .map(|k| {
+                let (hip, thigh_deg, _) = motion(k);
+                let thigh = Pose {
+                    center: hip,
+                    angle_deg: thigh_deg,
+                };
+                let occluder = if k < clear_from {
+                    Some((thigh.point_at(-6.0, 52.0), 12.0))
+                } else if k >= covered_from {
+                    Some((thigh.point_at(6.0, 24.0), 16.0))
+                } else {
+                    None
+                };
+                leg.render(k, occluder)
+            })
+            .collect();
+        let mut source = VecSource::from_float(frames);
+        // The window does not widen: the covered patch is not found on a look-alike far off
+        // (where it outscores the late one, and the late one stands by).
+        let params = TrackerParams::default();
+        let params = TrackerParams {
+            max_search_radius_px: params.search.radius_px,
+            ..params
+        };
+        let run = knee_run(&mut source, &setup, &params).expect("tracks");
+        let born = clear_from + BIRTH_FRAMES;
+        for f in &run.frames {
+            let p = &f.patches[late];
+            if f.frame < born {
+                assert!(
+                    !p.active && p.score == 0.0,
+                    "frame {}: late patch seen",
+                    f.frame
+                );
+            } else if f.frame < covered_from {
+                assert!(!p.active && p.score >= 0.9, "frame {}: {p:?}", f.frame);
+            } else {
+                assert!(
+                    p.active && !f.patches[0].active,
+                    "frame {}: {:?}",
+                    f.frame,
+                    f.patches
+                );
+            }
+            let got = f.angles[0].value_deg.expect("knee measured");
+            let err = (got - true_knee_deg(f.frame)).abs();
+            assert!(
+                err <= 0.5,
+                "frame {}: knee {got:.3} off by {err:.3}",
+                f.frame
+            );
+        }
+    }
+
     /// A patch whose corner cell is covered (by a flat occluder) is found as 1 of 6 cells
     /// covered and refined on the other five back onto its true pose.
     #[test]
@@ -2542,6 +2882,8 @@ mod tests {
         let state = PatchState {
             reference_pose: truth,
             reference_template: Template::new(&sample).expect("textured"),
+            born: true,
+            streak: Vec::new(),
             current_template: None,
             keep: None,
             reference_foreground: None,
@@ -2913,6 +3255,7 @@ mod tests {
             size_px: [20, 30],
             angle_deg: 0.0,
             backup: false,
+            late: false,
         };
         let setup = TrialSetup {
             protocol: Protocol::Knee,
@@ -3181,6 +3524,7 @@ mod tests {
             size_px,
             angle_deg,
             backup: false,
+            late: false,
         }
     }
 
@@ -3378,6 +3722,7 @@ mod tests {
             size_px,
             angle_deg,
             backup: false,
+            late: false,
         };
         let setup = TrialSetup {
             protocol: Protocol::AnkleFoot,
