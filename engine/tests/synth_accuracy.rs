@@ -270,7 +270,7 @@ fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
 /// hip was measured only on 67: no pelvis backup can be placed behind the arm in the reference
 /// frame, and once the arm swings forward it covers the rest of the pelvis. Two late pelvis
 /// patches there, their templates taken where the pelvis is well seen and the rear clear
-/// (`PatchSpec::late`), carry it under the arm: hip on 84 of 90 (RMSD 0.46 → 0.56°).
+/// (`PatchSpec::late`), carry it under the arm: hip on 90 of 90 (RMSD 0.46 → 0.52°).
 #[test]
 fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operator_s() {
     let dims = BodyDims::default().scaled(0.75);
@@ -280,22 +280,31 @@ fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operato
     };
     let trial = render_trial(&normative(90, dims, 0.0), FPS, &scene).expect("render");
     let s = run(&trial, true);
-    print("lower-limb child arm", &trial, &s);
-    for a in &s {
-        let coverage = if a.angle.column() == "hip_flexion_deg" {
-            0.9
-        } else {
-            0.98
-        };
-        assert!(
-            a.rmsd_deg <= 1.0 && a.delta_deg <= 1.0 && a.coverage >= coverage,
-            "{}: rmsd {:.3} |Δ| {:.3} coverage {:.3}",
-            a.angle.column(),
-            a.rmsd_deg,
-            a.delta_deg,
-            a.coverage
-        );
-    }
+    check("lower-limb child arm", &trial, &s, 1.0, 1.0, 0.98);
+}
+
+/// A child's left leg with the program's own patches (`synth_trial --protocol lower-limb
+/// --realistic --seed 64 --side left --child`, patches removed): the hip was measured on 59
+/// of 90 frames, lost wherever the arm covered the suggested pelvis patches; with the late
+/// pelvis patches on all 90 (RMSD 0.50 → 0.52°).
+#[test]
+fn suggested_patches_child_left_leg_pelvis_carried_by_late_patches() {
+    let dims = BodyDims::default().scaled(0.75);
+    let scene = SceneParams {
+        dims,
+        side: Side::Left,
+        ..clinic_lower_limb(64)
+    };
+    let trial = render_trial(&normative(90, dims, 0.0), FPS, &scene).expect("render");
+    let s = run(&trial, false);
+    check(
+        "lower-limb child left, suggested",
+        &trial,
+        &s,
+        1.0,
+        1.0,
+        0.98,
+    );
 }
 
 #[test]

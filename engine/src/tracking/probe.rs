@@ -465,7 +465,9 @@ pub fn backup_patches(
     chosen
 }
 
-/// Per segment the arm swings over, this many late patches ([`PatchSpec::late`]).
+/// Per segment the arm swings over, this many late patches ([`PatchSpec::late`]). One on the
+/// thigh as well lost the hip on 30 more frames of one child's crouch render and 16 of one
+/// suggested right-to-left render (it gained on another: hip 1.30 → 1.03°).
 const LATE_PATCHES: &[(Segment, usize)] = &[(Segment::Pelvis, 2)];
 
 /// Late patches beside `setup.patches` (the operator's and the backups): on the segments of

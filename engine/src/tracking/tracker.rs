@@ -964,8 +964,11 @@ fn predict(reference: Pose, history: Option<&SegmentHistory>, params: &TrackerPa
 /// this many consecutive frames where the segment was well seen ([`BIRTH_MIN_SCORE`]): it
 /// moves with the segment, not with an arm swinging past it.
 pub const BIRTH_FRAMES: usize = 4;
-/// See [`BIRTH_FRAMES`].
-pub const BIRTH_MIN_CORRELATION: f64 = 0.9;
+/// See [`BIRTH_FRAMES`]. At 0.9 a child's rear pelvis, its oldest sample at 0.88 against the
+/// newest, was born 12 frames later, after the arm had covered the rest: hip 84 → 90 of 90
+/// frames on two child renders and 59 → 90 with the program's patches on a third (0.8 gained
+/// 6 frames more on one of five new renders and nothing elsewhere).
+pub const BIRTH_MIN_CORRELATION: f64 = 0.85;
 
 /// A segment is well seen for a late patch's birth when every angle of the frame is measured
 /// and one of its patches other than late ones scores at least this.
