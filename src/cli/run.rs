@@ -138,7 +138,7 @@ fn run_trial(session: &Session, trial: &Trial, args: &RunArgs) -> anyhow::Result
         .map(|p| {
             // A late patch's template is taken during tracking, not on the reference frame.
             if p.late {
-                format!("{} from a later frame", p.segment.as_str())
+                format!("{} taken while tracking", p.segment.as_str())
             } else {
                 p.segment.as_str().to_string()
             }

@@ -237,14 +237,22 @@ pub fn ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
                     .show(ui, |ui| {
                 egui::Grid::new("patches_here").num_columns(3).striped(true).show(ui, |ui| {
                     for p in &f.patches {
-                        let backup = result.setup.patches.get(p.patch).is_some_and(|s| s.backup);
+                        let spec = result.setup.patches.get(p.patch);
+                        let backup = spec.is_some_and(|s| s.backup);
+                        // A late patch's template is taken while tracking
+                        // (`PatchSpec::late`): score 0 until then.
+                        let late = spec.is_some_and(|s| s.late);
                         ui.colored_label(
                             overlay::segment_color(p.segment),
                             format!(
                                 "{} {}{}",
                                 p.segment.as_str(),
                                 p.role.as_str(),
-                                if backup { " (program's)" } else { "" }
+                                match (backup, late) {
+                                    (_, true) => " (program's, late)",
+                                    (true, false) => " (program's)",
+                                    _ => "",
+                                }
                             ),
                         );
                         ui.label(format!("{:.2}", p.score));
