@@ -270,7 +270,7 @@ fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
 /// hip was measured only on 67: no pelvis backup can be placed behind the arm in the reference
 /// frame, and once the arm swings forward it covers the rest of the pelvis. Two late pelvis
 /// patches there, their templates taken where the pelvis is well seen and the rear clear
-/// (`PatchSpec::late`), carry it under the arm: hip on 90 of 90 (RMSD 0.46 → 0.52°).
+/// (`PatchSpec::late`), carry it under the arm: hip on 90 of 90 (RMSD 0.46 → 0.49°).
 #[test]
 fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operator_s() {
     let dims = BodyDims::default().scaled(0.75);
@@ -286,7 +286,7 @@ fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operato
 /// A child's left leg with the program's own patches (`synth_trial --protocol lower-limb
 /// --realistic --seed 64 --side left --child`, patches removed): the hip was measured on 59
 /// of 90 frames, lost wherever the arm covered the suggested pelvis patches; with the late
-/// pelvis patches on all 90 (RMSD 0.50 → 0.52°).
+/// pelvis patches on all 90 (RMSD 0.50 → 0.56°).
 #[test]
 fn suggested_patches_child_left_leg_pelvis_carried_by_late_patches() {
     let dims = BodyDims::default().scaled(0.75);

@@ -962,8 +962,11 @@ fn predict(reference: Pose, history: Option<&SegmentHistory>, params: &TrackerPa
 /// A late patch is born ([`PatchSpec::late`]) once its place, carried by its segment, has
 /// looked the same (every two samples correlating at [`BIRTH_MIN_CORRELATION`] or more) in
 /// this many consecutive frames where the segment was well seen ([`BIRTH_MIN_SCORE`]): it
-/// moves with the segment, not with an arm swinging past it.
-pub const BIRTH_FRAMES: usize = 4;
+/// moves with the segment, not with an arm swinging past it. With 4, a pelvis place clear
+/// for 3 frames between the arm and the pelvis leaving view was never born: the hip on 33 of
+/// 59 frames of one right-to-left render with the program's patches (56 with 3), 84 → 90 and
+/// 78 → 84 of 90 on two child renders, 83 → 78 on a third (RMSD 1.16 → 0.65°).
+pub const BIRTH_FRAMES: usize = 3;
 /// See [`BIRTH_FRAMES`]. At 0.9 a child's rear pelvis, its oldest sample at 0.88 against the
 /// newest, was born 12 frames later, after the arm had covered the rest: hip 84 → 90 of 90
 /// frames on two child renders and 59 → 90 with the program's patches on a third (0.8 gained
