@@ -200,6 +200,18 @@ fn clinic_lower_limb(seed: u64) -> SceneParams {
     }
 }
 
+/// A child (the adult's body scaled by 0.75, as `synth_trial --child`) walking 90 frames
+/// with `crouch_deg` of crouch in [`clinic_lower_limb`]`(seed)`, on its `side` leg.
+fn clinic_child(seed: u64, side: Side, crouch_deg: f64) -> SynthTrial {
+    let dims = BodyDims::default().scaled(0.75);
+    let scene = SceneParams {
+        dims,
+        side,
+        ..clinic_lower_limb(seed)
+    };
+    render_trial(&normative(90, dims, crouch_deg), FPS, &scene).expect("render")
+}
+
 fn lower_limb_scene(arm: bool) -> SceneParams {
     SceneParams {
         protocol: Protocol::LowerLimb,
@@ -253,12 +265,7 @@ fn lower_limb_with_arm_swing() {
 /// passing place farthest from the thigh's patches, hip and knee on all 90 (0.45°, 0.21°).
 #[test]
 fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
-    let dims = BodyDims::default().scaled(0.75);
-    let scene = SceneParams {
-        dims,
-        ..clinic_lower_limb(53)
-    };
-    let trial = render_trial(&normative(90, dims, 20.0), FPS, &scene).expect("render");
+    let trial = clinic_child(53, Side::Right, 20.0);
     let s = run(&trial, true);
     check("lower-limb child crouch arm", &trial, &s, 1.0, 1.0, 0.98);
 }
@@ -273,12 +280,7 @@ fn a_pelvis_lost_under_the_arm_is_found_again_at_the_hip() {
 /// (`PatchSpec::late`), carry it under the arm: hip on 90 of 90 (RMSD 0.46 → 0.49°).
 #[test]
 fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operator_s() {
-    let dims = BodyDims::default().scaled(0.75);
-    let scene = SceneParams {
-        dims,
-        ..clinic_lower_limb(61)
-    };
-    let trial = render_trial(&normative(90, dims, 0.0), FPS, &scene).expect("render");
+    let trial = clinic_child(61, Side::Right, 0.0);
     let s = run(&trial, true);
     check("lower-limb child arm", &trial, &s, 1.0, 1.0, 0.98);
 }
@@ -289,13 +291,7 @@ fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operato
 /// pelvis patches on all 90 (RMSD 0.50 → 0.56°).
 #[test]
 fn suggested_patches_child_left_leg_pelvis_carried_by_late_patches() {
-    let dims = BodyDims::default().scaled(0.75);
-    let scene = SceneParams {
-        dims,
-        side: Side::Left,
-        ..clinic_lower_limb(64)
-    };
-    let trial = render_trial(&normative(90, dims, 0.0), FPS, &scene).expect("render");
+    let trial = clinic_child(64, Side::Left, 0.0);
     let s = run(&trial, false);
     check(
         "lower-limb child left, suggested",

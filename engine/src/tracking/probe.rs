@@ -312,13 +312,7 @@ pub fn backup_patches(
     let operators = follow_all(setup.patches.iter().cloned().enumerate().collect());
     // Covers at most MAX_BACKUP_OVERLAP_FRACTION of its area with an operator's patch or one
     // already chosen.
-    let clear = |spec: &PatchSpec, chosen: &[PatchSpec]| {
-        setup
-            .patches
-            .iter()
-            .chain(chosen)
-            .all(|p| overlap_fraction(spec, p) <= MAX_BACKUP_OVERLAP_FRACTION)
-    };
+    let clear = |spec: &PatchSpec, chosen: &[PatchSpec]| clear_of(spec, setup, chosen);
     // Each candidate and its copies slid along the axis, nearest first, those clear of the
     // operator's patches (no other could be chosen).
     let followed = follow_all(
@@ -438,31 +432,56 @@ pub fn backup_patches(
         .iter()
         .flat_map(|&(segment, n)| std::iter::repeat_n(segment, n));
     for segment in rounds {
-        let placed: Vec<ImagePoint> = setup
-            .patches
+        let places = passing
             .iter()
-            .chain(&chosen)
-            .filter(|p| p.segment == segment)
-            .map(|p| p.center)
-            .collect();
-        let farthest = passing
-            .iter()
-            .filter(|f| f.spec.segment == segment && clear(&f.spec, &chosen))
-            .map(|f| {
-                let d = placed
-                    .iter()
-                    .map(|c| c.to(f.spec.center).length_px())
-                    .fold(f64::INFINITY, f64::min);
-                (d, f)
-            })
-            .max_by(|a, b| a.0.total_cmp(&b.0));
-        let Some((_, f)) = farthest else { continue };
+            .map(|f| &f.spec)
+            .filter(|spec| spec.segment == segment && clear(spec, &chosen));
+        let Some(spec) = farthest_from_placed(setup, &chosen, segment, places) else {
+            continue;
+        };
         chosen.push(PatchSpec {
             backup: true,
-            ..f.spec.clone()
+            ..spec.clone()
         });
     }
     chosen
+}
+
+/// Whether `spec` covers at most [`MAX_BACKUP_OVERLAP_FRACTION`] of its area with each of
+/// `setup`'s patches and those `chosen` beside them.
+fn clear_of(spec: &PatchSpec, setup: &TrialSetup, chosen: &[PatchSpec]) -> bool {
+    setup
+        .patches
+        .iter()
+        .chain(chosen)
+        .all(|p| overlap_fraction(spec, p) <= MAX_BACKUP_OVERLAP_FRACTION)
+}
+
+/// Of `places`, the one whose centre lies farthest from the nearest centre of `segment`'s
+/// patches in `setup` and `chosen` (the last of equals); `None` when there is none.
+fn farthest_from_placed<'a>(
+    setup: &TrialSetup,
+    chosen: &[PatchSpec],
+    segment: Segment,
+    places: impl Iterator<Item = &'a PatchSpec>,
+) -> Option<&'a PatchSpec> {
+    let placed: Vec<ImagePoint> = setup
+        .patches
+        .iter()
+        .chain(chosen)
+        .filter(|p| p.segment == segment)
+        .map(|p| p.center)
+        .collect();
+    places
+        .map(|spec| {
+            let d = placed
+                .iter()
+                .map(|c| c.to(spec.center).length_px())
+                .fold(f64::INFINITY, f64::min);
+            (d, spec)
+        })
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, spec)| spec)
 }
 
 /// Per segment the arm swings over, this many late patches ([`PatchSpec::late`]). One on the
@@ -487,37 +506,19 @@ pub fn late_patches(setup: &TrialSetup, candidates: &[PatchSpec]) -> Vec<PatchSp
         if !setup.patches.iter().any(|p| p.segment == segment) {
             continue;
         }
-        let placed: Vec<ImagePoint> = setup
-            .patches
-            .iter()
-            .chain(&chosen)
-            .filter(|p| p.segment == segment)
-            .map(|p| p.center)
-            .collect();
-        let farthest = candidates
+        let places: Vec<PatchSpec> = candidates
             .iter()
             .filter(|c| c.segment == segment)
             .flat_map(|c| candidate_places(setup, c))
-            .filter(|c| {
-                setup
-                    .patches
-                    .iter()
-                    .chain(&chosen)
-                    .all(|p| overlap_fraction(c, p) <= MAX_BACKUP_OVERLAP_FRACTION)
-            })
-            .map(|c| {
-                let d = placed
-                    .iter()
-                    .map(|p| p.to(c.center).length_px())
-                    .fold(f64::INFINITY, f64::min);
-                (d, c)
-            })
-            .max_by(|a, b| a.0.total_cmp(&b.0));
-        let Some((_, c)) = farthest else { continue };
+            .filter(|c| clear_of(c, setup, &chosen))
+            .collect();
+        let Some(spec) = farthest_from_placed(setup, &chosen, segment, places.iter()) else {
+            continue;
+        };
         chosen.push(PatchSpec {
             backup: true,
             late: true,
-            ..c
+            ..spec.clone()
         });
     }
     chosen

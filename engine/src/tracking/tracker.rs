@@ -587,8 +587,9 @@ pub fn track_trial(
             .filter(|_| !spec.late)
             .and_then(|m| patch_keep(m, spec.pose(), spec.size_px[0], spec.size_px[1]));
         let reference_template = if spec.late {
-            // Whatever covers its place here may be flat; the placeholder is never matched.
-            Template::new(&sample).or_else(|_| Template::new(&ramp(&sample)))?
+            // Something covers its place here: its template is taken at its birth, and until
+            // then it is not matched, so this stand-in is never read.
+            Template::new(&ramp(&sample))?
         } else {
             match &keep {
                 Some(keep) => {
@@ -737,7 +738,7 @@ pub fn track_trial(
                 on_background.push(behind && m.score >= params.min_score);
             }
             late_stand_by(setup, &mut matches, &predictions, params);
-            reject_inconsistent(setup, &mut matches, params);
+            reject_inconsistent(setup, &mut matches, params.max_residual_px);
             seen_again_at_joints(setup, &mut matches, &on_background);
             if let Some(fraction) = params.max_joint_gap_fraction {
                 repair_joints(
@@ -976,8 +977,6 @@ pub const BIRTH_MIN_CORRELATION: f64 = 0.85;
 /// A segment is well seen for a late patch's birth when every angle of the frame is measured
 /// and one of its patches other than late ones scores at least this.
 pub const BIRTH_MIN_SCORE: f64 = 0.85;
-/// See [`BIRTH_MIN_SCORE`]: this many of its patches.
-pub const BIRTH_CARRIERS: usize = 1;
 
 /// What an unborn late patch gives: the pose its segment predicts, score 0, not seen.
 fn unborn(predicted: Pose) -> Matched {
@@ -992,8 +991,8 @@ fn unborn(predicted: Pose) -> Matched {
     }
 }
 
-/// A placeholder template for a late patch whose reference-frame place is flat: a ramp the
-/// size of `like`.
+/// The stand-in template of a late patch before its birth (never matched): a ramp the size
+/// of `like`.
 fn ramp(like: &FloatImage) -> FloatImage {
     FloatImage::from_fn(like.width(), like.height(), |x, y| {
         image::Luma([(x + y) as f32])
@@ -1018,11 +1017,10 @@ fn give_birth(
             .patches
             .iter()
             .zip(&measured.patches)
-            .filter(|(spec, p)| {
+            .any(|(spec, p)| {
                 spec.segment == segment && !spec.late && p.active && p.score >= BIRTH_MIN_SCORE
-            })
-            .count();
-        if carried < BIRTH_CARRIERS {
+            });
+        if !carried {
             return None;
         }
         pose_of(&measured.segments, segment)
@@ -1036,11 +1034,7 @@ fn give_birth(
             continue;
         };
         let pose = t.apply_pose(state.reference_pose);
-        let c = pose.center;
-        let inside = c.x >= 0.0
-            && c.y >= 0.0
-            && c.x <= f64::from(frame.width()) - 1.0
-            && c.y <= f64::from(frame.height()) - 1.0;
+        let inside = inside_frame(frame, pose.center);
         let [w, h] = spec.size_px;
         let mut sample = FloatImage::new(w, h);
         sample_patch(frame, pose, w, h, &mut sample);
@@ -1064,6 +1058,14 @@ fn give_birth(
             state.misses = 0;
         }
     }
+}
+
+/// Whether `c` lies on `frame` (off it, sampling replicates the border).
+fn inside_frame(frame: &FloatImage, c: ImagePoint) -> bool {
+    c.x >= 0.0
+        && c.y >= 0.0
+        && c.x <= f64::from(frame.width()) - 1.0
+        && c.y <= f64::from(frame.height()) - 1.0
 }
 
 /// One patch matched in one frame.
@@ -1092,12 +1094,7 @@ fn match_patch(
 ) -> Result<Matched, TrackError> {
     let (found, next) = match_with_policy(frame, state, predicted, params, scratch)?;
     // Off the frame the sampling replicates the border: whatever it scores, it is not seen.
-    let c = found.pose.center;
-    if !(c.x >= 0.0
-        && c.y >= 0.0
-        && c.x <= f64::from(frame.width()) - 1.0
-        && c.y <= f64::from(frame.height()) - 1.0)
-    {
+    if !inside_frame(frame, found.pose.center) {
         return Ok(Matched {
             found,
             next: None,
@@ -1323,8 +1320,7 @@ pub const OPERATOR_LEAD_SCORE: f64 = 0.05;
 /// program's [`PatchSpec::backup`] ones by [`OPERATOR_LEAD_SCORE`]: a backup adds to them
 /// where it agrees, carries the segment where they are lost, and outweighs one that scores
 /// clearly worse.
-fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], params: &TrackerParams) {
-    let max_residual_px = params.max_residual_px;
+fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_residual_px: f64) {
     let lead = |spec: &PatchSpec, m: &Match| {
         m.score
             + if spec.backup {
@@ -1389,6 +1385,16 @@ fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], params
 /// background had thrown out an operator's patch at 0.75 and lost the hip for 4 frames.
 pub const LATE_MIN_SCORE: f64 = 0.9;
 
+/// The largest distance between where `spec` placed at `a` and at `b` puts its centre and
+/// corners, pixels.
+fn offset_px(spec: &PatchSpec, a: Pose, b: Pose) -> f64 {
+    spec.points_at(a)
+        .iter()
+        .zip(spec.points_at(b))
+        .map(|(p, q)| p.to(q).length_px())
+        .fold(0.0, f64::max)
+}
+
 /// See [`late_stand_by`]: with both near their predictions, the late patch is the one
 /// taken as wrong (on an adult's pelvis at 800×600, trusting the nearer one had put the hip
 /// 1.1° off on 6 frames).
@@ -1419,15 +1425,13 @@ fn late_stand_by(
     params: &TrackerParams,
 ) -> Vec<bool> {
     let mut strayed = vec![false; setup.patches.len()];
-    // How far a patch was found from where it was predicted: the largest corner offset.
-    let off = |i: usize, pose: Pose| -> f64 {
-        let spec = &setup.patches[i];
-        spec.points_at(pose)
-            .iter()
-            .zip(spec.points_at(predictions[i]))
-            .map(|(a, b)| a.to(b).length_px())
-            .fold(0.0, f64::max)
-    };
+    if !setup.patches.iter().any(|p| p.late) {
+        return strayed;
+    }
+    // How far each patch was found from where it was predicted (only which are active changes below).
+    let off: Vec<f64> = (0..setup.patches.len())
+        .map(|i| offset_px(&setup.patches[i], matches[i].0.pose, predictions[i]))
+        .collect();
     let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
     segments.sort();
     segments.dedup();
@@ -1459,19 +1463,11 @@ fn late_stand_by(
             if m.score < params.widen_below_score {
                 continue;
             }
-            let apart = spec
-                .points_at(t.apply_pose(spec.pose()))
-                .iter()
-                .zip(spec.points_at(m.pose))
-                .any(|(a, b)| a.to(b).length_px() > params.max_residual_px);
-            if !apart {
+            if offset_px(spec, t.apply_pose(spec.pose()), m.pose) <= params.max_residual_px {
                 continue;
             }
-            let others_off = seen
-                .iter()
-                .map(|&j| off(j, matches[j].0.pose))
-                .fold(f64::INFINITY, f64::min);
-            if off(i, m.pose) <= params.max_residual_px
+            let others_off = seen.iter().map(|&j| off[j]).fold(f64::INFINITY, f64::min);
+            if off[i] <= params.max_residual_px
                 && others_off > LATE_JUMP_RESIDUALS * params.max_residual_px
             {
                 for &j in &seen {
