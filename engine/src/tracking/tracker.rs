@@ -1415,9 +1415,9 @@ pub const LATE_STANDS_IN_BELOW: f64 = 0.85;
 /// (`predictions`, per patch). Where the late patch lies within `max_residual_px` of its
 /// prediction and every well-seen other farther than [`LATE_JUMP_RESIDUALS`] times that, the
 /// others jumped onto a look-alike: they are marked inactive and the late patch carries the
-/// segment. Otherwise the late patch strayed (born on an arm that
-/// moved with the pelvis for a few frames, one had followed the arm 30 px away) and its
-/// entry in the returned list is true.
+/// segment. Otherwise the late patch strayed (born on something that had moved with the
+/// pelvis for a few frames, likely the arm, one had followed it 30 px away) and its entry in
+/// the returned list is true.
 fn late_stand_by(
     setup: &TrialSetup,
     matches: &mut [(Match, bool)],
