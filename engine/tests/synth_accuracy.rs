@@ -285,6 +285,27 @@ fn a_child_s_thigh_under_the_arm_is_carried_by_backups_farthest_from_the_operato
     check("lower-limb child arm", &trial, &s, 1.0, 1.0, 0.98);
 }
 
+/// A child walking left to right (`synth_trial --protocol lower-limb --realistic --seed 65
+/// --child`): near the end of the clip the arm swings off the rear of the pelvis and over its
+/// front, where both the operator's patch and the backup are. The rear place of a late patch,
+/// sampled where the one pelvis patch still seen carried it, correlated 0.79-0.91 frame to
+/// frame, short of the 0.85 its birth asked, and the hip was lost on the last 6 frames (84 of
+/// 90); at 0.75, and born again as soon as a late patch that strayed under the arm looks like
+/// its template again, on all 90 (RMSD 0.52 -> 0.56 deg).
+#[test]
+fn a_child_s_rear_pelvis_uncovered_late_in_the_clip_carries_the_hip() {
+    let trial = clinic_child(65, Side::Right, 0.0);
+    let s = run(&trial, true);
+    check(
+        "lower-limb child arm, late clip",
+        &trial,
+        &s,
+        1.0,
+        1.0,
+        0.98,
+    );
+}
+
 /// A child's left leg with the program's own patches (`synth_trial --protocol lower-limb
 /// --realistic --seed 64 --side left --child`, patches removed): the hip was measured on 59
 /// of 90 frames, lost wherever the arm covered the suggested pelvis patches; with the late

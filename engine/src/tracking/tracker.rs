@@ -498,6 +498,10 @@ struct PatchState {
     /// A late patch's place sampled in the last consecutive frames where its segment was well
     /// seen, while all of them correlate with one another ([`BIRTH_FRAMES`]).
     streak: Vec<Template>,
+    /// A late patch that strayed after its birth (covered by the arm, most often): its birth
+    /// template is kept, and it is born again in the first frame where its place, well seen,
+    /// correlates with that template at [`BIRTH_MIN_CORRELATION`], not [`BIRTH_FRAMES`] later.
+    strayed: bool,
     current_template: Option<Template>,
     /// The patch's pixels on the subject in the reference frame, when masking is on.
     keep: Option<Vec<bool>>,
@@ -621,6 +625,7 @@ pub fn track_trial(
             reference_template,
             born: !spec.late,
             streak: Vec::new(),
+            strayed: false,
             current_template: None,
             keep,
             reference_foreground,
@@ -793,6 +798,7 @@ pub fn track_trial(
             for (state, strayed) in states.iter_mut().zip(strayed) {
                 if strayed {
                     state.born = false;
+                    state.strayed = true;
                     state.streak.clear();
                 }
             }
@@ -970,9 +976,14 @@ fn predict(reference: Pose, history: Option<&SegmentHistory>, params: &TrackerPa
 pub const BIRTH_FRAMES: usize = 3;
 /// See [`BIRTH_FRAMES`]. At 0.9 a child's rear pelvis, its oldest sample at 0.88 against the
 /// newest, was born 12 frames later, after the arm had covered the rest: hip 84 → 90 of 90
-/// frames on two child renders and 59 → 90 with the program's patches on a third (0.8 gained
-/// 6 frames more on one of five new renders and nothing elsewhere).
-pub const BIRTH_MIN_CORRELATION: f64 = 0.85;
+/// frames on two child renders and 59 → 90 with the program's patches on a third. At 0.85 a
+/// child's rear pelvis uncovered by the arm near the end of the clip, sampled where the one
+/// pelvis patch left carried it, correlated 0.79-0.91 frame to frame and was not born before
+/// that patch too was covered: with 0.75 (and [`PatchState::strayed`]) the hip on 84 → 90 of
+/// 90 frames of two child renders and 68 → 88 of a third (RMSD 0.52 → 0.56°, 0.62 → 0.71°,
+/// 0.48 → 0.62°); of the other 44 renders 38 unchanged and six within 0.14° on the hip
+/// (0.8: only one of the three).
+pub const BIRTH_MIN_CORRELATION: f64 = 0.75;
 
 /// A segment is well seen for a late patch's birth when every angle of the frame is measured
 /// and one of its patches other than late ones scores at least this.
@@ -1001,7 +1012,8 @@ fn ramp(like: &FloatImage) -> FloatImage {
 
 /// Samples each unborn late patch's place where its segment carries it in this frame, when
 /// the segment is well seen ([`BIRTH_MIN_SCORE`]); a patch whose last [`BIRTH_FRAMES`]
-/// samples all correlate ([`BIRTH_MIN_CORRELATION`]) is born with the newest as its template.
+/// samples all correlate ([`BIRTH_MIN_CORRELATION`]) is born with the newest as its template,
+/// one that strayed as soon as its place looks like its old template again.
 fn give_birth(
     setup: &TrialSetup,
     frame: &FloatImage,
@@ -1042,6 +1054,11 @@ fn give_birth(
             state.streak.clear();
             continue;
         };
+        if state.strayed && state.reference_template.score(sample.as_raw()) >= BIRTH_MIN_CORRELATION
+        {
+            be_born(state);
+            continue;
+        }
         if !state
             .streak
             .iter()
@@ -1052,12 +1069,18 @@ fn give_birth(
         state.streak.push(template);
         if state.streak.len() >= BIRTH_FRAMES {
             state.reference_template = state.streak.pop().expect("a streak of BIRTH_FRAMES");
-            state.streak.clear();
-            state.born = true;
-            state.current_template = None;
-            state.misses = 0;
+            be_born(state);
         }
     }
+}
+
+/// Makes a late patch matched from the next frame on, with its `reference_template`.
+fn be_born(state: &mut PatchState) {
+    state.streak.clear();
+    state.born = true;
+    state.strayed = false;
+    state.current_template = None;
+    state.misses = 0;
 }
 
 /// Whether `c` lies on `frame` (off it, sampling replicates the border).
@@ -1890,6 +1913,7 @@ fn rematch_hinged(
             reference_template: state.reference_template.clone(),
             keep: state.keep.clone(),
             streak: Vec::new(),
+            strayed: false,
             ..*state
         };
         let at = hinged.apply_pose(state.reference_pose);
@@ -2886,6 +2910,7 @@ mod tests {
             reference_template: Template::new(&sample).expect("textured"),
             born: true,
             streak: Vec::new(),
+            strayed: false,
             current_template: None,
             keep: None,
             reference_foreground: None,
