@@ -253,6 +253,28 @@ fn lower_limb_with_arm_swing() {
     check("lower-limb arm", &trial, &s, 1.0, 1.0, 0.98);
 }
 
+/// The near arm over a cluttered scene (`synth_trial --protocol lower-limb --clutter --arm
+/// --seed 11`): as the arm leaves the pelvis, a pelvis patch found again at 0.61 after four
+/// frames lost outranked, by 0.01, the one that had carried the pelvis, and took the pelvis
+/// off (hip on 57 of 60 frames). A patch not active in the previous frame leads by
+/// `MISSED_LEAD_SCORE` less: the hip on all 60 (RMSD 0.86 -> 0.83 deg, within 1.9 deg on the
+/// frames it had lost).
+#[test]
+fn a_patch_just_found_again_does_not_throw_out_one_that_carried_its_segment() {
+    let scene = SceneParams {
+        protocol: Protocol::LowerLimb,
+        mm_per_px: 3.0,
+        clutter: true,
+        arm: true,
+        seed: 11,
+        ..SceneParams::default()
+    };
+    let trial =
+        render_trial(&normative(90, BodyDims::default(), 0.0), FPS, &scene).expect("render");
+    let s = run(&trial, true);
+    check("lower-limb clutter arm", &trial, &s, 1.0, 1.0, 0.98);
+}
+
 /// A child's crouch walk (20°) in the clinic-like scene (`synth_trial --protocol lower-limb
 /// --realistic --seed 53 --crouch 20 --child`): the near arm swings over the single pelvis
 /// patch, which then settles on the wall behind. Found again at the hip once the thigh is

@@ -743,7 +743,8 @@ pub fn track_trial(
                 on_background.push(behind && m.score >= params.min_score);
             }
             late_stand_by(setup, &mut matches, &predictions, params);
-            reject_inconsistent(setup, &mut matches, params.max_residual_px);
+            let missed: Vec<bool> = states.iter().map(|s| s.misses > 0).collect();
+            reject_inconsistent(setup, &mut matches, &missed, params.max_residual_px);
             seen_again_at_joints(setup, &mut matches, &on_background);
             if let Some(fraction) = params.max_joint_gap_fraction {
                 repair_joints(
@@ -1337,20 +1338,38 @@ fn match_with_policy(
 /// operator's is unchanged.
 pub const OPERATOR_LEAD_SCORE: f64 = 0.05;
 
+/// A patch not active in the previous frame leads its segment's others by this much less in
+/// [`reject_inconsistent`]. A child's rear thigh backup that had slid onto a mottled box of
+/// the background, where it stayed, was rejected frame after frame until it tied the front
+/// backup at 0.94 and threw it out (hip and knee 5° off); a pelvis patch back from under the
+/// arm at 0.61 had thrown out the one carrying the pelvis at 0.60. Measured over 47 renders:
+/// hip coverage 57 → 60 of 60 on one, hip/knee RMSD 0.79/0.56 → 0.57/0.37° on another,
+/// 1.68/1.62 → 1.50/1.42° on that child (one frame fewer), four more within 0.06° better,
+/// the other 40 unchanged. At 0.05 a shank patch back at 0.95 after one frame lost to a
+/// backup at 0.92 that was drifting off the shank (knee and ankle 10-19° off for 4 frames).
+pub const MISSED_LEAD_SCORE: f64 = 0.02;
+
 /// Marks inactive the active patches of each segment that disagree with the segment's
 /// best-scoring patch by more than `max_residual_px` at any corner: a patch that slid onto an
 /// occluder or onto the other leg, even with a fair score. The operator's patches lead the
 /// program's [`PatchSpec::backup`] ones by [`OPERATOR_LEAD_SCORE`]: a backup adds to them
 /// where it agrees, carries the segment where they are lost, and outweighs one that scores
-/// clearly worse.
-fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_residual_px: f64) {
-    let lead = |spec: &PatchSpec, m: &Match| {
+/// clearly worse. A patch `missed` (not active) in the previous frame leads by
+/// [`MISSED_LEAD_SCORE`] less.
+fn reject_inconsistent(
+    setup: &TrialSetup,
+    matches: &mut [(Match, bool)],
+    missed: &[bool],
+    max_residual_px: f64,
+) {
+    let lead = |i: usize, spec: &PatchSpec, m: &Match| {
         m.score
             + if spec.backup {
                 0.0
             } else {
                 OPERATOR_LEAD_SCORE
             }
+            - if missed[i] { MISSED_LEAD_SCORE } else { 0.0 }
     };
     let mut segments: Vec<Segment> = setup.patches.iter().map(|p| p.segment).collect();
     segments.sort();
@@ -1362,7 +1381,7 @@ fn reject_inconsistent(setup: &TrialSetup, matches: &mut [(Match, bool)], max_re
             .zip(matches.iter())
             .enumerate()
             .filter(|(_, (spec, (_, active)))| spec.segment == segment && *active)
-            .max_by(|a, b| lead(a.1 .0, &a.1 .1 .0).total_cmp(&lead(b.1 .0, &b.1 .1 .0)))
+            .max_by(|a, b| lead(a.0, a.1 .0, &a.1 .1 .0).total_cmp(&lead(b.0, b.1 .0, &b.1 .1 .0)))
             .map(|(i, _)| i);
         let Some(best) = best else { continue };
         let reference = setup.patches[best].pose();
