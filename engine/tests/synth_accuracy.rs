@@ -328,6 +328,26 @@ fn a_child_s_rear_pelvis_uncovered_late_in_the_clip_carries_the_hip() {
     );
 }
 
+/// A child walking left to right (`synth_trial --protocol lower-limb --realistic --seed 111
+/// --child`): a rear thigh backup slid onto a mottled box of the background and stayed there.
+/// Matched again with the thigh's other patches hinged at the knee, it was kept though it
+/// disagreed with them and turned the thigh by 9° (hip and knee RMSD 1.50° and 1.42°); the
+/// patches found again now pass the same consistency check as the others: 0.59° and 0.17°.
+/// The hip is measured on 88 of the 90 frames.
+#[test]
+fn a_thigh_found_again_at_the_knee_leaves_out_a_patch_that_disagrees() {
+    let trial = clinic_child(111, Side::Right, 0.0);
+    let s = run(&trial, true);
+    check(
+        "lower-limb child, thigh found again",
+        &trial,
+        &s,
+        1.0,
+        1.0,
+        0.97,
+    );
+}
+
 /// A child's left leg with the program's own patches (`synth_trial --protocol lower-limb
 /// --realistic --seed 64 --side left --child`, patches removed): the hip was measured on 59
 /// of 90 frames, lost wherever the arm covered the suggested pelvis patches; with the late

@@ -1883,8 +1883,8 @@ type Rematched = (Vec<(Match, bool)>, Vec<usize>);
 
 /// `matches` with the hinge's segment's patches matched again from the hinged pose: each from
 /// its reference template, in the usual window, with the rotation search at least
-/// ±[`HINGED_ROTATION_DEG`]; active when it scores `min_score` or more and is not covered.
-/// Also returns the indices of those patches.
+/// ±[`HINGED_ROTATION_DEG`]; active when it scores `min_score` or more, is not covered and
+/// agrees with the others ([`reject_inconsistent`]). Also returns the indices of those patches.
 #[allow(clippy::too_many_arguments)]
 fn rematch_hinged(
     frame: &FloatImage,
@@ -1943,6 +1943,11 @@ fn rematch_hinged(
                 && m.covered_fraction <= params.max_covered_fraction,
         );
     }
+    // Found again, they must agree with one another as on the usual path: a child's thigh
+    // backup stuck on a box of the background, matched again with the thigh's others hinged at
+    // the knee, had turned the thigh 9° there (hip and knee RMSD 1.50°/1.42° → 0.59°/0.17°).
+    let missed = vec![false; again.len()];
+    reject_inconsistent(setup, &mut again, &missed, params.max_residual_px);
     Ok((again, indices))
 }
 
