@@ -675,6 +675,7 @@ pub fn track_trial(
         for (state, spec) in states.iter_mut().zip(&setup.patches) {
             state.current_template = None;
             state.misses = 0;
+            state.strayed = false;
             state.born = !spec.late;
             state.streak.clear();
         }
