@@ -984,7 +984,7 @@ pub const BIRTH_FRAMES: usize = 3;
 /// that patch too was covered: with 0.75 (and [`PatchState::strayed`]) the hip on 84 → 90 of
 /// 90 frames of two child renders and 68 → 88 of a third (RMSD 0.52 → 0.56°, 0.62 → 0.71°,
 /// 0.48 → 0.62°); of the other 44 renders 38 unchanged and six within 0.14° on the hip
-/// (0.8: only one of the three).
+/// (at 0.8, n1's of the three was fixed, m6's not; the third was not run).
 pub const BIRTH_MIN_CORRELATION: f64 = 0.75;
 
 /// A segment is well seen for a late patch's birth when every angle of the frame is measured
@@ -1345,9 +1345,9 @@ pub const OPERATOR_LEAD_SCORE: f64 = 0.05;
 /// backup at 0.94 and threw it out (hip and knee 5° off); a pelvis patch back from under the
 /// arm at 0.61 had thrown out the one carrying the pelvis at 0.60. Measured over 47 renders:
 /// hip coverage 57 → 60 of 60 on one, hip/knee RMSD 0.79/0.56 → 0.57/0.37° on another,
-/// 1.68/1.62 → 1.50/1.42° on that child (one frame fewer), four more within 0.06° better,
-/// the other 40 unchanged. At 0.05 a shank patch back at 0.95 after one frame lost to a
-/// backup at 0.92 that was drifting off the shank (knee and ankle 10-19° off for 4 frames).
+/// 1.68/1.62 → 1.50/1.42° on that child (one frame fewer), three more within 0.06° better,
+/// the other 41 unchanged. At 0.05 a shank patch back at 0.95 after three frames out lost to
+/// a backup at 0.92 that was drifting off the shank (knee and ankle 10-19° off for 4 frames).
 pub const MISSED_LEAD_SCORE: f64 = 0.02;
 
 /// Marks inactive the active patches of each segment that disagree with the segment's
