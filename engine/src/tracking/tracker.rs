@@ -984,7 +984,7 @@ pub const BIRTH_FRAMES: usize = 3;
 /// that patch too was covered: with 0.75 (and [`PatchState::strayed`]) the hip on 84 → 90 of
 /// 90 frames of two child renders and 68 → 88 of a third (RMSD 0.52 → 0.56°, 0.62 → 0.71°,
 /// 0.48 → 0.62°); of the other 44 renders 38 unchanged and six within 0.14° on the hip
-/// (at 0.8, n1's of the three was fixed, m6's not; the third was not run).
+/// (at 0.8 the first of the three gained and the second did not; the third was not run).
 pub const BIRTH_MIN_CORRELATION: f64 = 0.75;
 
 /// A segment is well seen for a late patch's birth when every angle of the frame is measured
