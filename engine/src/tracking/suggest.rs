@@ -30,6 +30,12 @@ const PELVIS_DEPTH_FRACTION: f64 = 0.4;
 /// (a foot's patch at 0.3 of its length read the ankle 1.8 degrees off under drift, noise and
 /// compression; at 0.45, 0.9). A limb's keeps [`ALONG_FRACTION`], clear of both joints.
 const MAIN_ALONG_FRACTION: f64 = 0.45;
+/// Points along the middle of a segment's axis (0.3 to 0.7 of it) where the silhouette's
+/// half-width is measured.
+const WIDTH_SAMPLES: usize = 9;
+/// Of those, how many must be on the silhouette for the patches to be fitted to it; fewer,
+/// and the mask is taken to be wrong there (the landmark-only suggestion stands).
+const MIN_WIDTH_SAMPLES_ON: usize = 5;
 /// Smallest and largest patch side, pixels.
 const SIDE_RANGE_PX: (f64, f64) = (12.0, 96.0);
 
@@ -96,12 +102,14 @@ pub fn suggest_patches(
 
 /// Moves and narrows suggested patches onto the subject: for each segment, the silhouette's
 /// half-width on either side of the axis is measured in `mask` (the reference frame's
-/// foreground) at several points along the patch, and the patches are fitted inside it with a
-/// margin (front and rear each in their half; one main patch when the segment is too narrow
-/// for two). The pelvis keeps its patches at the two ends of its line, on it, only as thick as
-/// the pelvis: moved to the middle of the line and across it, one had lain on the trunk and
-/// one on the thigh, and the hip of the suggested lower-limb setup was 14° off. A segment whose axis is
-/// not on the foreground (a wrong mask) keeps the landmark-only suggestion. Returns how many segments were fitted.
+/// foreground) at the points along the patch where the axis is on the foreground, and the
+/// patches are fitted inside it with a margin (front and rear each in their half; one main
+/// patch when the segment is too narrow for two, or runs along the walk). The pelvis gets one
+/// patch over the middle of its line, above it, only as thick as the pelvis: two on either
+/// side of the line's middle had lain one on the trunk and one on the thigh, and the hip of the
+/// suggested lower-limb setup was 14° off. A segment whose axis is mostly off the foreground
+/// (fewer than [`MIN_WIDTH_SAMPLES_ON`] of [`WIDTH_SAMPLES`] points on it: a wrong mask) keeps
+/// the landmark-only suggestion. Returns how many segments were fitted.
 pub fn fit_patches_to_mask(
     patches: &mut Vec<PatchSpec>,
     protocol: Protocol,
@@ -166,18 +174,20 @@ pub fn fit_patches_to_mask(
             }
             last_on
         };
-        let (mut plus, mut minus, mut on_axis) = (Vec::new(), Vec::new(), 0usize);
-        let samples = 9;
-        for k in 0..samples {
-            let t = 0.3 + 0.4 * k as f64 / (samples - 1) as f64;
+        // The half-widths are measured where the axis is on the silhouette: where the limb is
+        // as dark as what is behind it the mask has a hole, and a width of 0 measured there
+        // left a shank with two of its nine points over a box of its colour on its
+        // landmark-only patches (knee 1.7 deg and ankle 2.7 deg off, 4 frames lost).
+        let (mut plus, mut minus) = (Vec::new(), Vec::new());
+        for k in 0..WIDTH_SAMPLES {
+            let t = 0.3 + 0.4 * k as f64 / (WIDTH_SAMPLES - 1) as f64;
             let p = ImagePoint::new(a.x + v.dx * t, a.y + v.dy * t);
             if on(p) {
-                on_axis += 1;
+                plus.push(reach(p, nx, ny));
+                minus.push(reach(p, -nx, -ny));
             }
-            plus.push(reach(p, nx, ny));
-            minus.push(reach(p, -nx, -ny));
         }
-        if on_axis * 10 < samples * 8 {
+        if plus.len() < MIN_WIDTH_SAMPLES_ON {
             continue;
         }
         let low = |v: &mut Vec<f64>| {
@@ -364,6 +374,57 @@ mod tests {
             0
         );
         assert_eq!(before, after);
+    }
+
+    /// A shank as dark as a box behind it: the mask has a hole across the lower third of its
+    /// axis's middle. The patches are still fitted inside the silhouette, from the widths
+    /// measured where the axis is on it (the landmark-only ones reach 3 px beyond the bar's
+    /// edge); with the axis mostly in the hole the landmark-only suggestion stands.
+    #[test]
+    fn a_hole_in_the_silhouette_does_not_stop_the_patches_being_fitted() {
+        let lm = landmarks(&[
+            ("GT", 100.0, 10.0),
+            ("LE", 100.0, 200.0),
+            ("HF", 100.0, 210.0),
+            ("LM", 100.0, 400.0),
+        ]);
+        // The shank's width samples are at y 267 to 343, 9.5 px apart.
+        let bar_with_hole = |hole: std::ops::Range<u32>| {
+            GrayImage::from_fn(200, 420, move |x, y| {
+                let on = (80..120).contains(&x) && !hole.contains(&y);
+                image::Luma([if on { 255 } else { 0 }])
+            })
+        };
+        let landmark_only = suggest_patches(Protocol::Knee, WalkingDirection::LeftToRight, &lm);
+        let mut patches = landmark_only.clone();
+        let n = fit_patches_to_mask(&mut patches, Protocol::Knee, &lm, &bar_with_hole(320..350));
+        assert_eq!(n, 2);
+        let shank: Vec<&PatchSpec> = patches
+            .iter()
+            .filter(|p| p.segment == Segment::Shank)
+            .collect();
+        assert_eq!(shank.len(), 2, "{shank:?}");
+        for p in shank {
+            let half = f64::from(p.size_px[1]) / 2.0;
+            assert!(
+                p.center.x - half >= 80.0 && p.center.x + half <= 120.0,
+                "{p:?}"
+            );
+            assert!(p.size_px[1] >= 7, "{p:?}");
+        }
+        // Five of the nine samples in the hole: the mask is not trusted for the shank.
+        let mut patches = landmark_only.clone();
+        let n = fit_patches_to_mask(&mut patches, Protocol::Knee, &lm, &bar_with_hole(290..340));
+        assert_eq!(n, 1);
+        let shank_before: Vec<&PatchSpec> = landmark_only
+            .iter()
+            .filter(|p| p.segment == Segment::Shank)
+            .collect();
+        let shank_after: Vec<&PatchSpec> = patches
+            .iter()
+            .filter(|p| p.segment == Segment::Shank)
+            .collect();
+        assert_eq!(shank_before, shank_after);
     }
 
     /// The pelvis: a trunk above the PSIS-ASIS line and hips below it, all foreground. One
