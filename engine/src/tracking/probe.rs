@@ -10,8 +10,10 @@
 //! own place fails and a slid copy passes moves there; one with no copy that passes is dropped
 //! while the segment keeps another. Candidates followed through every frame are tried first;
 //! where none of a segment's passes, those lost on the way (covered from some frame on, in one
-//! direction of time) are judged on the frames they were followed in. A segment none of whose
-//! candidates passes keeps its patches as they were (the check cannot tell).
+//! direction of time) are judged on the frames they were followed in, and where those kept
+//! are all lost in the same frames, one more patch goes where a passing candidate is seen in
+//! them. No two of a segment's patches are moved onto overlapping places. A segment none of
+//! whose candidates passes keeps its patches as they were (the check cannot tell).
 
 use rayon::prelude::*;
 
@@ -37,6 +39,14 @@ const ALONG_SPAN: (f64, f64) = (0.15, 0.85);
 /// the ends of the line and a little past them (where the iliac crests are, clear of an arm
 /// hanging across the middle).
 const PELVIS_ALONG_SPAN: (f64, f64) = (-0.1, 1.1);
+
+/// A segment whose patches were each lost on the way gets one more where a candidate is seen
+/// in at least this many of the probed frames they are all lost in: a suggested pelvis patch
+/// at the rear end, the only place seen after the reference frame (the arm over the rest),
+/// was covered two frames before it, and the hip was lost on 30 of 60 frames; with a second
+/// at the front end, seen before, on none (`--side left` render, hip 0.46 -> 0.20 deg |Δ|;
+/// of the 47 lower-limb/knee/ankle renders one other changed, its hip |Δ| 0.09 -> 0.16 deg).
+const MIN_FILLED_FRAMES: usize = 2;
 
 /// A patch with fewer of its pixels on the reference frame's silhouette is matched whole.
 const MIN_KEPT_FRACTION: f64 = 0.3;
@@ -447,6 +457,13 @@ pub fn backup_patches(
     chosen
 }
 
+/// Whether neither of `a` and `b` covers more than [`MAX_BACKUP_OVERLAP_FRACTION`] of its
+/// area with the other.
+fn apart(a: &PatchSpec, b: &PatchSpec) -> bool {
+    overlap_fraction(a, b) <= MAX_BACKUP_OVERLAP_FRACTION
+        && overlap_fraction(b, a) <= MAX_BACKUP_OVERLAP_FRACTION
+}
+
 /// Whether `spec` covers at most [`MAX_BACKUP_OVERLAP_FRACTION`] of its area with each of
 /// `setup`'s patches and those `chosen` beside them.
 fn clear_of(spec: &PatchSpec, setup: &TrialSetup, chosen: &[PatchSpec]) -> bool {
@@ -550,7 +567,7 @@ pub fn overlap_fraction(a: &PatchSpec, b: &PatchSpec) -> f64 {
 /// the module docs) and moves or drops the ones that do not move with their segment.
 /// `reference` is the reference frame, `mask` its foreground (0/255: patches are matched on
 /// the subject's pixels, as the tracker matches them); `before` and `after` the frames before
-/// it (nearest first) and after it. Returns how many patches were moved or dropped.
+/// it (nearest first) and after it. Returns how many patches were moved, dropped or added.
 pub fn keep_patches_moving_with_their_segment(
     setup: &mut TrialSetup,
     reference: &FloatImage,
@@ -591,6 +608,8 @@ pub fn keep_patches_moving_with_their_segment(
     let originals = |i: usize| followed.iter().find(|f| f.of == i && f.spec == original[i]);
     // What becomes of each patch: itself, a slid copy, or nothing.
     let mut outcome: Vec<Option<PatchSpec>> = original.iter().cloned().map(Some).collect();
+    // Patches added to a segment after the one of its patches they are listed behind.
+    let mut extra: Vec<(usize, PatchSpec)> = Vec::new();
     // Settled segments: the motions of their kept patches.
     let mut settled: Vec<(Segment, Vec<&[Option<RigidTransform>]>)> = Vec::new();
     let shank: Vec<&[Option<RigidTransform>]> = (0..original.len())
@@ -651,26 +670,35 @@ pub fn keep_patches_moving_with_their_segment(
             }
         };
         // Per patch of the segment: its own place if that passes, else the passing copy
-        // nearest the joint's track.
+        // nearest the joint's track, clear of the places the segment's patches before it took
+        // (three suggested pelvis patches, tried, had all gone to the one copy at its rear end).
         // Those followed through every frame first; only where none of the segment's passes,
         // those lost on the way (an arm coming over the pelvis's end in one direction of time).
         let choose = |whole: bool| -> Vec<Option<&Followed>> {
+            let mut taken: Vec<&PatchSpec> = Vec::new();
             mine.iter()
                 .map(|&i| {
-                    followed
+                    let c = followed
                         .iter()
                         .filter(|f| f.of == i && f.motions.len() == frames)
                         .filter(|f| !whole || f.motions.iter().all(Option::is_some))
+                        .filter(|f| taken.iter().all(|t| apart(&f.spec, t)))
                         .map(|f| (f, gap(f), f.spec == original[i]))
                         .filter(|&(_, g, _)| g <= tolerance)
                         .min_by(|a, b| b.2.cmp(&a.2).then(a.1.total_cmp(&b.1)))
-                        .map(|(f, _, _)| f)
+                        .map(|(f, _, _)| f);
+                    if let Some(f) = c {
+                        taken.push(&f.spec);
+                    }
+                    c
                 })
                 .collect()
         };
         let mut choice = choose(true);
+        let mut partial = false;
         if choice.iter().all(Option::is_none) {
             choice = choose(false);
+            partial = true;
         }
         if choice.iter().all(Option::is_none) {
             // Nothing passes: the check cannot tell; they stay as they were.
@@ -690,14 +718,44 @@ pub fn keep_patches_moving_with_their_segment(
                 kept.push(f.motions.as_slice());
             }
         }
+        // Chosen among those lost on the way, the segment's patches may all be lost in the
+        // same frames (the arm over the pelvis's rear before the reference frame): one more
+        // patch, where a passing candidate clear of them is seen in most of those frames.
+        if partial {
+            let chosen: Vec<&Followed> = choice.iter().flatten().copied().collect();
+            let unseen = |k: usize| chosen.iter().all(|f| f.motions[k].is_none());
+            let best = followed
+                .iter()
+                .filter(|f| mine.contains(&f.of) && f.motions.len() == frames)
+                .filter(|f| chosen.iter().all(|c| apart(&f.spec, &c.spec)))
+                .map(|f| {
+                    let fills = (0..frames)
+                        .filter(|&k| unseen(k) && f.motions[k].is_some())
+                        .count();
+                    (f, fills, gap(f))
+                })
+                .filter(|&(_, fills, g)| fills >= MIN_FILLED_FRAMES && g <= tolerance)
+                .max_by(|a, b| a.1.cmp(&b.1).then(b.2.total_cmp(&a.2)));
+            if let Some((f, _, _)) = best {
+                let last = *mine.last().expect("mine is not empty");
+                extra.push((last, f.spec.clone()));
+                kept.push(f.motions.as_slice());
+            }
+        }
         settled.push((next, kept));
     }
     let changed = outcome
         .iter()
         .zip(&original)
         .filter(|(o, p)| o.as_ref() != Some(p))
-        .count();
-    setup.patches = outcome.into_iter().flatten().collect();
+        .count()
+        + extra.len();
+    let mut patches = Vec::new();
+    for (i, o) in outcome.into_iter().enumerate() {
+        patches.extend(o);
+        patches.extend(extra.iter().filter(|e| e.0 == i).map(|e| e.1.clone()));
+    }
+    setup.patches = patches;
     changed
 }
 
@@ -717,6 +775,11 @@ mod tests {
     /// forward, frame `k` from the reference; with `arm`, a textured bar over the upper thigh
     /// moving the other way.
     fn frame(k: f64, arm: bool) -> FloatImage {
+        frame_covered(k, arm, &|_, _| false)
+    }
+
+    /// [`frame`], with a plain board (grey 200) over the pixels where `board(px, py)`.
+    fn frame_covered(k: f64, arm: bool, board: &dyn Fn(f64, f64) -> bool) -> FloatImage {
         let mut rng = Lcg::new(7);
         let thigh = Texture::new(&mut rng, 200.0, 400, 120.0);
         let shank = Texture::new(&mut rng, 300.0, 600, 110.0);
@@ -744,7 +807,9 @@ mod tests {
             let (tx, ty) = body(x, y, GT, thigh_deg);
             let (sx, sy) = body(x, y, knee, thigh_deg + knee_deg);
             let (sx, sy) = (sx - knee.0 + LE.0, sy - knee.1 + LE.1);
-            let v = if arm && (px - arm_x).abs() <= 12.0 && (45.0..100.0).contains(&py) {
+            let v = if board(px, py) {
+                200.0
+            } else if arm && (px - arm_x).abs() <= 12.0 && (45.0..100.0).contains(&py) {
                 arm_texture.at(px - arm_x + 100.0, py)
             } else if (sx - 100.0).abs() <= 13.0 && (165.0..=290.0).contains(&sy) {
                 shank.at(sx, sy)
@@ -908,6 +973,64 @@ mod tests {
             .find(|p| p.segment == Segment::Shank)
             .expect("shank");
         assert_eq!(shank, &setup().patches[2]);
+    }
+
+    /// Something comes over the lower thigh after the reference frame and over the upper
+    /// thigh before it, so that no place on the thigh is seen in every probed frame: the
+    /// thigh's one patch goes to the place seen after (or before) the reference frame, and a
+    /// second patch goes to the place seen on the other side, where the first is covered.
+    #[test]
+    fn a_segment_seen_only_in_parts_gets_a_patch_for_each_direction_of_time() {
+        // Forward from frame 2, rows 85-165 covered; backward from frame -2, rows 40-115.
+        let at = |k: i32| {
+            let k = f64::from(k);
+            frame_covered(k, false, &move |_, py| {
+                (k >= 2.0 && (85.0..165.0).contains(&py))
+                    || (k <= -2.0 && (40.0..115.0).contains(&py))
+            })
+        };
+        let n = PROBE_FRAMES as i32;
+        let before: Vec<FloatImage> = (1..=n).map(|k| at(-k)).collect();
+        let after: Vec<FloatImage> = (1..=n).map(at).collect();
+        // The thigh's patches centred on these rows, 30 px along it.
+        let probed = |rows: &[f64]| {
+            let mut s = setup();
+            let thigh = s.patches[0].clone();
+            s.patches.retain(|p| p.segment != Segment::Thigh);
+            for &y in rows {
+                let mut p = thigh.clone();
+                p.center = ImagePoint::new(100.0, y);
+                s.patches.insert(0, p);
+            }
+            let changed = keep_patches_moving_with_their_segment(
+                &mut s,
+                &at(0),
+                None,
+                &before,
+                &after,
+                &SearchParams::default(),
+            );
+            assert!(s.patches.iter().any(|p| p.segment == Segment::Shank));
+            let mut thigh: Vec<f64> = s
+                .patches
+                .iter()
+                .filter(|p| p.segment == Segment::Thigh)
+                .map(|p| {
+                    assert!((p.center.x - 100.0).abs() < 1e-9, "{p:?}");
+                    p.center.y
+                })
+                .collect();
+            thigh.sort_by(f64::total_cmp);
+            (thigh, changed)
+        };
+        // Slid by 0.3 of the 120 px thigh: rows 49-79 (clear after) and 121-151 (before).
+        let (thigh, changed) = probed(&[100.0]);
+        assert_eq!(thigh, vec![64.0, 136.0]);
+        assert_eq!(changed, 2);
+        // Two patches whose nearest passing copy is the same place (64) do not both go there:
+        // the second takes the place seen before, and no third is needed.
+        let (thigh, _) = probed(&[100.0, 118.0]);
+        assert_eq!(thigh, vec![64.0, 136.0]);
     }
 
     /// Beside the operator's patch low on the thigh, the program's candidates are added where
