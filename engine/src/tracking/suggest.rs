@@ -36,6 +36,9 @@ const WIDTH_SAMPLES: usize = 9;
 /// Of those, how many must be on the silhouette for the patches to be fitted to it; fewer,
 /// and the mask is taken to be wrong there (the landmark-only suggestion stands).
 const MIN_WIDTH_SAMPLES_ON: usize = 5;
+/// A segment whose fitted width on one side of its axis is under 2.5 px gets one patch as
+/// wide on both sides as the other, when that is at least this (pixels).
+const MIN_MIRRORED_SIDE_PX: f64 = 5.0;
 /// Smallest and largest patch side, pixels.
 const SIDE_RANGE_PX: (f64, f64) = (12.0, 96.0);
 
@@ -104,7 +107,8 @@ pub fn suggest_patches(
 /// half-width on either side of the axis is measured in `mask` (the reference frame's
 /// foreground) at the points along the patch where the axis is on the foreground, and the
 /// patches are fitted inside it with a margin (front and rear each in their half; one main
-/// patch when the segment is too narrow for two, or runs along the walk). The pelvis gets one
+/// patch when the segment is too narrow for two, or runs along the walk, or one side is
+/// missing from the mask ([`MIN_MIRRORED_SIDE_PX`])). The pelvis gets one
 /// patch over the middle of its line, above it, only as thick as the pelvis: two on either
 /// side of the line's middle had lain one on the trunk and one on the thigh, and the hip of the
 /// suggested lower-limb setup was 14° off. A segment whose axis is mostly off the foreground
@@ -242,6 +246,13 @@ pub fn fit_patches_to_mask(
                 // where another segment touches this one (the far foot resting on the near
                 // one in double support), and a patch reaching into it leaves with it.
                 new.push(make(PatchRole::Main, 0.0, 2.0 * fp.min(fm)));
+            } else if fp.max(fm) >= MIN_MIRRORED_SIDE_PX {
+                // No segment is under 2.5 px thick on one side of its axis, which runs down
+                // its middle: the mask has a hole there (a shank as dark as the box behind
+                // its front), and the other side is taken for both. On the landmarks alone
+                // the child's shank had two patches each reaching over its edge: knee 1.82
+                // deg off on 84 of 86 frames, now 0.12 deg on 86.
+                new.push(make(PatchRole::Main, 0.0, 2.0 * fp.max(fm)));
             } else {
                 continue;
             }
@@ -425,6 +436,39 @@ mod tests {
             .filter(|p| p.segment == Segment::Shank)
             .collect();
         assert_eq!(shank_before, shank_after);
+    }
+
+    /// The shank's front half is missing from the mask (as dark as a box behind it): one
+    /// patch on the axis, as wide on the front as the rear measures, inside the real limb.
+    #[test]
+    fn a_side_missing_from_the_mask_is_taken_as_wide_as_the_other() {
+        // The limb is x 80-120 about its axis at x = 100; the mask has only x 80-100 of the
+        // shank (rows 210-400) and all of the thigh.
+        let mask = GrayImage::from_fn(200, 420, |x, y| {
+            let on = (80..120).contains(&x) && (y < 210 || x <= 100);
+            image::Luma([if on { 255 } else { 0 }])
+        });
+        let lm = landmarks(&[
+            ("GT", 100.0, 10.0),
+            ("LE", 100.0, 200.0),
+            ("HF", 100.0, 210.0),
+            ("LM", 100.0, 400.0),
+        ]);
+        let mut patches = suggest_patches(Protocol::Knee, WalkingDirection::LeftToRight, &lm);
+        assert_eq!(
+            fit_patches_to_mask(&mut patches, Protocol::Knee, &lm, &mask),
+            2
+        );
+        let shank: Vec<&PatchSpec> = patches
+            .iter()
+            .filter(|p| p.segment == Segment::Shank)
+            .collect();
+        assert_eq!(shank.len(), 1, "{shank:?}");
+        let p = shank[0];
+        assert_eq!(p.role, PatchRole::Main);
+        assert!((p.center.x - 100.0).abs() < 1e-9, "{p:?}");
+        let half = f64::from(p.size_px[1]) / 2.0;
+        assert!((12.0..=20.0).contains(&half), "{p:?}");
     }
 
     /// The pelvis: a trunk above the PSIS-ASIS line and hips below it, all foreground. One
