@@ -1443,6 +1443,16 @@ fn offset_px(spec: &PatchSpec, a: Pose, b: Pose) -> f64 {
 /// 1.1° off on 6 frames).
 pub const LATE_JUMP_RESIDUALS: f64 = 2.0;
 
+/// See [`late_stand_by`]: a late patch nearer its prediction than the segment's well-seen
+/// others are to theirs, and outscoring them all by this, carries the segment. A pelvis
+/// backup being dragged off by the arm (0.87, 1.4 px from where the pelvis's motion put it)
+/// had made the late patch beside it (0.97, 1.25 px) stray, and the hip was lost on 16 of 59
+/// frames of an adult crouch render (now 1); a child's hip 78 → 88 of 90 frames (RMSD 0.65 →
+/// 0.39°). Without the nearer-its-prediction condition, at a margin of 0.065 or less, a
+/// child's late patches born on the arm (0.98-0.99, 3-5 px off their predictions, against the
+/// pelvis patch's 0.91-0.94 and 0.2-0.4 px) carried the pelvis instead: hip RMSD 0.45 → 1.45°.
+pub const LATE_OUTSCORES: f64 = 0.03;
+
 /// A segment's late patches stand in for its others only where none of those scores this
 /// ([`late_stand_by`]).
 pub const LATE_STANDS_IN_BELOW: f64 = 0.85;
@@ -1457,8 +1467,9 @@ pub const LATE_STANDS_IN_BELOW: f64 = 0.85;
 /// them moved off the segment: the one farther from where the segment's motion predicted it
 /// (`predictions`, per patch). Where the late patch lies within `max_residual_px` of its
 /// prediction and every well-seen other farther than [`LATE_JUMP_RESIDUALS`] times that, the
-/// others jumped onto a look-alike: they are marked inactive and the late patch carries the
-/// segment. Otherwise the late patch strayed (born on something that had moved with the
+/// others jumped onto a look-alike; where it lies nearer its prediction than they do and
+/// outscores them by [`LATE_OUTSCORES`], they are being dragged off by something coming over
+/// them. Either way they are marked inactive and the late patch carries the segment. Otherwise the late patch strayed (born on something that had moved with the
 /// pelvis for a few frames, likely the arm, one had followed it 30 px away) and its entry in
 /// the returned list is true.
 fn late_stand_by(
@@ -1510,9 +1521,13 @@ fn late_stand_by(
                 continue;
             }
             let others_off = seen.iter().map(|&j| off[j]).fold(f64::INFINITY, f64::min);
-            if off[i] <= params.max_residual_px
-                && others_off > LATE_JUMP_RESIDUALS * params.max_residual_px
-            {
+            let others_best = seen
+                .iter()
+                .map(|&j| matches[j].0.score)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let jumped = others_off > LATE_JUMP_RESIDUALS * params.max_residual_px;
+            let dragged = m.score >= others_best + LATE_OUTSCORES && off[i] < others_off;
+            if off[i] <= params.max_residual_px && (jumped || dragged) {
                 for &j in &seen {
                     matches[j].1 = false;
                 }
@@ -3539,6 +3554,66 @@ mod tests {
         assert!(same(knee_with_shank_moved(half_thigh - 1.0)));
         assert_eq!(knee_with_shank_moved(half_thigh + 1.0), None);
         assert_eq!(knee_with_shank_moved(-300.0), None);
+    }
+
+    /// A pelvis patch dragged 3.5 px to the right of where the pelvis's motion put it (an
+    /// arm coming over it), and a late patch beside it, found where it was predicted: the late
+    /// patch carries the pelvis where it outscores the dragged one by [`LATE_OUTSCORES`]; where
+    /// it does not, or lies farther from its prediction than the other does, it strayed.
+    #[test]
+    fn a_late_patch_nearer_its_prediction_and_scoring_higher_carries_a_dragged_segment() {
+        let p = ImagePoint::new;
+        let normal = main_patch(Segment::Pelvis, p(100.0, 100.0), [20, 12], 0.0);
+        let late = PatchSpec {
+            backup: true,
+            late: true,
+            ..main_patch(Segment::Pelvis, p(140.0, 100.0), [20, 12], 0.0)
+        };
+        let setup = TrialSetup {
+            protocol: Protocol::LowerLimb,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: 0,
+            frame_range: (0, 1),
+            landmarks: lower_limb_landmarks(),
+            patches: vec![normal, late],
+        };
+        let at = |x: f64| Pose {
+            center: p(x, 100.0),
+            angle_deg: 0.0,
+        };
+        // The pelvis moved 5 px right; the normal patch is found 3.5 px past that.
+        let run = |late_score: f64, normal_predicted_x: f64, late_predicted_x: f64| {
+            let mut matches = vec![
+                (
+                    Match {
+                        pose: at(108.5),
+                        score: 0.87,
+                    },
+                    true,
+                ),
+                (
+                    Match {
+                        pose: at(145.0),
+                        score: late_score,
+                    },
+                    true,
+                ),
+            ];
+            let predictions = [at(normal_predicted_x), at(late_predicted_x)];
+            let strayed = late_stand_by(
+                &setup,
+                &mut matches,
+                &predictions,
+                &TrackerParams::default(),
+            );
+            ([matches[0].1, matches[1].1], strayed)
+        };
+        // Off its prediction by 3.5 px, the late one by 0.3 px, and outscored by 0.1.
+        assert_eq!(run(0.97, 105.0, 145.3), ([false, true], vec![false, false]));
+        // Outscored by 0.02 only.
+        assert_eq!(run(0.89, 105.0, 145.3), ([true, false], vec![false, true]));
+        // The normal patch where predicted, the late one 1 px off its prediction.
+        assert_eq!(run(0.97, 108.3, 146.0), ([true, false], vec![false, true]));
     }
 
     /// The ankle-foot landmarks of a stance foot seen close: shank `HF`–`LM` 200 px, rearfoot
