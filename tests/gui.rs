@@ -368,11 +368,14 @@ fn landmarks_tracking_curves_correction_undo_save_reload() {
         .find(|p| p.segment == sagitta_engine::kinematics::Segment::Shank)
         .copied()
         .expect("a shank patch");
-    let from = screen_of(&h, shank.pose.center);
+    // Grabbed beside its centre, across it: a patch centred on the segment's axis is
+    // otherwise grabbed by the axis line, which moves the whole segment.
+    let across_px = f64::from(before.setup.patches[shank.patch].size_px[1]) / 2.0 - 1.5;
+    let from = screen_of(&h, shank.pose.point_at(0.0, -across_px));
     let scale = h.state().view.last_transform.expect("view").scale;
     drag(&mut h, from, from + Vec2::new(6.0 * scale, 0.0));
     let pending = h.state().state.pending_corrections().to_vec();
-    assert_eq!(pending.len(), 1, "one correction pending");
+    assert_eq!(pending.len(), 1, "one correction pending: {pending:?}");
     assert_eq!(pending[0].patch, shank.patch, "the patch dragged");
     assert!((pending[0].pose.center.x - (shank.pose.center.x + 6.0)).abs() < 0.3);
     h.get_by_label("Re-track from here").click();
