@@ -670,14 +670,15 @@ pub fn keep_patches_moving_with_their_segment(
             }
         };
         // Per patch of the segment: its own place if that passes, else the passing copy
-        // followed in the most frames and, of those, nearest the joint's track, clear of the places the segment's patches before it took
-        // (three suggested pelvis patches, tried, had all gone to the one copy at its rear end).
-        // Those followed through every frame first; only where none of the segment's passes,
-        // those lost on the way (an arm coming over the pelvis's end in one direction of time).
-        // Among those lost on the way, the copy nearest the joint's track had been one seen
-        // in 7 of the 12 frames where another passing one was seen in 11: the hip of an
-        // adult's suggested setup was measured only from 1 frame before the reference frame to
-        // 29 after, on 31 of 60 frames (RMSD 1.35°; now on 60, 0.81°).
+        // followed in the most frames and, of those, the nearest the joint's track, clear of
+        // the places the segment's patches before it took (three suggested pelvis patches,
+        // tried, had all gone to the one copy at its rear end). Those followed through every
+        // frame first; only where none of the segment's passes, those lost on the way (an arm
+        // coming over the pelvis's end in one direction of time). Among those, the copy
+        // nearest the joint's track had been one seen in 7 of the 12 frames where another
+        // passing one was seen in 11: the hip of an adult's suggested setup was measured only
+        // from 1 frame before the reference frame to 29 after, on 31 of 60 frames (RMSD
+        // 1.35°; now on 60, 0.81°).
         let seen_in = |f: &Followed| f.motions.iter().filter(|m| m.is_some()).count();
         let choose = |whole: bool| -> Vec<Option<&Followed>> {
             let mut taken: Vec<&PatchSpec> = Vec::new();

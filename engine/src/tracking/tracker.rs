@@ -1469,9 +1469,10 @@ pub const LATE_STANDS_IN_BELOW: f64 = 0.85;
 /// prediction and every well-seen other farther than [`LATE_JUMP_RESIDUALS`] times that, the
 /// others jumped onto a look-alike; where it lies nearer its prediction than they do and
 /// outscores them by [`LATE_OUTSCORES`], they are being dragged off by something coming over
-/// them. Either way they are marked inactive and the late patch carries the segment. Otherwise the late patch strayed (born on something that had moved with the
-/// pelvis for a few frames, likely the arm, one had followed it 30 px away) and its entry in
-/// the returned list is true.
+/// them. Either way they are marked inactive and the late patch carries the segment.
+/// Otherwise the late patch strayed (born on something that had moved with the pelvis for a
+/// few frames, likely the arm, one had followed it 30 px away) and its entry in the returned
+/// list is true.
 fn late_stand_by(
     setup: &TrialSetup,
     matches: &mut [(Match, bool)],
