@@ -279,6 +279,22 @@ mod tests {
             .collect()
     }
 
+    /// A vertical thigh and shank down x = 100: `GT` (100, 10) to `LE` (100, 200), `HF`
+    /// (100, 210) to `LM` (100, 400).
+    fn vertical_knee() -> BTreeMap<String, ImagePoint> {
+        landmarks(&[
+            ("GT", 100.0, 10.0),
+            ("LE", 100.0, 200.0),
+            ("HF", 100.0, 210.0),
+            ("LM", 100.0, 400.0),
+        ])
+    }
+
+    /// The patches of `segment`, in order.
+    fn of(patches: &[PatchSpec], segment: Segment) -> Vec<&PatchSpec> {
+        patches.iter().filter(|p| p.segment == segment).collect()
+    }
+
     #[test]
     fn front_patch_is_on_the_side_of_progression() {
         let lm = landmarks(&[
@@ -352,12 +368,7 @@ mod tests {
         let mask = GrayImage::from_fn(200, 420, |x, _| {
             image::Luma([if (80..120).contains(&x) { 255 } else { 0 }])
         });
-        let lm = landmarks(&[
-            ("GT", 100.0, 10.0),
-            ("LE", 100.0, 200.0),
-            ("HF", 100.0, 210.0),
-            ("LM", 100.0, 400.0),
-        ]);
+        let lm = vertical_knee();
         let mut patches = suggest_patches(Protocol::Knee, WalkingDirection::LeftToRight, &lm);
         let n = fit_patches_to_mask(&mut patches, Protocol::Knee, &lm, &mask);
         assert_eq!(n, 2);
@@ -393,12 +404,7 @@ mod tests {
     /// edge); with the axis mostly in the hole the landmark-only suggestion stands.
     #[test]
     fn a_hole_in_the_silhouette_does_not_stop_the_patches_being_fitted() {
-        let lm = landmarks(&[
-            ("GT", 100.0, 10.0),
-            ("LE", 100.0, 200.0),
-            ("HF", 100.0, 210.0),
-            ("LM", 100.0, 400.0),
-        ]);
+        let lm = vertical_knee();
         // The shank's width samples are at y 267 to 343, 9.5 px apart.
         let bar_with_hole = |hole: std::ops::Range<u32>| {
             GrayImage::from_fn(200, 420, move |x, y| {
@@ -410,10 +416,7 @@ mod tests {
         let mut patches = landmark_only.clone();
         let n = fit_patches_to_mask(&mut patches, Protocol::Knee, &lm, &bar_with_hole(320..350));
         assert_eq!(n, 2);
-        let shank: Vec<&PatchSpec> = patches
-            .iter()
-            .filter(|p| p.segment == Segment::Shank)
-            .collect();
+        let shank = of(&patches, Segment::Shank);
         assert_eq!(shank.len(), 2, "{shank:?}");
         for p in shank {
             let half = f64::from(p.size_px[1]) / 2.0;
@@ -427,15 +430,10 @@ mod tests {
         let mut patches = landmark_only.clone();
         let n = fit_patches_to_mask(&mut patches, Protocol::Knee, &lm, &bar_with_hole(290..340));
         assert_eq!(n, 1);
-        let shank_before: Vec<&PatchSpec> = landmark_only
-            .iter()
-            .filter(|p| p.segment == Segment::Shank)
-            .collect();
-        let shank_after: Vec<&PatchSpec> = patches
-            .iter()
-            .filter(|p| p.segment == Segment::Shank)
-            .collect();
-        assert_eq!(shank_before, shank_after);
+        assert_eq!(
+            of(&landmark_only, Segment::Shank),
+            of(&patches, Segment::Shank)
+        );
     }
 
     /// The shank's front half is missing from the mask (as dark as a box behind it): one
@@ -448,21 +446,13 @@ mod tests {
             let on = (80..120).contains(&x) && (y < 210 || x <= 100);
             image::Luma([if on { 255 } else { 0 }])
         });
-        let lm = landmarks(&[
-            ("GT", 100.0, 10.0),
-            ("LE", 100.0, 200.0),
-            ("HF", 100.0, 210.0),
-            ("LM", 100.0, 400.0),
-        ]);
+        let lm = vertical_knee();
         let mut patches = suggest_patches(Protocol::Knee, WalkingDirection::LeftToRight, &lm);
         assert_eq!(
             fit_patches_to_mask(&mut patches, Protocol::Knee, &lm, &mask),
             2
         );
-        let shank: Vec<&PatchSpec> = patches
-            .iter()
-            .filter(|p| p.segment == Segment::Shank)
-            .collect();
+        let shank = of(&patches, Segment::Shank);
         assert_eq!(shank.len(), 1, "{shank:?}");
         let p = shank[0];
         assert_eq!(p.role, PatchRole::Main);
@@ -492,10 +482,7 @@ mod tests {
         ]);
         let mut patches = suggest_patches(Protocol::LowerLimb, WalkingDirection::LeftToRight, &lm);
         fit_patches_to_mask(&mut patches, Protocol::LowerLimb, &lm, &mask);
-        let pelvis: Vec<&PatchSpec> = patches
-            .iter()
-            .filter(|p| p.segment == Segment::Pelvis)
-            .collect();
+        let pelvis = of(&patches, Segment::Pelvis);
         assert_eq!(pelvis.len(), 1, "{pelvis:?}");
         let p = pelvis[0];
         assert_eq!(p.role, PatchRole::Main);
