@@ -559,16 +559,15 @@ fn probe_frames(source: &mut dyn FrameSource, setup: &TrialSetup) -> Option<Prob
 }
 
 /// `background` brightened or darkened to the exposure of `frame`: scaled by the frame's
-/// gain against it, a line across the picture ([`crate::hybrid::gain_across`]). With the
+/// gain against it, a line across the picture ([`crate::segmentation::gain_across`]). With the
 /// camera's exposure drifting by ±20 % over a clip, the whole reference frame differed from
 /// the clip's median, the silhouette was the picture, and the suggested patches stayed where
 /// the landmarks alone put them, straddling the leg's edges: knee RMSD 15.8° instead of 0.1°.
 fn at_exposure_of(background: &RgbImage, frame: &RgbImage) -> RgbImage {
-    let (a, b) = crate::hybrid::gain_across(frame, background);
+    let (a, b) = crate::segmentation::gain_across(frame, background);
     let mut scaled = background.clone();
     let w = scaled.width() as usize;
-    let drifted = (a - 1.0).abs() > 0.01 || (a + b * w as f64 - 1.0).abs() > 0.01;
-    if w == 0 || !drifted {
+    if w == 0 || crate::segmentation::exposure::is_unit_gain((a, b), scaled.width()) {
         return scaled;
     }
     for row in scaled.as_mut().chunks_exact_mut(3 * w) {

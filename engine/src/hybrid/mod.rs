@@ -49,8 +49,13 @@ use crate::geometry::{
 use crate::io::session::Anthropometrics;
 use crate::job::{Progress, ProgressFn};
 use crate::kinematics::{Angle, Segment, SegmentThetas};
+use crate::segmentation::exposure::is_unit_gain;
 use crate::segmentation::runs::label_runs;
 use crate::video::{Frame, FrameSource, VideoError};
+
+/// The exposure gain of a frame against a background; it moved to [`crate::segmentation`],
+/// where the background is made, and stays reachable here.
+pub use crate::segmentation::gain_across;
 
 use self::ops::{
     circle_curve_intersections, convex_hull, fill_convex_polygon, fit_line_robust, inner_boundary,
@@ -1810,8 +1815,7 @@ pub fn foreground_from_background(
         }
     };
     let (a, b) = gain_across(frame, background);
-    let drifted = (a - 1.0).abs() > 0.01 || (a + b * f64::from(w) - 1.0).abs() > 0.01;
-    if drifted && w > 0 {
+    if !is_unit_gain((a, b), w) && w > 0 {
         let gains: Vec<f32> = (0..w).map(|x| (a + b * f64::from(x)) as f32).collect();
         for ((crow, frow), brow) in class
             .as_mut()
@@ -1898,60 +1902,6 @@ fn hysteresis(class: &GrayImage) -> GrayImage {
         }
     }
     mask
-}
-
-/// Grid step, pixels, of the samples [`gain_across`] fits.
-const GAIN_SAMPLE_STEP_PX: usize = 8;
-
-/// The gain of `frame` against `background` as a line across the picture, `a + b x` (`x` in
-/// pixels): least squares on the ratio of their (R + G + B) on a grid of pixels, twice more
-/// without the samples over three median absolute deviations off (the subject, whose ratio
-/// is anything). `(1, 0)` where too few samples are bright enough to tell.
-pub fn gain_across(frame: &RgbImage, background: &RgbImage) -> (f64, f64) {
-    let (w, h) = frame.dimensions();
-    if background.dimensions() != (w, h) {
-        return (1.0, 0.0);
-    }
-    let (f, g) = (frame.as_raw(), background.as_raw());
-    let mut samples: Vec<(f64, f64)> = Vec::new();
-    for y in (GAIN_SAMPLE_STEP_PX / 2..h as usize).step_by(GAIN_SAMPLE_STEP_PX) {
-        for x in (GAIN_SAMPLE_STEP_PX / 2..w as usize).step_by(GAIN_SAMPLE_STEP_PX) {
-            let i = 3 * (y * w as usize + x);
-            let sum = |v: &[u8]| f64::from(v[i]) + f64::from(v[i + 1]) + f64::from(v[i + 2]);
-            let (sf, sb) = (sum(f), sum(g));
-            if sb >= 60.0 {
-                samples.push((x as f64, sf / sb));
-            }
-        }
-    }
-    if samples.len() < 20 {
-        return (1.0, 0.0);
-    }
-    let median = |mut v: Vec<f64>| {
-        let k = v.len() / 2;
-        *v.select_nth_unstable_by(k, f64::total_cmp).1
-    };
-    let (mut a, mut b) = (median(samples.iter().map(|s| s.1).collect()), 0.0);
-    for _ in 0..2 {
-        let residual = |s: &(f64, f64)| s.1 - (a + b * s.0);
-        let mad = median(samples.iter().map(|s| residual(s).abs()).collect());
-        let limit = 3.0 * mad.max(0.005);
-        let kept: Vec<&(f64, f64)> = samples
-            .iter()
-            .filter(|s| residual(s).abs() <= limit)
-            .collect();
-        if kept.len() < 20 {
-            break;
-        }
-        let n = kept.len() as f64;
-        let mx = kept.iter().map(|s| s.0).sum::<f64>() / n;
-        let my = kept.iter().map(|s| s.1).sum::<f64>() / n;
-        let sxx: f64 = kept.iter().map(|s| (s.0 - mx).powi(2)).sum();
-        let sxy: f64 = kept.iter().map(|s| (s.0 - mx) * (s.1 - my)).sum();
-        b = if sxx > 0.0 { sxy / sxx } else { 0.0 };
-        a = my - b * mx;
-    }
-    (a, b)
 }
 
 /// One frame of a [`HybridRun`].

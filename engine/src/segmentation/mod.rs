@@ -4,15 +4,19 @@
 //!   initialised from a temporal median of the clip so that a subject already in view in the
 //!   first frame is foreground from the start.
 //! - [`cleanup`]: small-blob removal and hole filling of the masks.
+//! - [`exposure`]: a frame's exposure gain against the background, and the background's
+//!   median taken over frames brought to one exposure.
 //!
 //! Masks are [`GrayImage`](image::GrayImage)s with [`FOREGROUND`] (255) on the subject and
 //! [`BACKGROUND`] (0) elsewhere.
 
 pub mod cleanup;
+pub mod exposure;
 pub mod mog;
 pub(crate) mod runs;
 
 pub use cleanup::{clean_mask, fill_holes, remove_small_blobs};
+pub use exposure::{exposure_matched_median_rgb, gain_across};
 pub use mog::{
     background_from_source, temporal_median_gray, temporal_median_rgb, MogModel, MogParams,
 };

@@ -572,7 +572,8 @@ pub(crate) fn sampled_frames(frames: &RangeInclusive<usize>, samples: usize) -> 
 }
 
 /// The clip's background: the per-pixel median of `samples` frames spread evenly over
-/// `frames` (both ends included), in colour.
+/// `frames` (both ends included), in colour, the frames brought to one exposure first
+/// ([`super::exposure_matched_median_rgb`]).
 ///
 /// # Errors
 /// [`SegmentationError::NoFrames`] when the range is empty or `samples` is 0;
@@ -590,7 +591,7 @@ pub fn background_from_source(
         picked.push(source.frame(index)?.rgb);
     }
     let refs: Vec<&RgbImage> = picked.iter().map(|f| f.as_ref()).collect();
-    temporal_median_rgb(&refs)
+    super::exposure_matched_median_rgb(&refs)
 }
 
 #[cfg(test)]
