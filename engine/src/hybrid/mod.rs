@@ -1560,21 +1560,30 @@ fn foot_axis(
         }
         let from = params.heel_skip_fraction * length;
         let to = params.rear_sole_fraction * length;
-        let sole: Vec<ImagePoint> = envelope
+        let along_sole: Vec<ImagePoint> = envelope
             .iter()
             .flatten()
             .filter(|e| e.0 - u_min >= from && e.0 - u_min <= to)
             .map(|&(cu, cw)| {
-                let p = ImagePoint::new(
+                ImagePoint::new(
                     origin.x + cu * u.dx + cw * down.dx,
                     origin.y + cu * u.dy + cw * down.dy,
-                );
-                match gray {
-                    Some(g) => offset(p, down, edge_offset_px(g, p, down)),
-                    None => p,
-                }
+                )
             })
             .collect();
+        let sole: Vec<ImagePoint> = match gray {
+            Some(g) => along_sole
+                .iter()
+                .filter(|&&p| edge_contrast(g, p, down) >= SOLE_MIN_CONTRAST)
+                .map(|&p| offset(p, down, edge_offset_px(g, p, down)))
+                .collect(),
+            None => along_sole.clone(),
+        };
+        // Where the sock stands over something as pale as itself, the mask's lower edge is
+        // where that thing begins, not the sole: such a foot is not seen.
+        if 2 * sole.len() < along_sole.len() {
+            return None;
+        }
         let line = fit_line_robust(&sole, 1.0)?;
         // The foot points forward: theta(foot) in (-90, 90).
         let mut d = line.direction;
@@ -1618,8 +1627,7 @@ fn foot_axis(
 /// tilted the foot by up to 3.5 degrees, on the profile by 0.85.
 fn edge_offset_px(gray: &GrayImage, p: ImagePoint, out: ImageVector) -> f64 {
     let at = |t: f64| gray_bilinear(gray, p.x + t * out.dx, p.y + t * out.dy);
-    let inside = 0.5 * (at(-2.0) + at(-1.0));
-    let beyond = 0.5 * (at(2.0) + at(3.0));
+    let (inside, beyond) = edge_sides(gray, p, out);
     if (inside - beyond).abs() < EDGE_MIN_CONTRAST {
         return 0.5;
     }
@@ -1641,6 +1649,24 @@ fn edge_offset_px(gray: &GrayImage, p: ImagePoint, out: ImageVector) -> f64 {
 /// Least grey-level step across a garment's edge that [`edge_offset_px`] places to a
 /// fraction of a pixel.
 const EDGE_MIN_CONTRAST: f64 = 30.0;
+
+/// The mean grey level 1-2 px inside a garment's last pixel `p` and 2-3 px beyond it, along
+/// the unit `out`.
+fn edge_sides(gray: &GrayImage, p: ImagePoint, out: ImageVector) -> (f64, f64) {
+    let at = |t: f64| gray_bilinear(gray, p.x + t * out.dx, p.y + t * out.dy);
+    (0.5 * (at(-2.0) + at(-1.0)), 0.5 * (at(2.0) + at(3.0)))
+}
+
+/// How much brighter a garment is than what lies beyond its edge at `p` along `out`, grey
+/// levels ([`edge_sides`]).
+fn edge_contrast(gray: &GrayImage, p: ImagePoint, out: ImageVector) -> f64 {
+    let (inside, beyond) = edge_sides(gray, p, out);
+    inside - beyond
+}
+
+/// Least step, grey levels, from a sock to what is under its sole for the sole's edge to be
+/// seen: the lower edge of a sock over a box as pale as itself is the box's.
+const SOLE_MIN_CONTRAST: f64 = 15.0;
 
 /// `gray` at `(x, y)`, bilinear, the border replicated.
 fn gray_bilinear(gray: &GrayImage, x: f64, y: f64) -> f64 {

@@ -1299,3 +1299,51 @@ fn a_small_sock_s_sole_is_read_to_a_fraction_of_a_pixel() {
     assert!(worst[1] <= 1.0, "on the grey profile: {worst:?}");
     assert!(worst[0] > 3.0 * worst[1], "the mask alone: {worst:?}");
 }
+
+/// A sock standing over a box as pale as itself: its mask ends where the box begins, and the
+/// "sole" there is the box's top edge. A box under the heel only is left out of the sole's
+/// line (taken in, it tilted the foot); a box under the whole sole leaves the foot unmeasured.
+#[test]
+fn a_sock_over_a_box_as_pale_as_itself_gives_no_false_sole() {
+    let params = HybridParams::default();
+    // Sock rows 12..20, columns 10..36, over a dark floor; a pale box (222, the sock 230)
+    // from row 17 down under columns 10..box_end, where the mask stops at row 17.
+    for (box_end, seen) in [(10u32, true), (17, true), (36, false)] {
+        let boxed = |x: u32| (10..box_end).contains(&x);
+        let gray = GrayImage::from_fn(48, 36, |x, y| {
+            let sock = (10..36).contains(&x) && (12..20).contains(&y);
+            Luma([if boxed(x) && y >= 17 {
+                222
+            } else if sock {
+                230
+            } else if y >= 20 {
+                70
+            } else {
+                60
+            }])
+        });
+        let sock = GrayImage::from_fn(48, 36, |x, y| {
+            let bottom = if boxed(x) { 17 } else { 20 };
+            let on = (10..36).contains(&x) && (12..bottom).contains(&y);
+            Luma([if on { ON } else { 0 }])
+        });
+        let found = foot_axis(
+            &sock,
+            Some(&gray),
+            Some(ImagePoint::new(12.0, 12.0)),
+            Some(ImageVector { dx: 0.0, dy: -1.0 }),
+            WalkingDirection::LeftToRight,
+            None,
+            &params,
+        );
+        assert_eq!(found.is_some(), seen, "box under columns 10..{box_end}");
+        if let Some((axis, _)) = found {
+            let d = axis.from.to(axis.to);
+            let tilt_deg = d.dy.atan2(d.dx).to_degrees();
+            assert!(
+                tilt_deg.abs() < 1.0,
+                "box to {box_end}: {tilt_deg:.2} degrees"
+            );
+        }
+    }
+}
