@@ -17,9 +17,9 @@ use image::{GrayImage, RgbImage};
 use crate::calibration::calibrate_plane_from_image;
 use crate::geometry::ImagePoint;
 use crate::hybrid::{
-    foreground_from_background, measure_hybrid_frame, measure_hybrid_trial, HybridError,
-    HybridFrameResult, HybridMeasurement, HybridParams, HybridSetup, HybridTrialFrame,
-    StaticBackground,
+    foreground_from_background, gain_across, gray_at_unit_gain, measure_hybrid_frame,
+    measure_hybrid_trial, HybridError, HybridFrameResult, HybridMeasurement, HybridParams,
+    HybridSetup, HybridTrialFrame, StaticBackground,
 };
 use crate::io::overlay::{draw_hybrid_frame, write_frames, OverlayError, OverlayInfo};
 use crate::io::results::{FrameAngles, PatchPose};
@@ -742,8 +742,9 @@ fn measure_frame_alone(
         });
     }
     let foreground = foreground_from_background(rgb, background, FOREGROUND_THRESHOLD);
+    let gray = gray_at_unit_gain(video::gray_from_rgb(rgb), gain_across(rgb, background));
     measure_hybrid_frame(
-        &video::gray_from_rgb(rgb),
+        &gray,
         &foreground,
         setup,
         &HybridParams::default(),

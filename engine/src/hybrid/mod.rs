@@ -1760,6 +1760,43 @@ pub trait ForegroundModel {
     fn foregrounds(&mut self, frames: &[Frame]) -> Vec<Result<GrayImage, HybridError>> {
         frames.iter().map(|f| self.foreground(f)).collect()
     }
+
+    /// The exposure gain of `frame` against the model's picture of the scene, a line across
+    /// the picture `a + b x` ([`gain_across`]); the default `(1, 0)` (no exposure change).
+    /// The frame is measured brought back to that exposure ([`gray_at_unit_gain`]), so
+    /// the grey levels the measurement compares (the far leg in the shade, the garments'
+    /// threshold, edges) do not shrink and grow with the light.
+    fn exposure_gain(&self, frame: &Frame) -> (f64, f64) {
+        let _ = frame;
+        (1.0, 0.0)
+    }
+
+    /// [`ForegroundModel::exposure_gain`] of each of `frames`, in order; the default calls
+    /// it for each in turn.
+    fn exposure_gains(&self, frames: &[Frame]) -> Vec<(f64, f64)> {
+        frames.iter().map(|f| self.exposure_gain(f)).collect()
+    }
+}
+
+/// `gray` divided by the exposure gain `a + b x` ([`gain_across`]) it was taken at: the
+/// frame as it would look at the exposure of the background it was compared with. Every
+/// pixel is divided, the saturated ones too: they pile up at `255 / gain` as they piled up at
+/// 255 (left at 255 above their divided neighbours, they made a white garment in a bright
+/// frame look like two, one darker). Within 1 % of a unit gain, `gray` as it is.
+pub fn gray_at_unit_gain(mut gray: GrayImage, (a, b): (f64, f64)) -> GrayImage {
+    let w = gray.width() as usize;
+    if w == 0 || is_unit_gain((a, b), gray.width()) {
+        return gray;
+    }
+    let scale: Vec<f32> = (0..w)
+        .map(|x| 1.0 / (a + b * x as f64).max(1e-3) as f32)
+        .collect();
+    for row in gray.as_mut().chunks_exact_mut(w) {
+        for (v, &k) in row.iter_mut().zip(&scale) {
+            *v = (f32::from(*v) * k).round().min(255.0) as u8;
+        }
+    }
+    gray
 }
 
 /// Foreground by difference from a picture of the empty scene ("clean plate").
@@ -1774,6 +1811,14 @@ pub struct StaticBackground {
 impl ForegroundModel for StaticBackground {
     fn foreground(&mut self, frame: &Frame) -> Result<GrayImage, HybridError> {
         self.of(frame)
+    }
+
+    fn exposure_gain(&self, frame: &Frame) -> (f64, f64) {
+        gain_across(&frame.rgb, &self.background)
+    }
+
+    fn exposure_gains(&self, frames: &[Frame]) -> Vec<(f64, f64)> {
+        frames.par_iter().map(|f| self.exposure_gain(f)).collect()
     }
 
     fn foregrounds(&mut self, frames: &[Frame]) -> Vec<Result<GrayImage, HybridError>> {
@@ -2151,7 +2196,8 @@ pub fn measure_hybrid_trial(
 pub const TRIAL_BATCH_FRAMES: usize = 16;
 
 /// A frame as read and its foreground mask.
-type ReadFrame = (Frame, GrayImage);
+/// A frame, its foreground and its exposure gain ([`ForegroundModel::exposure_gain`]).
+type ReadFrame = (Frame, GrayImage, (f64, f64));
 
 fn read_batch(
     source: &mut dyn FrameSource,
@@ -2171,10 +2217,12 @@ fn read_batch(
         })
         .collect::<Result<Vec<Frame>, HybridError>>()?;
     let masks = foreground.foregrounds(&frames);
+    let gains = foreground.exposure_gains(&frames);
     frames
         .into_iter()
         .zip(masks)
-        .map(|(frame, mask)| Ok((frame, mask?)))
+        .zip(gains)
+        .map(|((frame, mask), gain)| Ok((frame, mask?, gain)))
         .collect()
 }
 
@@ -2196,11 +2244,12 @@ struct PreparedFrame {
 }
 
 fn prepare_frame(
-    (frame, mask): ReadFrame,
+    (frame, mask, gain): ReadFrame,
     setup: &HybridSetup,
     params: &HybridParams,
 ) -> Result<PreparedFrame, HybridError> {
-    let (index, time_s, gray) = (frame.index, frame.time_s, frame.gray());
+    let (index, time_s) = (frame.index, frame.time_s);
+    let gray = gray_at_unit_gain(frame.gray(), gain);
     drop(frame);
     let analysis = analyse_frame(&gray, &mask, setup, params)?;
     let socks = analysis

@@ -259,6 +259,23 @@ fn crouch_gait_realistic_right_to_left() {
     check_case("crouch, realistic, right to left", &scene, true, None);
 }
 
+/// The light swings the picture's gain through 0.8–1.2 (the realistic scene's drift raised
+/// from 0.06 to 0.2). Measured on the frames as they came, the far leg in the shade of a
+/// dark frame was too close in grey to the near one to be taken out: hip and knee RMSD 1.46
+/// and 2.28 degrees. On the frames brought back to the background's exposure
+/// ([`gray_at_unit_gain`]): 0.79 and 0.89. The ankle misses 4 of 60 frames, where the
+/// brightened sock stands over a cream box; hence its coverage limit.
+#[test]
+fn a_drifting_light_is_taken_out_of_the_grey_levels_measured() {
+    let scene = Scene {
+        seed: 40,
+        lighting_drift: 0.2,
+        ..Scene::realistic(WalkingDirection::LeftToRight)
+    };
+    let limits = [(1.2, 1.0, 0.95), (1.2, 1.0, 0.95), (1.2, 1.0, 0.9)];
+    check_case("realistic, lighting drift 0.2", &scene, false, Some(limits));
+}
+
 /// The right leg's model angles over the first full cycle of
 /// `btkdata/PiG/PiG_Motion3_FF.c3d`; `None` without the shared data.
 fn pig_curves() -> Option<render::GaitCurves> {
@@ -1346,4 +1363,20 @@ fn a_sock_over_a_box_as_pale_as_itself_gives_no_false_sole() {
             );
         }
     }
+}
+
+/// A frame taken at gain `1.25` (or along a line across it) is divided back; saturated pixels
+/// are divided too; within 1 % of a unit gain nothing changes.
+#[test]
+fn a_frame_is_brought_back_to_the_background_s_exposure() {
+    let gray = GrayImage::from_fn(100, 4, |x, _| Luma([if x < 50 { 200 } else { 255 }]));
+    let back = gray_at_unit_gain(gray.clone(), (1.25, 0.0));
+    assert_eq!(back.get_pixel(10, 1)[0], 160);
+    assert_eq!(back.get_pixel(60, 1)[0], 204);
+    // Gain 1.0 at x = 0 up to 1.5 at x = 100.
+    let line = gray_at_unit_gain(gray.clone(), (1.0, 0.005));
+    assert_eq!(line.get_pixel(0, 0)[0], 200);
+    assert_eq!(line.get_pixel(40, 0)[0], 167);
+    assert_eq!(line.get_pixel(99, 0)[0], 171);
+    assert_eq!(gray_at_unit_gain(gray.clone(), (1.005, 0.0)), gray);
 }
