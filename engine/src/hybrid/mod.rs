@@ -1788,6 +1788,14 @@ pub fn gray_at_unit_gain(mut gray: GrayImage, (a, b): (f64, f64)) -> GrayImage {
     if w == 0 || is_unit_gain((a, b), gray.width()) {
         return gray;
     }
+    let divided = |v: u8, gain: f64| (f64::from(v) / gain.max(1e-3)).round().min(255.0) as u8;
+    if (b * w as f64).abs() < 1e-3 {
+        // One gain over the picture (to 0.1 %): a table of the 256 grey levels.
+        let gain = a + b * w as f64 / 2.0;
+        let table: [u8; 256] = std::array::from_fn(|v| divided(v as u8, gain));
+        gray.iter_mut().for_each(|v| *v = table[usize::from(*v)]);
+        return gray;
+    }
     let scale: Vec<f32> = (0..w)
         .map(|x| 1.0 / (a + b * x as f64).max(1e-3) as f32)
         .collect();
