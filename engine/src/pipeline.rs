@@ -559,10 +559,11 @@ fn probe_frames(source: &mut dyn FrameSource, setup: &TrialSetup) -> Option<Prob
 }
 
 /// `background` brightened or darkened to the exposure of `frame`: scaled by the frame's
-/// gain against it, a line across the picture ([`crate::segmentation::gain_across`]). With the
-/// camera's exposure drifting by ±20 % over a clip, the whole reference frame differed from
-/// the clip's median, the silhouette was the picture, and the suggested patches stayed where
-/// the landmarks alone put them, straddling the leg's edges: knee RMSD 15.8° instead of 0.1°.
+/// gain against it, a line across the picture ([`crate::segmentation::gain_across`]). With
+/// the camera's exposure drifting by ±20 % over a clip, the whole reference frame differed
+/// from the clip's median, the silhouette was the picture, and the suggested patches stayed
+/// where the landmarks alone put them, straddling the leg's edges: knee RMSD 15.8° instead
+/// of 0.1°.
 fn at_exposure_of(background: &RgbImage, frame: &RgbImage) -> RgbImage {
     let (a, b) = crate::segmentation::gain_across(frame, background);
     let mut scaled = background.clone();

@@ -2203,8 +2203,8 @@ pub fn measure_hybrid_trial(
 /// Frames read ahead and analysed together in [`measure_hybrid_trial`].
 pub const TRIAL_BATCH_FRAMES: usize = 16;
 
-/// A frame as read and its foreground mask.
-/// A frame, its foreground and its exposure gain ([`ForegroundModel::exposure_gain`]).
+/// A frame as read, its foreground mask and its exposure gain
+/// ([`ForegroundModel::exposure_gain`]).
 type ReadFrame = (Frame, GrayImage, (f64, f64));
 
 fn read_batch(
