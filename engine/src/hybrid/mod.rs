@@ -1857,10 +1857,12 @@ impl StaticBackground {
 /// `threshold`, its one-pixel seams bridged, keeping only the largest 8-connected component
 /// (the subject).
 ///
-/// A white pixel (luma at least 150, its channels within 40 grey levels) brighter than the
-/// background in every channel by more than half the threshold is foreground too where it
-/// joins, through such pixels, one over the threshold: a white sock over a pale box of the
-/// background is lost otherwise, cut across, and its foot line tilts with the cut.
+/// A white pixel (luma at least 150, its channels within 40 grey levels) off the background
+/// by more than half the threshold, and [whiter than it](whiter_than_behind), is foreground
+/// too where it joins, through such pixels, one over the threshold: a white sock over a pale
+/// box of the background is lost otherwise, cut across, and its foot line tilts with the
+/// cut; white underwear over a cream box leaves a hole across the hips, and the near leg
+/// hangs from the torso by a thread.
 ///
 /// The camera's exposure may drift from the background's: the background is first scaled by
 /// the frame's gain, a line across the picture ([`gain_across`]), wherever that gain is more
@@ -1938,12 +1940,21 @@ pub fn foreground_from_background(
 const SATURATED_LEVEL: u8 = 254;
 
 /// Whether a white pixel `p`, `d` brighter than the background behind it per channel, is
-/// brighter than it by more than `low` in every channel the camera did not saturate. In a
-/// saturated one how much brighter is lost: a white sock in a brightening light over a pale
-/// box reads 255 where the box does too.
+/// whiter than that background: either brighter than it by more than `low` in every channel
+/// the camera did not saturate (in a saturated one how much brighter is lost: a white sock
+/// in a brightening light over a pale box reads 255 where the box does too), or darker in
+/// none by more than the camera's noise ([`NOT_DARKER_FRACTION`] of `low`). White reflects
+/// every channel at least as well as any surface behind it; a tinted one (a cream box)
+/// differs from it in the channel it absorbs only, and the box itself differs from its
+/// picture by the camera's noise, under half the threshold.
 fn whiter_than_behind(p: &[u8], d: [f32; 3], low: f32) -> bool {
     (0..3).all(|c| p[c] >= SATURATED_LEVEL || d[c] > low)
+        || (0..3).all(|c| d[c] >= -NOT_DARKER_FRACTION * low)
 }
+
+/// How much darker than the background, as a fraction of half the threshold, a white
+/// pixel may be in a channel and still count as no darker: the camera's noise.
+const NOT_DARKER_FRACTION: f32 = 0.25;
 
 /// Luma at or above which a neutral pixel may be a white garment.
 const WHITE_MIN_LUMA: u8 = 150;

@@ -1132,6 +1132,50 @@ fn a_white_sock_over_a_pale_box_is_foreground_where_it_joins_the_leg() {
     assert!(!on(20, 50), "the box itself");
 }
 
+/// White underwear over a cream box differs from it by less than half the threshold in red
+/// and green, by more in blue: white is no darker than any surface behind it in any channel,
+/// so brighter in one by over half the threshold and darker in none, it is foreground where
+/// it joins the body. The box itself, in the camera's noise, and white over a box as white
+/// as itself are not.
+#[test]
+fn white_underwear_over_a_cream_box_is_foreground_where_it_joins_the_body() {
+    let (w, h) = (60, 60);
+    let mut background = RgbImage::from_pixel(w, h, image::Rgb([60, 105, 86]));
+    // A cream box behind the hips, a white one lower down behind the leg.
+    fill_rect(&mut background, 8, 52, 28, 44, [232, 234, 214]);
+    fill_rect(&mut background, 8, 52, 50, 58, [238, 238, 238]);
+    let mut frame = background.clone();
+    // The torso, brown, down to the underwear; the underwear on the box; the leg below.
+    fill_rect(&mut frame, 20, 40, 0, 30, [120, 80, 60]);
+    fill_rect(&mut frame, 18, 42, 30, 40, [240, 240, 238]);
+    fill_rect(&mut frame, 25, 31, 40, 50, [120, 80, 60]);
+    // A white patch as white as the lower box, below the leg.
+    fill_rect(&mut frame, 24, 32, 50, 56, [244, 244, 244]);
+    // The camera's noise, up to 4 grey levels either way in every channel.
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    for p in frame.pixels_mut() {
+        for c in p.0.iter_mut() {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            let n = (state >> 33) % 9;
+            *c = (i32::from(*c) + n as i32 - 4).clamp(0, 255) as u8;
+        }
+    }
+    let mask = foreground_from_background(&frame, &background, 30);
+    let on = |x: u32, y: u32| mask.get_pixel(x, y)[0] != 0;
+    for y in 30..40 {
+        for x in 18..42 {
+            assert!(on(x, y), "underwear ({x}, {y})");
+        }
+    }
+    assert!(on(30, 10) && on(28, 45), "torso and leg");
+    for (x, y) in [(10, 35), (48, 30), (50, 43), (14, 41)] {
+        assert!(!on(x, y), "the cream box ({x}, {y})");
+    }
+    assert!(!on(28, 54), "white over a box as white");
+}
+
 /// In a frame brighter than the background the white sock reads 255 in every channel, and
 /// so does the pale box behind it in its blue one: the sock is still foreground where it joins
 /// the leg (no channel the camera saturated counts against it), and the box is not.
