@@ -575,7 +575,11 @@ fn chamfer_distance_reference(mask: &GrayImage) -> Vec<f32> {
 /// light leaves in shade.
 ///
 /// The skin (foreground, not garment) and the garments are each tested for two clear
-/// populations of grey ([`ops::darker_mode_valley`]); where found, the darker population's
+/// populations of grey ([`ops::darker_mode_valley`]), the skin's on the 3 x 3 mean
+/// ([`mean3`]: a dark frame brought back to the background's exposure carries the sensor's
+/// noise multiplied, and the far thigh's shade ran into the near one's), the white's on
+/// `gray` itself (on the mean the near sock's rim joined the dim class); where found, the
+/// darker population's
 /// thick parts (blobs with at least `min_area_px` pixels whose four neighbours are all in
 /// the blob: the far thigh and shank, the far sock, not the one-pixel fringes that blur
 /// leaves along edges) are taken out of the silhouette, and the far sock out of `garments`.
@@ -587,11 +591,13 @@ fn near_silhouette(
     garments: &mut GrayImage,
     min_area_px: usize,
 ) -> GrayImage {
+    let smooth = mean3(gray);
     let mut skin_hist = [0u64; 256];
     let mut white_hist = [0u64; 256];
-    for ((&g, &f), &w) in gray
+    for (((&g, &m), &f), &w) in gray
         .as_raw()
         .iter()
+        .zip(smooth.as_raw())
         .zip(foreground.as_raw())
         .zip(garments.as_raw())
     {
@@ -599,7 +605,7 @@ fn near_silhouette(
             if w != 0 {
                 white_hist[usize::from(g)] += 1;
             } else {
-                skin_hist[usize::from(g)] += 1;
+                skin_hist[usize::from(m)] += 1;
             }
         }
     }
@@ -610,7 +616,7 @@ fn near_silhouette(
         let dark = GrayImage::from_fn(w, h, |x, y| {
             let i = (y * w + x) as usize;
             let is =
-                foreground.as_raw()[i] != 0 && garments.as_raw()[i] == 0 && gray.as_raw()[i] <= v;
+                foreground.as_raw()[i] != 0 && garments.as_raw()[i] == 0 && smooth.as_raw()[i] <= v;
             Luma([if is { ON } else { 0 }])
         });
         changed |= take_out_thick(&dark, min_area_px, &mut [&mut near]);
@@ -636,6 +642,32 @@ fn near_silhouette(
         Some(b) => labels.mask_of(&[b.label]),
         None => near,
     }
+}
+
+/// The mean of every pixel's 3 x 3 neighbourhood (the border replicated), rounded.
+fn mean3(gray: &GrayImage) -> GrayImage {
+    let (w, h) = (gray.width() as usize, gray.height() as usize);
+    if w == 0 || h == 0 {
+        return gray.clone();
+    }
+    let src = gray.as_raw();
+    // Rows first: each pixel's sum with its left and right neighbours.
+    let mut rows = vec![0u16; w * h];
+    for (row, out) in src.chunks_exact(w).zip(rows.chunks_exact_mut(w)) {
+        for x in 0..w {
+            let (l, r) = (x.saturating_sub(1), (x + 1).min(w - 1));
+            out[x] = u16::from(row[l]) + u16::from(row[x]) + u16::from(row[r]);
+        }
+    }
+    let mut out = GrayImage::new(w as u32, h as u32);
+    for (y, dst) in out.as_mut().chunks_exact_mut(w).enumerate() {
+        let (a, b) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        for x in 0..w {
+            let sum = rows[a * w + x] + rows[y * w + x] + rows[b * w + x];
+            dst[x] = ((sum + 4) / 9) as u8;
+        }
+    }
+    out
 }
 
 /// `mask` with every off pixel between two on pixels (left and right, or above and below)

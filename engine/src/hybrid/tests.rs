@@ -263,7 +263,8 @@ fn crouch_gait_realistic_right_to_left() {
 /// from 0.06 to 0.2). Measured on the frames as they came, the far leg in the shade of a
 /// dark frame was too close in grey to the near one to be taken out: hip and knee RMSD 1.46
 /// and 2.28 degrees. On the frames brought back to the background's exposure
-/// ([`gray_at_unit_gain`]): 0.79 and 0.89. The ankle misses 4 of 60 frames, where the
+/// ([`gray_at_unit_gain`]): 0.79 and 0.89; with the skin's shades told apart on the 3 x 3
+/// mean (the next test), 0.47 and 0.70. The ankle misses 3 of 60 frames, where the
 /// brightened sock stands over a cream box; hence its coverage limit.
 #[test]
 fn a_drifting_light_is_taken_out_of_the_grey_levels_measured() {
@@ -274,6 +275,24 @@ fn a_drifting_light_is_taken_out_of_the_grey_levels_measured() {
     };
     let limits = [(1.2, 1.0, 0.95), (1.2, 1.0, 0.95), (1.2, 1.0, 0.9)];
     check_case("realistic, lighting drift 0.2", &scene, false, Some(limits));
+}
+
+/// The light swings the gain through 0.7–1.3. In the darkest frames, brought back to the
+/// background's exposure, the sensor's noise is multiplied by up to 1 / 0.7 and the far
+/// thigh's skin mode, some 14 grey levels under the near one's, runs into it: no valley
+/// between them, the far leg stays in the silhouette and the thigh is read between the two.
+/// Hip, knee and ankle RMSD were 1.58, 3.80 and 2.52 degrees. The skin's shades are now told
+/// apart on the 3 x 3 mean, which takes the noise down by three: 0.76, 0.73 and 0.76, on 55
+/// of the 60 frames (hence the coverage limits).
+#[test]
+fn the_far_leg_is_told_by_its_shade_in_the_darkest_frames_of_a_drifting_light() {
+    let scene = Scene {
+        seed: 34,
+        lighting_drift: 0.3,
+        ..Scene::realistic(WalkingDirection::LeftToRight)
+    };
+    let limits = [(1.0, 1.0, 0.9), (1.0, 1.0, 0.9), (1.0, 1.0, 0.9)];
+    check_case("realistic, lighting drift 0.3", &scene, false, Some(limits));
 }
 
 /// The right leg's model angles over the first full cycle of
@@ -916,6 +935,44 @@ fn fast_morphology_equals_the_definition() {
             );
         }
     }
+}
+
+/// Random grey images, 1 x 1 to 24 x 24: the separable 3 x 3 mean equals the nine-pixel
+/// sum over the clamped neighbourhood, rounded half up; a flat image stays as it is.
+#[test]
+fn the_3x3_mean_is_the_mean_of_the_clamped_neighbourhood() {
+    let mut state = 0x5851_f42d_4c95_7f2du64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    for case in 0..200 {
+        let w = 1 + (next() % 24) as u32;
+        let h = 1 + (next() % 24) as u32;
+        let gray = GrayImage::from_fn(w, h, |_, _| Luma([(next() % 256) as u8]));
+        let fast = mean3(&gray);
+        for y in 0..h {
+            for x in 0..w {
+                let mut sum = 0u32;
+                for dy in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        let xx = (i64::from(x) + dx).clamp(0, i64::from(w) - 1) as u32;
+                        let yy = (i64::from(y) + dy).clamp(0, i64::from(h) - 1) as u32;
+                        sum += u32::from(gray.get_pixel(xx, yy)[0]);
+                    }
+                }
+                assert_eq!(
+                    u32::from(fast.get_pixel(x, y)[0]),
+                    (sum + 4) / 9,
+                    "case {case}: {w}x{h} at ({x}, {y})"
+                );
+            }
+        }
+    }
+    let flat = GrayImage::from_pixel(7, 5, Luma([200]));
+    assert_eq!(mean3(&flat), flat);
 }
 
 /// Random masks, sparse to dense: the row-vectorised chamfer distance equals the two
