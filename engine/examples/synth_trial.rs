@@ -6,7 +6,7 @@
 //! cargo run -p sagitta_engine --example synth_trial -- OUT_DIR [--protocol knee]
 //!     [--c3d FILE] [--side right] [--direction left-to-right] [--mm-per-px 2.2, lower-limb 3.0]
 //!     [--size 640x480] [--noise 3] [--drift 0.15] [--jpeg 80] [--clutter] [--arm]
-//!     [--crouch 25] [--child] [--frames 90] [--seed 1] [--jpeg-files]
+//!     [--crouch 25] [--child] [--frames 90] [--seed 1] [--jpeg-files] [--skin 224,172,140]
 //! ```
 //! Then `sagitta run OUT_DIR/synth.sagitta.json --out RESULTS` tracks it and
 //! `OUT_DIR/truth.csv` holds the true angles.
@@ -15,8 +15,9 @@
 //! (`sagitta_engine::synth::hybrid`), with the subject's M1 and M2 and a scale calibration
 //! (default 3.5 mm per pixel, 480x360) in the session; it takes `--direction`, `--side`,
 //! `--mm-per-px`, `--size`, `--noise`, `--drift`, `--jpeg`, `--clutter`, `--arm`, `--crouch`,
-//! `--frames`, `--seed` and `--realistic` (the clinic-like scene: clutter, arm, noise, blur,
-//! JPEG-like blocks, drifting light).
+//! `--frames`, `--seed`, `--skin` (the skin's RGB, default a medium-dark 122,82,60) and
+//! `--realistic` (the clinic-like scene: clutter, arm, noise, blur, JPEG-like blocks, drifting
+//! light).
 //!
 //! For the other protocols `--realistic` is `--clutter --arm` with at least `--noise 3`,
 //! `--drift 0.15` and `--jpeg 70`. With the arm in front of the segments in the reference
@@ -49,7 +50,7 @@ fn run() -> Result<(), String> {
     const USAGE: &str = "usage: synth_trial OUT_DIR [--protocol P] [--c3d FILE] [--side S] \
         [--direction D] [--mm-per-px X] [--size WxH] [--realistic] [--noise SIGMA] [--drift F] \
         [--jpeg Q] [--clutter] [--arm] [--child] [--jpeg-files] [--crouch DEG] [--frames N] \
-        [--seed N]";
+        [--seed N] [--skin R,G,B]";
     let mut args = std::env::args().skip(1);
     let out = args.next().ok_or(USAGE)?;
     // `synth_trial --help` once rendered a trial into a folder named `--help`.
@@ -63,6 +64,7 @@ fn run() -> Result<(), String> {
     let mut frames = 90usize;
     let mut child = false;
     let mut jpeg_files = false;
+    let mut skin: Option<[u8; 3]> = None;
     let mut mm_per_px: Option<f64> = None;
     let mut size: Option<(u32, u32)> = None;
     let mut realistic = false;
@@ -121,6 +123,14 @@ fn run() -> Result<(), String> {
             "--crouch" => crouch = value(&mut i)?.parse().map_err(|e| format!("{e}"))?,
             "--frames" => frames = value(&mut i)?.parse().map_err(|e| format!("{e}"))?,
             "--seed" => scene.seed = value(&mut i)?.parse().map_err(|e| format!("{e}"))?,
+            "--skin" => {
+                let v = value(&mut i)?;
+                let c: Vec<u8> = v
+                    .split(',')
+                    .map(|x| x.trim().parse().map_err(|e| format!("--skin R,G,B: {e}")))
+                    .collect::<Result<_, _>>()?;
+                skin = Some(<[u8; 3]>::try_from(c).map_err(|_| "--skin R,G,B")?);
+            }
             other => return Err(format!("unknown option {other}")),
         }
         i += 1;
@@ -168,6 +178,9 @@ fn run() -> Result<(), String> {
             hybrid_scene.lighting_drift = scene.lighting_drift;
         }
         hybrid_scene.seed = scene.seed;
+        if let Some(rgb) = skin {
+            hybrid_scene.skin_rgb = rgb;
+        }
         let params = HybridTrialParams {
             scene: hybrid_scene,
             dims: dims_for_width(w),

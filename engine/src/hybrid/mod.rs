@@ -4,8 +4,10 @@
 //!
 //! Per frame ([`measure_hybrid_frame`]), from the grey picture and a foreground mask (its
 //! one-pixel seams bridged):
-//! 1. garments: foreground pixels brighter than Otsu's threshold of the foreground's
-//!    histogram (or [`HybridParams::garment_threshold`]), opened by the 3 x 3 square (no
+//! 1. garments: foreground pixels whose white level (twice the darkest channel less the
+//!    brightest, [`white_level_at_unit_gain`]: skin, however pale, is dark in blue) is over
+//!    Otsu's threshold of the foreground's histogram of it (or
+//!    [`HybridParams::garment_threshold`]), opened by the 3 x 3 square (no
 //!    one- or two-pixel lines of lit edges), labelled into 8-connected blobs;
 //!    then, where the skin (or the white) holds a second, clearly darker population (the
 //!    far leg in the near one's shade, [`ops::darker_mode_valley`]), its thick blobs are
@@ -187,8 +189,10 @@ impl HybridSetup {
 /// Settings of the hybrid measurement. Fractions of the "leg length" are of M1 + M2 in pixels.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HybridParams {
-    /// Garments are foreground pixels brighter than this grey level; `None` (default): Otsu's
-    /// threshold of the foreground pixels' histogram, frame by frame.
+    /// Garments are foreground pixels whose white level is over this one (for a neutral
+    /// pixel, its grey level; see [`white_level_at_unit_gain`]; the grey level itself where
+    /// the colour is not given); `None` (default): Otsu's threshold of the foreground
+    /// pixels' histogram, frame by frame.
     pub garment_threshold: Option<u8>,
     /// Garment blobs smaller than this are noise, pixels (default 30).
     pub min_garment_area_px: usize,
@@ -306,7 +310,7 @@ pub struct HybridMeasurement {
 /// Everything a GUI draws over a frame, besides the axes in [`HybridMeasurement::axes`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct HybridOverlay {
-    /// The garment threshold used (grey level; garments are brighter).
+    /// The garment threshold used (white level; garments are brighter).
     pub garment_threshold: u8,
     /// All garment pixels (0/255).
     pub garments: GrayImage,
@@ -356,33 +360,76 @@ struct FrameAnalysis {
     thick: Vec<bool>,
 }
 
+/// Where [`analyse_frame`] takes the garments' white level from.
+#[derive(Clone, Copy)]
+enum WhiteSource<'a> {
+    /// The grey picture itself.
+    Gray,
+    /// A white level of the frame's size ([`white_level_at_unit_gain`]).
+    Level(&'a GrayImage),
+    /// The colour frame and its exposure gain: the white level is made for the foreground's
+    /// bounding box only.
+    Colour(&'a RgbImage, (f64, f64)),
+}
+
 fn analyse_frame(
     gray: &GrayImage,
+    white: WhiteSource<'_>,
     foreground: &GrayImage,
     setup: &HybridSetup,
     params: &HybridParams,
 ) -> Result<FrameAnalysis, HybridError> {
     setup.validate()?;
     let (fw, fh) = gray.dimensions();
-    if foreground.dimensions() != (fw, fh) {
-        return Err(HybridError::MaskSize {
-            mask_width: foreground.width(),
-            mask_height: foreground.height(),
-            frame_width: fw,
-            frame_height: fh,
-        });
+    let white_size = match white {
+        WhiteSource::Gray => None,
+        WhiteSource::Level(m) => Some(m.dimensions()),
+        WhiteSource::Colour(rgb, _) => Some(rgb.dimensions()),
+    };
+    for (mw, mh) in std::iter::once(foreground.dimensions()).chain(white_size) {
+        if (mw, mh) != (fw, fh) {
+            return Err(HybridError::MaskSize {
+                mask_width: mw,
+                mask_height: mh,
+                frame_width: fw,
+                frame_height: fh,
+            });
+        }
     }
-    let (origin, gray, foreground) = crop_to_foreground(gray, foreground, ROI_MARGIN_PX);
+    let (origin, cropped, foreground) = crop_to_foreground(gray, foreground, ROI_MARGIN_PX);
     let foreground = bridge_one_pixel_gaps(&foreground);
-    let (w, h) = gray.dimensions();
+    let (w, h) = cropped.dimensions();
+    // The garments are told by their white level: the darkest channel where the colour is
+    // known (white is bright in all three; skin, however pale, is dark in blue), else grey.
+    let white = match white {
+        WhiteSource::Gray => cropped.clone(),
+        WhiteSource::Level(white) => {
+            image::imageops::crop_imm(white, origin.0, origin.1, w, h).to_image()
+        }
+        WhiteSource::Colour(rgb, (a, b)) => {
+            // The crop's rows read in place; the gain line a + b x in the crop's columns.
+            let (x0, y0) = (origin.0 as usize, origin.1 as usize);
+            let stride = 3 * rgb.width() as usize;
+            let mut level = GrayImage::new(w, h);
+            for (y, dst) in level.as_mut().chunks_exact_mut(w as usize).enumerate() {
+                let start = (y0 + y) * stride + 3 * x0;
+                let row = &rgb.as_raw()[start..start + 3 * w as usize];
+                for (d, p) in dst.iter_mut().zip(row.chunks_exact(3)) {
+                    *d = white_level_of(p);
+                }
+            }
+            gray_at_unit_gain(level, (a + b * f64::from(origin.0), b))
+        }
+    };
+    let gray = cropped;
     let threshold = params
         .garment_threshold
-        .or_else(|| otsu_threshold_masked(&gray, &foreground))
+        .or_else(|| otsu_threshold_masked(&white, &foreground))
         .unwrap_or(u8::MAX);
     let mut bright = GrayImage::new(w, h);
     for ((dst, &g), &f) in bright
         .iter_mut()
-        .zip(gray.as_raw())
+        .zip(white.as_raw())
         .zip(foreground.as_raw())
     {
         if f != 0 && g > threshold {
@@ -1718,6 +1765,8 @@ fn gray_bilinear(gray: &GrayImage, x: f64, y: f64) -> f64 {
 }
 
 /// Measures one frame: `gray` the picture, `foreground` the subject's mask (0/255, same size).
+/// The garments are told by their grey level; with the colour frame, use
+/// [`measure_hybrid_frame_with_white`], as the trial does.
 ///
 /// `sock_hint`: where the sock of the leg in focus is expected (e.g. from the previous
 /// frame); the sock candidate nearest to it is used. Without a hint the largest sock is used.
@@ -1733,7 +1782,26 @@ pub fn measure_hybrid_frame(
     params: &HybridParams,
     sock_hint: Option<ImagePoint>,
 ) -> Result<HybridFrameResult, HybridError> {
-    let analysis = analyse_frame(gray, foreground, setup, params)?;
+    measure_hybrid_frame_with_white(gray, None, foreground, setup, params, sock_hint)
+}
+
+/// [`measure_hybrid_frame`] with the frame's white level ([`white_level_at_unit_gain`]):
+/// the garments are the foreground pixels whose white level, not whose grey, is over the
+/// threshold. Pale skin is as bright in grey as a shaded sock, not in white level. `None`:
+/// the grey picture is the white level. [`measure_hybrid_trial`] always has the colour.
+///
+/// # Errors
+/// As [`measure_hybrid_frame`]; [`HybridError::MaskSize`] for a white level of another size.
+pub fn measure_hybrid_frame_with_white(
+    gray: &GrayImage,
+    white: Option<&GrayImage>,
+    foreground: &GrayImage,
+    setup: &HybridSetup,
+    params: &HybridParams,
+    sock_hint: Option<ImagePoint>,
+) -> Result<HybridFrameResult, HybridError> {
+    let white = white.map_or(WhiteSource::Gray, WhiteSource::Level);
+    let analysis = analyse_frame(gray, white, foreground, setup, params)?;
     let sock_hint = sock_hint.map(|h| analysis.to_crop(h));
     let sock = match sock_hint {
         Some(hint) => analysis.socks.iter().copied().min_by(|&a, &b| {
@@ -1808,6 +1876,28 @@ pub trait ForegroundModel {
     fn exposure_gains(&self, frames: &[Frame]) -> Vec<(f64, f64)> {
         frames.iter().map(|f| self.exposure_gain(f)).collect()
     }
+}
+
+/// The white level of `rgb`: twice each pixel's darkest channel less its brightest (0 at
+/// the least), divided by the exposure gain like the grey picture ([`gray_at_unit_gain`]).
+/// For a neutral pixel it is its grey level; a white garment is bright in every channel,
+/// while skin, the palest too, is darker in blue than in red: 224, 172, 140 (grey 183, as
+/// bright as a sock in the far leg's shade) is at 56, 240, 200, 180 at 120. On the darkest
+/// channel alone that skin, at 180, was still over Otsu's threshold between its shade and
+/// the white.
+pub fn white_level_at_unit_gain(rgb: &RgbImage, gain: (f64, f64)) -> GrayImage {
+    let (w, h) = rgb.dimensions();
+    let mut out = GrayImage::new(w, h);
+    for (dst, p) in out.iter_mut().zip(rgb.as_raw().chunks_exact(3)) {
+        *dst = white_level_of(p);
+    }
+    gray_at_unit_gain(out, gain)
+}
+
+/// Twice the darkest channel of `p` (RGB) less its brightest, at 0 at the least.
+fn white_level_of(p: &[u8]) -> u8 {
+    let (lo, hi) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
+    (2 * i16::from(lo) - i16::from(hi)).max(0) as u8
 }
 
 /// `gray` divided by the exposure gain `a + b x` ([`gain_across`]) it was taken at: the
@@ -2301,8 +2391,9 @@ fn prepare_frame(
 ) -> Result<PreparedFrame, HybridError> {
     let (index, time_s) = (frame.index, frame.time_s);
     let gray = gray_at_unit_gain(frame.gray(), gain);
+    let white = WhiteSource::Colour(&frame.rgb, gain);
+    let analysis = analyse_frame(&gray, white, &mask, setup, params)?;
     drop(frame);
-    let analysis = analyse_frame(&gray, &mask, setup, params)?;
     let socks = analysis
         .socks
         .iter()

@@ -17,8 +17,19 @@ use image::{Rgb, RgbImage};
 use crate::geometry::{ImagePoint, ImageVector, WalkingDirection};
 use crate::kinematics::SegmentThetas;
 
-const SKIN: [u8; 3] = [122, 82, 60];
-const FAR_SKIN: [u8; 3] = [96, 64, 48];
+/// The default skin: a medium-dark tone.
+pub const DEFAULT_SKIN_RGB: [u8; 3] = [122, 82, 60];
+
+/// The far leg's skin with the default: [96, 64, 48], about 0.79 of it.
+const DEFAULT_FAR_SKIN_RGB: [u8; 3] = [96, 64, 48];
+
+/// The far leg's skin, in the near one's shade: the default's own, or `skin` at 96/122.
+fn far_skin(skin: [u8; 3]) -> [u8; 3] {
+    if skin == DEFAULT_SKIN_RGB {
+        return DEFAULT_FAR_SKIN_RGB;
+    }
+    skin.map(|c| (f64::from(c) * 96.0 / 122.0).round() as u8)
+}
 const WHITE: [u8; 3] = [240, 240, 238];
 const FAR_WHITE: [u8; 3] = [208, 208, 204];
 
@@ -150,6 +161,8 @@ pub struct Scene {
     pub lighting_drift: f64,
     /// Seed of the clutter and the noise.
     pub seed: u64,
+    /// The near side's skin colour, RGB; the far leg's is in its shade ([`far_skin`]).
+    pub skin_rgb: [u8; 3],
 }
 
 impl Default for Scene {
@@ -168,6 +181,7 @@ impl Default for Scene {
             block_quantisation_step: 0,
             lighting_drift: 0.0,
             seed: 1,
+            skin_rgb: DEFAULT_SKIN_RGB,
         }
     }
 }
@@ -271,7 +285,7 @@ pub fn render_background(scene: &Scene) -> RgbImage {
                 (rng.next_f64() * 255.0) as u8,
                 (rng.next_f64() * 255.0) as u8,
             ];
-            let near_skin = [SKIN, FAR_SKIN]
+            let near_skin = [scene.skin_rgb, far_skin(scene.skin_rgb)]
                 .iter()
                 .any(|s| s.iter().zip(&colour).all(|(a, b)| a.abs_diff(*b) < 70));
             if near_skin {
@@ -486,7 +500,7 @@ pub fn render_frame(
     let hip = near.hip;
     let mut img = background.clone();
     if scene.far_leg {
-        draw_leg(&mut img, &far, dims, FAR_SKIN, FAR_WHITE);
+        draw_leg(&mut img, &far, dims, far_skin(scene.skin_rgb), FAR_WHITE);
     }
     let (u, n) = (unit(p, dir), unit(p + 90.0, dir));
     let d = dims.pelvis_depth_px;
@@ -501,8 +515,8 @@ pub fn render_frame(
         [-0.4 * d, 0.4 * d],
         [-6.0, dims.torso_height_px],
     );
-    fill_polygon(&mut img, &torso, SKIN);
-    draw_leg(&mut img, &near, dims, SKIN, WHITE);
+    fill_polygon(&mut img, &torso, scene.skin_rgb);
+    draw_leg(&mut img, &near, dims, scene.skin_rgb, WHITE);
     let band = quad(
         hip,
         u,
@@ -518,7 +532,7 @@ pub fn render_frame(
             unit(-90.0 + pose.arm_swing_deg, dir),
             dims.arm_length_px,
         );
-        fill_capsule(&mut img, shoulder, hand, dims.arm_radius_px, SKIN);
+        fill_capsule(&mut img, shoulder, hand, dims.arm_radius_px, scene.skin_rgb);
     }
     camera_effects(scene, &mut img, frame_index);
     img

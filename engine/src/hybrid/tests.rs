@@ -295,6 +295,46 @@ fn the_far_leg_is_told_by_its_shade_in_the_darkest_frames_of_a_drifting_light() 
     check_case("realistic, lighting drift 0.3", &scene, false, Some(limits));
 }
 
+/// Pale skin (224, 172, 140: grey 183) is brighter in grey than the far leg's shaded sock
+/// (grey 207 at most, often less in the shade and the blur): Otsu on the grey foreground
+/// put the garments' threshold under the near skin, the whole near side became "garment":
+/// here the angles were found on 13-22 % of the frames, RMSD 23-80 degrees. On the white
+/// level (twice the darkest channel less the brightest) the skin, dark in blue, sits far
+/// under the white, for the palest skin too.
+#[test]
+fn pale_skin_is_not_taken_for_the_white_garments() {
+    for (skin, seed) in [([224, 172, 140], 41), ([240, 200, 180], 45)] {
+        let scene = Scene {
+            seed,
+            skin_rgb: skin,
+            ..Scene::realistic(WalkingDirection::LeftToRight)
+        };
+        check_case(&format!("realistic, skin {skin:?}"), &scene, false, None);
+    }
+}
+
+/// The white level of white, of skins pale to dark and of a grey: twice the darkest channel
+/// less the brightest, at 0 for strong colours, divided by the exposure gain.
+#[test]
+fn the_white_level_is_high_for_white_only() {
+    let rgb = RgbImage::from_fn(6, 1, |x, _| {
+        image::Rgb(
+            [
+                [240, 240, 238],
+                [224, 172, 140],
+                [240, 200, 180],
+                [122, 82, 60],
+                [208, 208, 204],
+                [30, 200, 40],
+            ][x as usize],
+        )
+    });
+    let white = white_level_at_unit_gain(&rgb, (1.0, 0.0));
+    assert_eq!(white.as_raw(), &vec![236, 56, 120, 0, 200, 0]);
+    let half = white_level_at_unit_gain(&rgb, (2.0, 0.0));
+    assert_eq!(half.as_raw()[0], 118);
+}
+
 /// The right leg's model angles over the first full cycle of
 /// `btkdata/PiG/PiG_Motion3_FF.c3d`; `None` without the shared data.
 fn pig_curves() -> Option<render::GaitCurves> {
@@ -811,7 +851,7 @@ fn time_stages_640x480() {
         let s3 = std::time::Instant::now();
         let _ = zhang_suen_thin(&near);
         let s4 = std::time::Instant::now();
-        let a = analyse_frame(&gray, &mask, &setup, &params).expect("analysis");
+        let a = analyse_frame(&gray, WhiteSource::Gray, &mask, &setup, &params).expect("analysis");
         let s5 = std::time::Instant::now();
         for &l in &a.socks {
             let _ = measure_leg(&a, l, None, None, &setup, &params);
