@@ -624,10 +624,10 @@ fn chamfer_distance_reference(mask: &GrayImage) -> Vec<f32> {
 /// The skin (foreground, not garment) and the garments are each tested for two clear
 /// populations of grey ([`ops::darker_mode_valley`]), the skin's on the 3 x 3 mean
 /// ([`mean3`]: a dark frame brought back to the background's exposure carries the sensor's
-/// noise multiplied, and the far thigh's shade ran into the near one's), the white's on
-/// `gray` itself (on the mean the near sock's rim joined the dim class); where found, the
-/// darker population's
-/// thick parts (blobs with at least `min_area_px` pixels whose four neighbours are all in
+/// noise multiplied, and the far thigh's shade ran into the near one's) and on a scale in
+/// proportion to its main mode where that is darker than [`SKIN_REFERENCE_GREY`], the
+/// white's on `gray` itself (on the mean the near sock's rim joined the dim class); where
+/// found, the darker population's thick parts (blobs with at least `min_area_px` pixels whose four neighbours are all in
 /// the blob: the far thigh and shank, the far sock, not the one-pixel fringes that blur
 /// leaves along edges) are taken out of the silhouette, and the far sock out of `garments`.
 /// The largest 8-connected component that remains is the near silhouette. Without two
@@ -659,7 +659,14 @@ fn near_silhouette(
     let mut near = foreground.clone();
     let mut changed = false;
     let (w, h) = gray.dimensions();
-    if let Some(v) = ops::darker_mode_valley(&skin_hist, 4, 10, 0.6, 0.02) {
+    // The far leg's shade is a fraction of the near leg's light, so on dark skin the two
+    // classes lie fewer levels apart: the smoothing and the separation asked for shrink
+    // with the skin's main mode below that of the medium skin they were set on.
+    let main_skin = (0..256).max_by_key(|&v| skin_hist[v]).unwrap_or(0) as f64;
+    let scale = (main_skin / SKIN_REFERENCE_GREY).clamp(0.25, 1.0);
+    let smooth_bins = (4.0 * scale).round() as usize;
+    let min_separation = (10.0 * scale).ceil() as usize;
+    if let Some(v) = ops::darker_mode_valley(&skin_hist, smooth_bins, min_separation, 0.6, 0.02) {
         let dark = GrayImage::from_fn(w, h, |x, y| {
             let i = (y * w + x) as usize;
             let is =
@@ -690,6 +697,13 @@ fn near_silhouette(
         None => near,
     }
 }
+
+/// The grey of the medium skin (122, 82, 60: 91-93 on the renders' near leg) on which the
+/// skin's valley search ([`near_silhouette`]) was set: 4 levels of smoothing, 10 of
+/// separation. Dark skin (70, 45, 35) is at 49-55, its far leg's shade 11 levels under it:
+/// with the medium skin's settings no valley was found, the far thigh stayed in the near
+/// silhouette, and the thigh's axis swung with it (hip RMSD 5.0 deg on 82 of 90 frames).
+const SKIN_REFERENCE_GREY: f64 = 92.0;
 
 /// The mean of every pixel's 3 x 3 neighbourhood (the border replicated), rounded.
 fn mean3(gray: &GrayImage) -> GrayImage {

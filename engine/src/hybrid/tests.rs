@@ -313,6 +313,25 @@ fn pale_skin_is_not_taken_for_the_white_garments() {
     }
 }
 
+/// Dark skin (70, 45, 35 and darker): the far leg's shade lies 8-11 grey levels under the
+/// near leg, too close for the valley search set on the medium skin, and the far thigh
+/// stayed in the near silhouette (hip and knee off by up to 10 degrees where the thighs
+/// cross). The search's smoothing and separation now shrink with the skin's main mode.
+#[test]
+fn dark_skin_far_leg_is_told_by_its_shade() {
+    // The darker skin loses the ankle on 5 of 60 frames (1.39/1.07/1.09 deg RMSD on the
+    // rest): a regression limit under the coverage target.
+    let darker = Some([(1.6, 1.0, 0.95), (1.3, 1.0, 0.95), (1.3, 1.0, 0.9)]);
+    for (skin, seed, limits) in [([70, 45, 35], 41, None), ([60, 40, 30], 43, darker)] {
+        let scene = Scene {
+            seed,
+            skin_rgb: skin,
+            ..Scene::realistic(WalkingDirection::LeftToRight)
+        };
+        check_case(&format!("realistic, skin {skin:?}"), &scene, false, limits);
+    }
+}
+
 /// The white level of white, of skins pale to dark and of a grey: twice the darkest channel
 /// less the brightest, at 0 for strong colours, divided by the exposure gain.
 #[test]
