@@ -345,6 +345,9 @@ struct FrameAnalysis {
     height: u32,
     threshold: u8,
     gray: GrayImage,
+    /// The white level the garments were told by ([`white_level_at_unit_gain`]; the grey
+    /// where the colour was not given), same crop.
+    white: GrayImage,
     foreground: GrayImage,
     garments: GrayImage,
     labels: Labels,
@@ -399,8 +402,10 @@ fn analyse_frame(
     let (origin, cropped, foreground) = crop_to_foreground(gray, foreground, ROI_MARGIN_PX);
     let foreground = bridge_one_pixel_gaps(&foreground);
     let (w, h) = cropped.dimensions();
-    // The garments are told by their white level: the darkest channel where the colour is
-    // known (white is bright in all three; skin, however pale, is dark in blue), else grey.
+
+    // The garments are told by their white level (twice the darkest channel less the
+    // brightest where the colour is known: white is bright in all three, skin, however pale,
+    // is dark in blue), else by the grey.
     let white = match white {
         WhiteSource::Gray => cropped.clone(),
         WhiteSource::Level(white) => {
@@ -483,6 +488,7 @@ fn analyse_frame(
         height: h,
         threshold,
         gray,
+        white,
         foreground,
         garments,
         socks: socks.iter().map(|b| b.label).collect(),
@@ -1433,7 +1439,7 @@ fn measure_leg(
     // Foot: line through the rear part of the sock's lower edge.
     if let Some((foot, prior)) = foot_axis(
         &sock,
-        Some(&analysis.gray),
+        Some((&analysis.gray, &analysis.white)),
         ankle,
         shank_dir,
         dir,
@@ -1579,7 +1585,7 @@ struct FootPrior {
 /// direction first guessed perpendicular to the shank, then refined twice.
 fn foot_axis(
     sock: &GrayImage,
-    gray: Option<&GrayImage>,
+    pictures: Option<(&GrayImage, &GrayImage)>,
     ankle: Option<ImagePoint>,
     shank: Option<ImageVector>,
     dir: WalkingDirection,
@@ -1664,11 +1670,19 @@ fn foot_axis(
                 )
             })
             .collect();
-        let sole: Vec<ImagePoint> = match gray {
-            Some(g) => along_sole
+        // The sole's edge on the grey, or on the white level where only that shows it: a
+        // pale green box under the sock (218, 234, 226) is 12 grey levels under the white,
+        // 34 white levels. Not the white level everywhere: made of the colours, which the
+        // sensor's noise and the codec's blur spoil more than the grey, it placed the soles
+        // less well (ankle RMSD up on 60 of 65 renders, by up to 0.38 deg).
+        let sole: Vec<ImagePoint> = match pictures {
+            Some((gray, white)) => along_sole
                 .iter()
-                .filter(|&&p| edge_contrast(g, p, down) >= SOLE_MIN_CONTRAST)
-                .map(|&p| offset(p, down, edge_offset_px(g, p, down)))
+                .filter_map(|&p| {
+                    let seen = |g: &GrayImage| edge_contrast(g, p, down) >= SOLE_MIN_CONTRAST;
+                    let g = [gray, white].into_iter().find(|&g| seen(g))?;
+                    Some(offset(p, down, edge_offset_px(g, p, down)))
+                })
                 .collect(),
             None => along_sole.clone(),
         };

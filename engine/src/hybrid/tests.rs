@@ -1457,7 +1457,7 @@ fn a_small_sock_s_sole_is_read_to_a_fraction_of_a_pixel() {
         });
         let ankle = Some(ImagePoint::new(12.0, 12.0));
         let shank = Some(ImageVector { dx: 0.0, dy: -1.0 });
-        for (k, g) in [None, Some(&gray)].into_iter().enumerate() {
+        for (k, g) in [None, Some((&gray, &gray))].into_iter().enumerate() {
             let (axis, _) = foot_axis(
                 &sock,
                 g,
@@ -1506,7 +1506,7 @@ fn a_sock_over_a_box_as_pale_as_itself_gives_no_false_sole() {
         });
         let found = foot_axis(
             &sock,
-            Some(&gray),
+            Some((&gray, &gray)),
             Some(ImagePoint::new(12.0, 12.0)),
             Some(ImageVector { dx: 0.0, dy: -1.0 }),
             WalkingDirection::LeftToRight,
@@ -1523,6 +1523,56 @@ fn a_sock_over_a_box_as_pale_as_itself_gives_no_false_sole() {
             );
         }
     }
+}
+
+/// A sock over a pale green box (218, 234, 226: grey 228, white level 202) under its whole
+/// sole, its mask whole: 12 grey levels under the sock's 240, too few to tell the sole's
+/// edge from a mask that stops where a box as pale as the sock begins, but 34 in white
+/// level. With the white level the foot is found, level, its sole on the edge; on the grey
+/// alone it is not measured.
+#[test]
+fn a_sock_over_a_pale_coloured_box_is_seen_by_its_white_level() {
+    let params = HybridParams::default();
+    let in_sock = |x: u32, y: u32| (10..36).contains(&x) && (12..20).contains(&y);
+    let picture = |sock: u8, under: u8, floor: u8| {
+        GrayImage::from_fn(48, 36, move |x, y| {
+            Luma([if in_sock(x, y) {
+                sock
+            } else if (6..40).contains(&x) && y >= 20 {
+                under
+            } else {
+                floor
+            }])
+        })
+    };
+    let gray = picture(240, 228, 60);
+    let white = picture(236, 202, 0);
+    let sock = GrayImage::from_fn(48, 36, |x, y| Luma([if in_sock(x, y) { ON } else { 0 }]));
+    let find = |white: &GrayImage| {
+        foot_axis(
+            &sock,
+            Some((&gray, white)),
+            Some(ImagePoint::new(12.0, 12.0)),
+            Some(ImageVector { dx: 0.0, dy: -1.0 }),
+            WalkingDirection::LeftToRight,
+            None,
+            &params,
+        )
+    };
+    assert!(
+        find(&gray).is_none(),
+        "on the grey alone the sole is not seen"
+    );
+    let (axis, _) = find(&white).expect("the sole seen on the white level");
+    let d = axis.from.to(axis.to);
+    let tilt_deg = d.dy.atan2(d.dx).to_degrees();
+    assert!(tilt_deg.abs() < 1.0, "{tilt_deg:.2} degrees");
+    // The sole between rows 19 and 20, where the white level crosses its middle.
+    assert!(
+        (axis.from.y - 19.5).abs() < 0.6,
+        "sole at y = {:.2}",
+        axis.from.y
+    );
 }
 
 /// A frame taken at gain `1.25` (or along a line across it) is divided back; saturated pixels
