@@ -487,7 +487,7 @@ fn hybrid_overlay_toggle_ui(app: &mut SagittaApp, ui: &mut egui::Ui) {
         } else if let Some(o) = app.shown_hybrid_overlay() {
             let ov = &o.result.overlay;
             ui.label(format!(
-                "Garments brighter than grey {}; {} skeleton px, {} cut-edge crossings",
+                "Garments over white level {}; {} skeleton px, {} cut-edge crossings",
                 ov.garment_threshold,
                 ov.skeleton_px.len(),
                 ov.intersections.len()
