@@ -29,7 +29,10 @@ const NEIGHBOURS_8: [(i64, i64); 8] = [
 /// Otsu's threshold over the pixels of `gray` where `mask` is on.
 ///
 /// Returns `t` such that the bright class is `value > t`; `None` when the mask selects no
-/// pixel or a single grey level (nothing to separate).
+/// pixel or a single grey level (nothing to separate). Where empty levels between the two
+/// classes all split them equally well, the middle of those levels: the first of them is
+/// the dark class's brightest pixel (on the white level of a sharp frame, skin at 0 to 19
+/// and garments at 236 gave 19: any neutral grey, a shadow, would have been "garment").
 ///
 /// # Panics
 /// If `gray` and `mask` differ in size.
@@ -56,7 +59,8 @@ pub fn otsu_from_histogram(hist: &[u64; 256]) -> Option<u8> {
         .map(|(v, &c)| v as f64 * c as f64)
         .sum();
     let (mut w0, mut sum0) = (0.0f64, 0.0f64);
-    let mut best = (f64::MIN, 0u8);
+    // The best split and the last level that splits as well with no pixel on the way.
+    let (mut best, mut first, mut last) = (f64::MIN, 0usize, 0usize);
     for (t, &c) in hist.iter().enumerate().take(255) {
         w0 += c as f64;
         sum0 += t as f64 * c as f64;
@@ -66,11 +70,13 @@ pub fn otsu_from_histogram(hist: &[u64; 256]) -> Option<u8> {
         }
         let (m0, m1) = (sum0 / w0, (sum_all - sum0) / w1);
         let between = w0 * w1 * (m0 - m1) * (m0 - m1);
-        if between > best.0 {
-            best = (between, t as u8);
+        if between > best {
+            (best, first, last) = (between, t, t);
+        } else if c == 0 && last + 1 == t && between == best {
+            last = t;
         }
     }
-    Some(best.1)
+    Some(((first + last) / 2) as u8)
 }
 
 /// The valley below a histogram's main mode that sets off a clear darker population (the
@@ -758,7 +764,9 @@ mod tests {
         });
         let mask = rect_mask(20, 10, [0, 0, 17, 9]);
         let t = otsu_threshold_masked(&gray, &mask).expect("two levels");
-        assert!((60..220).contains(&t), "t = {t}");
+        // Every level from 60 to 219 splits them alike: the middle of those, not 60, the
+        // dark class's own level.
+        assert_eq!(t, 139);
         let empty = GrayImage::new(20, 10);
         assert_eq!(otsu_threshold_masked(&gray, &empty), None);
         let flat = GrayImage::from_pixel(4, 4, Luma([7]));
