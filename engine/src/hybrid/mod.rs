@@ -672,7 +672,15 @@ fn near_silhouette(
     let scale = (main_skin / SKIN_REFERENCE_GREY).clamp(0.25, 1.0);
     let smooth_bins = (4.0 * scale).round() as usize;
     let min_separation = (10.0 * scale).ceil() as usize;
-    if let Some(v) = ops::darker_mode_valley(&skin_hist, smooth_bins, min_separation, 0.6, 0.02) {
+    // On the darkest skins (main mode under 46) the sensor's noise is large beside the
+    // 8 levels between the legs and the valley shallower: 0.7 of the far leg's mode, not
+    // 0.6. On eight renders of skins 40-55 red, hip RMSD fell by 0.02-0.49 deg (1.8-5.2 deg
+    // left, over the target on seven) and knee by 0.01-0.60, with 0-7 frames more; no render
+    // of a paler skin changed.
+    let max_ratio = if scale < 0.5 { 0.7 } else { 0.6 };
+    if let Some(v) =
+        ops::darker_mode_valley(&skin_hist, smooth_bins, min_separation, max_ratio, 0.02)
+    {
         let dark = GrayImage::from_fn(w, h, |x, y| {
             let i = (y * w + x) as usize;
             let is =
