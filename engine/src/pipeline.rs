@@ -17,9 +17,9 @@ use image::{GrayImage, RgbImage};
 use crate::calibration::calibrate_plane_from_image;
 use crate::geometry::ImagePoint;
 use crate::hybrid::{
-    foreground_from_background, gain_across, gray_at_unit_gain, measure_hybrid_frame_with_white,
-    measure_hybrid_trial, white_level_at_unit_gain, HybridError, HybridFrameResult,
-    HybridMeasurement, HybridParams, HybridSetup, HybridTrialFrame, StaticBackground,
+    foreground_from_background, gain_across, gray_at_unit_gain, measure_hybrid_frame_in_colour,
+    measure_hybrid_trial, HybridError, HybridFrameResult, HybridMeasurement, HybridParams,
+    HybridSetup, HybridTrialFrame, StaticBackground,
 };
 use crate::io::overlay::{draw_hybrid_frame, write_frames, OverlayError, OverlayInfo};
 use crate::io::results::{FrameAngles, PatchPose};
@@ -745,10 +745,10 @@ fn measure_frame_alone(
     let foreground = foreground_from_background(rgb, background, FOREGROUND_THRESHOLD);
     let gain = gain_across(rgb, background);
     let gray = gray_at_unit_gain(video::gray_from_rgb(rgb), gain);
-    let white = white_level_at_unit_gain(rgb, gain);
-    measure_hybrid_frame_with_white(
+    measure_hybrid_frame_in_colour(
         &gray,
-        Some(&white),
+        rgb,
+        gain,
         &foreground,
         setup,
         &HybridParams::default(),

@@ -368,10 +368,8 @@ struct FrameAnalysis {
 enum WhiteSource<'a> {
     /// The grey picture itself.
     Gray,
-    /// A white level of the frame's size ([`white_level_at_unit_gain`]).
-    Level(&'a GrayImage),
     /// The colour frame and its exposure gain: the white level is made for the foreground's
-    /// bounding box only.
+    /// bounding box only ([`white_level_in`]).
     Colour(&'a RgbImage, (f64, f64)),
 }
 
@@ -386,7 +384,6 @@ fn analyse_frame(
     let (fw, fh) = gray.dimensions();
     let white_size = match white {
         WhiteSource::Gray => None,
-        WhiteSource::Level(m) => Some(m.dimensions()),
         WhiteSource::Colour(rgb, _) => Some(rgb.dimensions()),
     };
     for (mw, mh) in std::iter::once(foreground.dimensions()).chain(white_size) {
@@ -408,23 +405,7 @@ fn analyse_frame(
     // is dark in blue), else by the grey.
     let white = match white {
         WhiteSource::Gray => cropped.clone(),
-        WhiteSource::Level(white) => {
-            image::imageops::crop_imm(white, origin.0, origin.1, w, h).to_image()
-        }
-        WhiteSource::Colour(rgb, (a, b)) => {
-            // The crop's rows read in place; the gain line a + b x in the crop's columns.
-            let (x0, y0) = (origin.0 as usize, origin.1 as usize);
-            let stride = 3 * rgb.width() as usize;
-            let mut level = GrayImage::new(w, h);
-            for (y, dst) in level.as_mut().chunks_exact_mut(w as usize).enumerate() {
-                let start = (y0 + y) * stride + 3 * x0;
-                let row = &rgb.as_raw()[start..start + 3 * w as usize];
-                for (d, p) in dst.iter_mut().zip(row.chunks_exact(3)) {
-                    *d = white_level_of(p);
-                }
-            }
-            gray_at_unit_gain(level, (a + b * f64::from(origin.0), b))
-        }
+        WhiteSource::Colour(rgb, gain) => white_level_in(rgb, origin, (w, h), gain),
     };
     let gray = cropped;
     let threshold = params
@@ -1802,7 +1783,7 @@ fn gray_bilinear(gray: &GrayImage, x: f64, y: f64) -> f64 {
 
 /// Measures one frame: `gray` the picture, `foreground` the subject's mask (0/255, same size).
 /// The garments are told by their grey level; with the colour frame, use
-/// [`measure_hybrid_frame_with_white`], as the trial does.
+/// [`measure_hybrid_frame_in_colour`], as the trial does.
 ///
 /// `sock_hint`: where the sock of the leg in focus is expected (e.g. from the previous
 /// frame); the sock candidate nearest to it is used. Without a hint the largest sock is used.
@@ -1818,25 +1799,45 @@ pub fn measure_hybrid_frame(
     params: &HybridParams,
     sock_hint: Option<ImagePoint>,
 ) -> Result<HybridFrameResult, HybridError> {
-    measure_hybrid_frame_with_white(gray, None, foreground, setup, params, sock_hint)
+    measure_frame_with(
+        gray,
+        WhiteSource::Gray,
+        foreground,
+        setup,
+        params,
+        sock_hint,
+    )
 }
 
-/// [`measure_hybrid_frame`] with the frame's white level ([`white_level_at_unit_gain`]):
-/// the garments are the foreground pixels whose white level, not whose grey, is over the
-/// threshold. Pale skin is as bright in grey as a shaded sock, not in white level. `None`:
-/// the grey picture is the white level. [`measure_hybrid_trial`] always has the colour.
+/// [`measure_hybrid_frame`] with the colour frame `rgb` and the exposure gain `gray` was
+/// divided by: the garments are the foreground pixels whose white level
+/// ([`white_level_at_unit_gain`]), not whose grey, is over the threshold, as in
+/// [`measure_hybrid_trial`]. Pale skin is as bright in grey as a shaded sock, not in white
+/// level.
 ///
 /// # Errors
-/// As [`measure_hybrid_frame`]; [`HybridError::MaskSize`] for a white level of another size.
-pub fn measure_hybrid_frame_with_white(
+/// As [`measure_hybrid_frame`]; [`HybridError::MaskSize`] for a colour frame of another size.
+pub fn measure_hybrid_frame_in_colour(
     gray: &GrayImage,
-    white: Option<&GrayImage>,
+    rgb: &RgbImage,
+    gain: (f64, f64),
     foreground: &GrayImage,
     setup: &HybridSetup,
     params: &HybridParams,
     sock_hint: Option<ImagePoint>,
 ) -> Result<HybridFrameResult, HybridError> {
-    let white = white.map_or(WhiteSource::Gray, WhiteSource::Level);
+    let white = WhiteSource::Colour(rgb, gain);
+    measure_frame_with(gray, white, foreground, setup, params, sock_hint)
+}
+
+fn measure_frame_with(
+    gray: &GrayImage,
+    white: WhiteSource<'_>,
+    foreground: &GrayImage,
+    setup: &HybridSetup,
+    params: &HybridParams,
+    sock_hint: Option<ImagePoint>,
+) -> Result<HybridFrameResult, HybridError> {
     let analysis = analyse_frame(gray, white, foreground, setup, params)?;
     let sock_hint = sock_hint.map(|h| analysis.to_crop(h));
     let sock = match sock_hint {
@@ -1922,12 +1923,31 @@ pub trait ForegroundModel {
 /// channel alone that skin, at 180, was still over Otsu's threshold between its shade and
 /// the white.
 pub fn white_level_at_unit_gain(rgb: &RgbImage, gain: (f64, f64)) -> GrayImage {
-    let (w, h) = rgb.dimensions();
-    let mut out = GrayImage::new(w, h);
-    for (dst, p) in out.iter_mut().zip(rgb.as_raw().chunks_exact(3)) {
-        *dst = white_level_of(p);
+    white_level_in(rgb, (0, 0), rgb.dimensions(), gain)
+}
+
+/// [`white_level_at_unit_gain`] of the `size` pixels of `rgb` from `origin` (inside it), its
+/// rows read in place; `gain` is the whole frame's line `a + b x`.
+fn white_level_in(
+    rgb: &RgbImage,
+    origin: (u32, u32),
+    (w, h): (u32, u32),
+    (a, b): (f64, f64),
+) -> GrayImage {
+    let (x0, y0) = (origin.0 as usize, origin.1 as usize);
+    let stride = 3 * rgb.width() as usize;
+    let mut level = GrayImage::new(w, h);
+    if w > 0 {
+        for (y, dst) in level.as_mut().chunks_exact_mut(w as usize).enumerate() {
+            let start = (y0 + y) * stride + 3 * x0;
+            let row = &rgb.as_raw()[start..start + 3 * w as usize];
+            for (d, p) in dst.iter_mut().zip(row.chunks_exact(3)) {
+                *d = white_level_of(p);
+            }
+        }
     }
-    gray_at_unit_gain(out, gain)
+    // The gain line in the region's own columns.
+    gray_at_unit_gain(level, (a + b * f64::from(origin.0), b))
 }
 
 /// Twice the darkest channel of `p` (RGB) less its brightest, at 0 at the least.

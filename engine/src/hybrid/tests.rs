@@ -304,13 +304,18 @@ fn the_far_leg_is_told_by_its_shade_in_the_darkest_frames_of_a_drifting_light() 
 #[test]
 fn pale_skin_is_not_taken_for_the_white_garments() {
     for (skin, seed) in [([224, 172, 140], 41), ([240, 200, 180], 45)] {
-        let scene = Scene {
-            seed,
-            skin_rgb: skin,
-            ..Scene::realistic(WalkingDirection::LeftToRight)
-        };
-        check_case(&format!("realistic, skin {skin:?}"), &scene, false, None);
+        check_skin(skin, seed, None);
     }
+}
+
+/// The realistic left-to-right walk of `seed` with the skin `skin`, checked.
+fn check_skin(skin: [u8; 3], seed: u64, limits: Limits) {
+    let scene = Scene {
+        seed,
+        skin_rgb: skin,
+        ..Scene::realistic(WalkingDirection::LeftToRight)
+    };
+    check_case(&format!("realistic, skin {skin:?}"), &scene, false, limits);
 }
 
 /// Dark skin (70, 45, 35 and darker): the far leg's shade lies 8-11 grey levels under the
@@ -322,14 +327,8 @@ fn dark_skin_far_leg_is_told_by_its_shade() {
     // The darker skin loses the ankle on 5 of 60 frames (1.39/1.07/1.09 deg RMSD on the
     // rest): a regression limit under the coverage target.
     let darker = Some([(1.6, 1.0, 0.95), (1.3, 1.0, 0.95), (1.3, 1.0, 0.9)]);
-    for (skin, seed, limits) in [([70, 45, 35], 41, None), ([60, 40, 30], 43, darker)] {
-        let scene = Scene {
-            seed,
-            skin_rgb: skin,
-            ..Scene::realistic(WalkingDirection::LeftToRight)
-        };
-        check_case(&format!("realistic, skin {skin:?}"), &scene, false, limits);
-    }
+    check_skin([70, 45, 35], 41, None);
+    check_skin([60, 40, 30], 43, darker);
 }
 
 /// The white level of white, of skins pale to dark and of a grey: twice the darkest channel
@@ -1000,17 +999,11 @@ fn fast_morphology_equals_the_definition() {
 /// sum over the clamped neighbourhood, rounded half up; a flat image stays as it is.
 #[test]
 fn the_3x3_mean_is_the_mean_of_the_clamped_neighbourhood() {
-    let mut state = 0x5851_f42d_4c95_7f2du64;
-    let mut next = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        state
-    };
+    let mut rng = crate::tracking::test_util::Lcg::new(33);
     for case in 0..200 {
-        let w = 1 + (next() % 24) as u32;
-        let h = 1 + (next() % 24) as u32;
-        let gray = GrayImage::from_fn(w, h, |_, _| Luma([(next() % 256) as u8]));
+        let w = 1 + rng.below(24) as u32;
+        let h = 1 + rng.below(24) as u32;
+        let gray = GrayImage::from_fn(w, h, |_, _| Luma([rng.below(256) as u8]));
         let fast = mean3(&gray);
         for y in 0..h {
             for x in 0..w {
