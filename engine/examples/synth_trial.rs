@@ -234,6 +234,14 @@ fn run() -> Result<(), String> {
             .map_err(|e| format!("{}: {e}", path.display()))?;
     }
     std::fs::write(out.join("truth.csv"), trial.truth_csv()).map_err(|e| e.to_string())?;
+    // Where every landmark truly is in every frame, for reading a segment's error on its own.
+    let mut lm_csv = String::from("frame,landmark,x,y\n");
+    for (k, frame) in trial.landmarks.iter().enumerate() {
+        for (name, q) in frame {
+            lm_csv.push_str(&format!("{k},{name},{:.4},{:.4}\n", q.x, q.y));
+        }
+    }
+    std::fs::write(out.join("landmarks_truth.csv"), lm_csv).map_err(|e| e.to_string())?;
     let mut t = trial.trial("synth", "frames", true);
     t.reference = Some(Reference {
         kind: "csv".into(),

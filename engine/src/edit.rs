@@ -77,8 +77,8 @@ fn segment_from_reference(
         if spec.segment != segment || !*active {
             continue;
         }
-        let from = spec.points_at(spec.pose());
-        let to = spec.points_at(*pose);
+        let from = spec.fit_points_at(spec.pose());
+        let to = spec.fit_points_at(*pose);
         pairs.extend(from.into_iter().zip(to).map(|(a, b)| (a, b, 1.0)));
     }
     fit_rigid(&pairs)

@@ -88,6 +88,25 @@ impl PatchSpec {
         [(0.0, 0.0), (-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)]
             .map(|(dx, dy)| pose.point_at(dx, dy))
     }
+
+    /// The points a segment's rigid fit uses for this patch placed at `pose`: its centre and
+    /// four points on its diagonals whose spread about the centre is the patch's own (the
+    /// second moments of a uniform rectangle, `w²/12` and `h²/12`), so that the fit weighs the
+    /// patch's orientation as its pixels measure it. A match places a patch with some error
+    /// `σ` and turns it with about `σ / √((w² + h²) / 12)` radians (on the zoomed foot: a
+    /// 16×10 px forefoot patch, 0.10 px and 1.1°; a 57×14 shank patch, 0.04 px and 0.15°);
+    /// the corners, spread 2.4 times wider, had made its turn count 2.4 times too much against
+    /// where the patch lies from its neighbours or from a joint.
+    pub fn fit_points_at(&self, pose: Pose) -> [ImagePoint; 5] {
+        // 4/5 (s w/2)² = w²/12 over the five points: s = √(5/12).
+        let s = (5.0_f64 / 12.0).sqrt();
+        let (hw, hh) = (
+            s * f64::from(self.size_px[0]) / 2.0,
+            s * f64::from(self.size_px[1]) / 2.0,
+        );
+        [(0.0, 0.0), (-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)]
+            .map(|(dx, dy)| pose.point_at(dx, dy))
+    }
 }
 
 /// What each frame is matched against.
@@ -2221,8 +2240,8 @@ fn segment_points(
             continue;
         }
         let weight = m.score.max(0.0).powi(2);
-        let from = spec.points_at(spec.pose());
-        let to = spec.points_at(m.pose);
+        let from = spec.fit_points_at(spec.pose());
+        let to = spec.fit_points_at(m.pose);
         pairs.extend(from.into_iter().zip(to).map(|(a, b)| (a, b, weight)));
     }
     pairs
@@ -2287,9 +2306,9 @@ fn anchored_segment_poses(
         if ta.apply(centre).to(tb.apply(centre)).length_px() > tolerance {
             continue;
         }
-        // The less seen: fewer active patches' scores in all (a forefoot's one small patch of
-        // faint texture against the rearfoot's two).
-        let (weak, strong) = if support(setup, matches, a).1 < support(setup, matches, b).1 {
+        // The less seen: the one whose patches tell its turn less well (a forefoot's one small
+        // patch against a rearfoot's longer one, or its two).
+        let (weak, strong) = if turn_information(&points[&a]) < turn_information(&points[&b]) {
             (a, tb)
         } else {
             (b, ta)
@@ -2313,6 +2332,22 @@ fn anchored_segment_poses(
         }
     }
     poses
+}
+
+/// How well fitted points tell a segment's turn: their weighted second moment about their
+/// weighted centroid, in the reference frame (px²; 0 for none).
+fn turn_information(pairs: &[(ImagePoint, ImagePoint, f64)]) -> f64 {
+    let total: f64 = pairs.iter().map(|p| p.2).sum();
+    if total <= 0.0 {
+        return 0.0;
+    }
+    let (cx, cy) = pairs.iter().fold((0.0, 0.0), |(x, y), (a, _, w)| {
+        (x + w * a.x / total, y + w * a.y / total)
+    });
+    pairs
+        .iter()
+        .map(|(a, _, w)| w * ((a.x - cx).powi(2) + (a.y - cy).powi(2)))
+        .sum()
 }
 
 /// Largest turn of the pelvis from its reference-frame tilt that gives angles, degrees. Its
@@ -3244,6 +3279,72 @@ mod tests {
         assert!(matches!(r, Err(TrackError::MissingLandmark { .. })));
     }
 
+    /// A segment's fit from its patches' five fit points each is the fit of every point of the
+    /// patches (their pixels, each patch weighing the same in all): a long patch and a small
+    /// one, matched with different errors of place and turn. The centre and corners do not
+    /// give it: they count each patch's own turn 2.4 times too much.
+    #[test]
+    fn five_fit_points_weigh_a_patch_as_its_pixels_do() {
+        let spec = |x: f64, y: f64, size_px: [u32; 2], angle_deg: f64| PatchSpec {
+            segment: Segment::Shank,
+            role: PatchRole::Front,
+            center: ImagePoint::new(x, y),
+            size_px,
+            angle_deg,
+            backup: false,
+            late: false,
+        };
+        let patches = [
+            spec(100.0, 200.0, [40, 12], 10.0),
+            spec(130.0, 205.0, [12, 8], -5.0),
+        ];
+        let found = [
+            Pose {
+                center: ImagePoint::new(104.0, 198.0),
+                angle_deg: 13.0,
+            },
+            Pose {
+                center: ImagePoint::new(133.0, 209.5),
+                angle_deg: -11.0,
+            },
+        ];
+        let weights = [0.9, 0.6];
+        let (mut five, mut corners, mut pixels) = (Vec::new(), Vec::new(), Vec::new());
+        const N: usize = 200;
+        for ((p, m), w) in patches.iter().zip(found).zip(weights) {
+            let pairs = |f: fn(&PatchSpec, Pose) -> [ImagePoint; 5]| {
+                f(p, p.pose())
+                    .into_iter()
+                    .zip(f(p, m))
+                    .map(move |(a, b)| (a, b, w))
+            };
+            five.extend(pairs(PatchSpec::fit_points_at));
+            corners.extend(pairs(PatchSpec::points_at));
+            let (pw, ph) = (f64::from(p.size_px[0]), f64::from(p.size_px[1]));
+            for i in 0..N {
+                for j in 0..N {
+                    let dx = ((i as f64 + 0.5) / N as f64 - 0.5) * pw;
+                    let dy = ((j as f64 + 0.5) / N as f64 - 0.5) * ph;
+                    let wk = 5.0 * w / (N * N) as f64;
+                    pixels.push((p.pose().point_at(dx, dy), m.point_at(dx, dy), wk));
+                }
+            }
+        }
+        let dense = fit_rigid(&pixels).expect("fit");
+        let near = |t: RigidTransform, deg: f64, px: f64| {
+            (t.angle_deg - dense.angle_deg).abs() < deg
+                && (t.tx_px - dense.tx_px).abs() < px
+                && (t.ty_px - dense.ty_px).abs() < px
+        };
+        let by_five = fit_rigid(&five).expect("fit");
+        assert!(near(by_five, 1e-3, 1e-2), "{by_five:?} against {dense:?}");
+        let by_corners = fit_rigid(&corners).expect("fit");
+        assert!(
+            !near(by_corners, 0.1, 1e9),
+            "{by_corners:?} against {dense:?}"
+        );
+    }
+
     #[test]
     fn rigid_fit_recovers_a_known_motion() {
         let t = RigidTransform {
@@ -3841,6 +3942,16 @@ mod tests {
     /// far from the joint (on something else) is left as its patch says.
     #[test]
     fn a_weak_segment_anchored_at_its_neighbour_s_joint_reads_its_turn_from_its_place() {
+        // Two rearfoot patches, every patch scoring alike.
+        check_anchored_forefoot(2, 0.9, 0.9);
+        // One rearfoot patch, scoring less than the forefoot's smaller one: the forefoot is
+        // still the one hinged, as its patch tells its turn less well (before, the lower
+        // score sum had pulled the rearfoot to the forefoot's joint, and the forefoot kept
+        // its 3 degrees).
+        check_anchored_forefoot(1, 0.85, 0.95);
+    }
+
+    fn check_anchored_forefoot(rearfoot_patches: usize, rearfoot_score: f64, forefoot_score: f64) {
         let p = ImagePoint::new;
         let landmarks = stance_foot_landmarks();
         let patch = |segment, role, center: ImagePoint, size_px, angle_deg| PatchSpec {
@@ -3896,6 +4007,17 @@ mod tests {
                 ),
             ],
         };
+        let mut setup = setup;
+        if rearfoot_patches == 1 {
+            setup
+                .patches
+                .retain(|p| !(p.segment == Segment::Rearfoot && p.role == PatchRole::Rear));
+        }
+        let score_of = |segment: Segment| match segment {
+            Segment::Rearfoot => rearfoot_score,
+            Segment::Forefoot => forefoot_score,
+            _ => 0.9,
+        };
         // Turn by `deg` about `q`, after `then`.
         let about = |q: ImagePoint, deg: f64, then: RigidTransform| {
             let turn = RigidTransform {
@@ -3935,7 +4057,13 @@ mod tests {
                             pose.angle_deg += forefoot_turn_error_deg;
                             pose.center.y += forefoot_shift_px;
                         }
-                        (Match { pose, score: 0.9 }, true)
+                        (
+                            Match {
+                                pose,
+                                score: score_of(spec.segment),
+                            },
+                            true,
+                        )
                     })
                     .collect()
             };
@@ -3956,7 +4084,13 @@ mod tests {
             .iter()
             .map(|spec| {
                 let pose = spec.pose();
-                (Match { pose, score: 0.9 }, true)
+                (
+                    Match {
+                        pose,
+                        score: score_of(spec.segment),
+                    },
+                    true,
+                )
             })
             .collect();
         let truth = angles(&matches(0.0, 0.0), 0.0);
