@@ -239,12 +239,19 @@ pub struct BackgroundCheck {
     /// zoomed foot, a limb turning in place) leaves itself in the median, and its patches
     /// would fall below the fraction wherever they look like the median.
     pub max_empty_fraction: f64,
+    /// A match scoring this much above the background at its place (the template correlated
+    /// with the clip's median there) is the subject, however few of its pixels differ from
+    /// the median: a child's pelvis passing before a backdrop of its own grey differed from it
+    /// on 12-27 % of its pixels, where it scored 0.94 and the backdrop 0.04-0.52. A patch left
+    /// on the background sees the median there and scores about as the median does (on the
+    /// real outdoor clip 237 of 281 such matches within 0.1, none 0.5 apart).
+    pub min_score_above_background: f64,
 }
 
 impl Default for BackgroundCheck {
     /// 25 frames; 15 grey levels (2.5 sigma of the noisiest renders); patches at least 30 %
     /// on the foreground, and at most 10 % in the first or last frame, checked; seen while
-    /// they keep a third of it or score above 0.95.
+    /// they keep a third of it, score above 0.95, or score 0.3 above the background.
     fn default() -> Self {
         Self {
             samples: 25,
@@ -253,6 +260,7 @@ impl Default for BackgroundCheck {
             min_fraction_of_reference: 1.0 / 3.0,
             max_score: 0.95,
             max_empty_fraction: 0.1,
+            min_score_above_background: 0.3,
         }
     }
 }
@@ -1171,7 +1179,11 @@ fn match_patch(
         let mut behind = FloatImage::new(w, h);
         sample_patch(bg, found.pose, w, h, &mut behind);
         let f = foreground_fraction(&sample, &behind, check.min_difference);
-        if f < check.min_fraction_of_reference * reference && found.score <= check.max_score {
+        if f < check.min_fraction_of_reference * reference
+            && found.score <= check.max_score
+            && found.score - state.reference_template.score(behind.as_raw())
+                < check.min_score_above_background
+        {
             return Ok(Matched {
                 found,
                 next: None,
@@ -3470,6 +3482,105 @@ mod tests {
             } else {
                 assert_eq!(*knee, None, "frame {k}: only the background is there");
             }
+        }
+    }
+
+    /// A walker passing from a dark backdrop before one of her own grey, in faint textures
+    /// both: on the grey one few of her pixels differ from the clip's median by 15 levels, as a
+    /// child's pelvis did before a backdrop of its shade (12-27 %), yet her patches score far
+    /// above what the median there scores, so she is still seen. (The exemption of matches
+    /// scoring over 0.95 is lifted here: noise-free patches score 1.)
+    #[test]
+    fn a_walker_before_a_backdrop_of_her_own_grey_is_still_seen() {
+        const N: usize = 16;
+        let (w, h) = (260u32, 140u32);
+        let faint = |seed: u64, w: u32, h: u32| {
+            let t = texture_image(seed, w, h, w as usize * h as usize / 20, 120.0);
+            FloatImage::from_fn(w, h, |x, y| {
+                image::Luma([120.0 + 0.1 * (t.get_pixel(x, y)[0] - 120.0)])
+            })
+        };
+        let (thigh, shank) = (faint(22, 30, 44), faint(23, 30, 44));
+        let grey = faint(21, w, h);
+        let dark = texture_image(24, w, h, 400, 60.0);
+        const EDGE: u32 = 100;
+        let background = FloatImage::from_fn(w, h, |x, y| {
+            if x < EDGE {
+                *dark.get_pixel(x, y)
+            } else {
+                *grey.get_pixel(x, y)
+            }
+        });
+        let corner = |k: usize| (20 + 8 * k as u32, 20u32);
+        let frames: Vec<FloatImage> = (0..N)
+            .map(|k| {
+                let mut f = background.clone();
+                let (x0, y0) = corner(k);
+                for (tex, dy) in [(&thigh, 0u32), (&shank, 44)] {
+                    for y in 0..44 {
+                        for x in 0..30 {
+                            f.put_pixel(x0 + x, y0 + dy + y, *tex.get_pixel(x, y));
+                        }
+                    }
+                }
+                f
+            })
+            .collect();
+        let reference = 2;
+        let (x0, y0) = corner(reference);
+        let (cx, top) = (f64::from(x0) + 14.5, f64::from(y0));
+        let landmarks: BTreeMap<String, ImagePoint> = [
+            ("GT", top + 2.0),
+            ("LE", top + 44.0),
+            ("HF", top + 46.0),
+            ("LM", top + 86.0),
+        ]
+        .into_iter()
+        .map(|(n, y)| (n.to_string(), ImagePoint::new(cx, y)))
+        .collect();
+        let patch = |segment, y| PatchSpec {
+            segment,
+            role: PatchRole::Main,
+            center: ImagePoint::new(cx, y),
+            size_px: [20, 30],
+            angle_deg: 0.0,
+            backup: false,
+            late: false,
+        };
+        let setup = TrialSetup {
+            protocol: Protocol::Knee,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: reference,
+            frame_range: (0, N - 1),
+            landmarks,
+            patches: vec![
+                patch(Segment::Thigh, top + 22.0),
+                patch(Segment::Shank, top + 66.0),
+            ],
+        };
+        let knees = |min_score_above_background: f64| -> Vec<Option<f64>> {
+            let params = TrackerParams {
+                background_check: Some(BackgroundCheck {
+                    max_score: 1.0,
+                    min_score_above_background,
+                    ..BackgroundCheck::default()
+                }),
+                ..TrackerParams::default()
+            };
+            let mut source = VecSource::from_float(frames.clone());
+            let run = knee_run(&mut source, &setup, &params).expect("tracks");
+            run.frames.iter().map(|f| f.angles[0].value_deg).collect()
+        };
+        // On the grey backdrop once the whole block is past the edge.
+        let on_grey = (0..N).find(|&k| corner(k).0 >= EDGE).expect("crosses");
+        let by_pixels_alone = knees(f64::INFINITY);
+        assert!(
+            by_pixels_alone[on_grey..].iter().all(Option::is_none),
+            "the pixel count alone calls her background: {by_pixels_alone:?}"
+        );
+        for (k, knee) in knees(0.3).iter().enumerate() {
+            let knee = knee.unwrap_or_else(|| panic!("frame {k}: she is in view"));
+            assert!(knee.abs() < 0.5, "frame {k}: knee {knee}");
         }
     }
 
