@@ -9,7 +9,9 @@
 //!     [--crouch 25] [--child] [--frames 90] [--seed 1] [--jpeg-files] [--skin 224,172,140]
 //! ```
 //! Then `sagitta run OUT_DIR/synth.sagitta.json --out RESULTS` tracks it and
-//! `OUT_DIR/truth.csv` holds the true angles.
+//! `OUT_DIR/truth.csv` holds the true angles, and `OUT_DIR/landmarks_truth.csv` where every
+//! landmark truly is in every frame (`frame,landmark,x,y`, image pixels; markerless protocols),
+//! to read one segment's error apart from the angles'.
 //!
 //! `--protocol hybrid` renders a walker in white underwear and ankle socks instead
 //! (`sagitta_engine::synth::hybrid`), with the subject's M1 and M2 and a scale calibration
