@@ -1015,7 +1015,11 @@ pub const BIRTH_FRAMES: usize = 3;
 pub const BIRTH_MIN_CORRELATION: f64 = 0.75;
 
 /// A segment is well seen for a late patch's birth when every angle of the frame is measured
-/// and one of its patches other than late ones scores at least this.
+/// and one of its active patches other than late ones scores at least this, or a born late
+/// one [`LATE_MIN_SCORE`]. Counting only the others, a child's pelvis carried by its one late
+/// patch while the arm lay over the program's pelvis patch for 32 frames gave no birth at the
+/// clear rear, and the hip was lost when the arm reached that late patch too: 54 → 89 of 90
+/// frames (RMSD 0.87 → 0.73°).
 pub const BIRTH_MIN_SCORE: f64 = 0.85;
 
 /// What an unborn late patch gives: the pose its segment predicts, score 0, not seen.
@@ -1059,7 +1063,14 @@ fn give_birth(
             .iter()
             .zip(&measured.patches)
             .any(|(spec, p)| {
-                spec.segment == segment && !spec.late && p.active && p.score >= BIRTH_MIN_SCORE
+                spec.segment == segment
+                    && p.active
+                    && p.score
+                        >= if spec.late {
+                            LATE_MIN_SCORE
+                        } else {
+                            BIRTH_MIN_SCORE
+                        }
             });
         if !carried {
             return None;
@@ -2595,7 +2606,7 @@ mod tests {
         }
 
         fn render(&self, k: usize, occluder: Option<(ImagePoint, f64)>) -> FloatImage {
-            self.render_at(motion(k), occluder, true)
+            self.render_at(motion(k), occluder.as_slice(), true)
         }
 
         /// The leg with its hip at `.0` and its thigh and shank turned by `.1` and `.2`; with
@@ -2603,16 +2614,14 @@ mod tests {
         fn render_at(
             &self,
             (hip, thigh_deg, shank_deg): (ImagePoint, f64, f64),
-            occluder: Option<(ImagePoint, f64)>,
+            occluders: &[(ImagePoint, f64)],
             shank: bool,
         ) -> FloatImage {
             let (knee, _) = knee_ankle(hip, thigh_deg, shank_deg);
             FloatImage::from_fn(130, 180, |x, y| {
                 let p = ImagePoint::new(f64::from(x), f64::from(y));
-                if let Some((c, r)) = occluder {
-                    if p.to(c).length_px() <= r {
-                        return image::Luma([40.0 + 0.3 * f32::from(x as u8 % 7)]);
-                    }
+                if occluders.iter().any(|&(c, r)| p.to(c).length_px() <= r) {
+                    return image::Luma([40.0 + 0.3 * f32::from(x as u8 % 7)]);
                 }
                 let (u, v) = Self::local(p, knee, shank_deg);
                 if shank && u.abs() <= SHANK_HALF_W && (0.0..=SHANK_LEN).contains(&v) {
@@ -2978,6 +2987,85 @@ mod tests {
                 "frame {}: knee {got:.3} off by {err:.3}",
                 f.frame
             );
+        }
+    }
+
+    /// Two late thigh patches beside the operator's one: the first is born while the operator's
+    /// patch sees the thigh, and carries it once that patch is covered; the second, covered
+    /// until then, is born while only the first sees the thigh (a late patch scoring
+    /// [`LATE_MIN_SCORE`] sees its segment well enough for a birth), and carries the thigh
+    /// once the first is covered too. Before, only the operator's patches counted, and the
+    /// thigh was lost from then on (a child's lower-limb render with the program's patches:
+    /// hip on 54 → 89 of 90 frames, the arm over the front of the pelvis for 32 frames). A
+    /// single 12×18 late patch carries the thigh here within 4° (2.5° at the end): its
+    /// template is sampled where the pose was, with that pose's error.
+    #[test]
+    fn a_late_patch_is_born_where_only_another_late_patch_sees_its_segment() {
+        const LONG: usize = 24;
+        let (first_covers_front, both_covered) = (10, 16);
+        let leg = Leg::new();
+        let mut setup = knee_setup();
+        setup.frame_range = (0, LONG - 1);
+        let thigh_at = |k: usize| {
+            let (hip, thigh_deg, _) = motion(k);
+            Pose {
+                center: hip,
+                angle_deg: thigh_deg,
+            }
+        };
+        let (front, first, second) = ((6.0, 24.0), (-7.0, 24.0), (0.0, 54.0));
+        let at = |k: usize, (u, v): (f64, f64)| thigh_at(k).point_at(u, v);
+        // The operator's front thigh patch, two late ones, and the shank's two.
+        setup.patches.remove(1);
+        setup.patches[0].center = at(REF, front);
+        for place in [first, second] {
+            setup.patches.push(PatchSpec {
+                center: at(REF, place),
+                backup: true,
+                late: true,
+                ..setup.patches[0].clone()
+            });
+        }
+        let (first_i, second_i) = (setup.patches.len() - 2, setup.patches.len() - 1);
+        let frames = (0..LONG)
+            .map(|k| {
+                let occluders: Vec<(ImagePoint, f64)> = if k < first_covers_front {
+                    vec![(at(k, second), 12.0)]
+                } else if k < both_covered {
+                    vec![(at(k, (8.0, 24.0)), 9.0)]
+                } else {
+                    vec![(at(k, (8.0, 24.0)), 9.0), (at(k, (-9.0, 24.0)), 9.0)]
+                };
+                leg.render_at(motion(k), &occluders, true)
+            })
+            .collect();
+        let mut source = VecSource::from_float(frames);
+        let params = TrackerParams::default();
+        let params = TrackerParams {
+            max_search_radius_px: params.search.radius_px,
+            ..params
+        };
+        let run = knee_run(&mut source, &setup, &params).expect("tracks");
+        for f in &run.frames {
+            let got = f.angles[0]
+                .value_deg
+                .unwrap_or_else(|| panic!("frame {}: knee not measured", f.frame));
+            let err = (got - true_knee_deg(f.frame)).abs();
+            assert!(
+                err <= 4.0,
+                "frame {}: knee {got:.3} off by {err:.3}",
+                f.frame
+            );
+            if f.frame >= both_covered {
+                assert!(
+                    f.patches[second_i].active
+                        && !f.patches[first_i].active
+                        && !f.patches[0].active,
+                    "frame {}: {:?}",
+                    f.frame,
+                    f.patches
+                );
+            }
         }
     }
 
@@ -4253,7 +4341,7 @@ mod tests {
         // Hidden: the shank walks behind a low wall of grain whose top is just under the knee.
         let frames = (0..=LAST)
             .map(|k| {
-                let mut frame = leg.render_at(pose(k), None, true);
+                let mut frame = leg.render_at(pose(k), &[], true);
                 if hidden(k) {
                     let (hip, thigh_deg, shank_deg) = pose(k);
                     let (knee, _) = knee_ankle(hip, thigh_deg, shank_deg);
