@@ -284,9 +284,21 @@ const MAX_JOINT_GAP_FOR_ANGLES: f64 = 0.5;
 /// degrees.
 pub const HINGED_ROTATION_DEG: f64 = 20.0;
 
+/// The least score at which a patch matched in the tracking pass is active: [`least_score`],
+/// but for a late patch that was active in the pass's previous frame (`held`)
+/// [`LATE_HOLD_SCORE`].
+fn least_score_held(spec: &PatchSpec, held: bool, params: &TrackerParams) -> f64 {
+    if spec.late && held {
+        params.min_score.max(LATE_HOLD_SCORE)
+    } else {
+        least_score(spec, params.min_score, params)
+    }
+}
+
 /// The least score at which a patch's match is active: `min_score`, or for the program's
 /// [`PatchSpec::backup`] patches at least [`TrackerParams::widen_below_score`]: a backup shank
-/// patch at 0.67, 4° off the operator's at 0.97, had pulled the ankle 2.5° off.
+/// patch at 0.67, 4° off the operator's at 0.97, had pulled the ankle 2.5° off; for a late
+/// one at least [`LATE_MIN_SCORE`].
 fn least_score(spec: &PatchSpec, min_score: f64, params: &TrackerParams) -> f64 {
     if spec.late {
         min_score.max(LATE_MIN_SCORE)
@@ -707,6 +719,8 @@ pub fn track_trial(
             state.streak.clear();
         }
         let mut history: BTreeMap<Segment, SegmentHistory> = BTreeMap::new();
+        // Which patches were active in the previous frame of this pass.
+        let mut was_active = vec![false; setup.patches.len()];
         // Per joint of the chain, its angle (the second segment's turn less the first's) when
         // it was last seen closed, and that frame: where a lost segment is searched again. In
         // the reference frame every pose is the identity.
@@ -757,14 +771,16 @@ pub fn track_trial(
             let mut matches = Vec::with_capacity(states.len());
             let mut next_templates = Vec::with_capacity(states.len());
             let mut on_background = Vec::with_capacity(states.len());
-            for (outcome, spec) in outcomes.into_iter().zip(&setup.patches) {
+            for ((outcome, spec), &held) in
+                outcomes.into_iter().zip(&setup.patches).zip(&was_active)
+            {
                 let Matched {
                     found: m,
                     next,
                     covered_fraction,
                     on_background: behind,
                 } = outcome?;
-                let active = m.score >= least_score(spec, params.min_score, params)
+                let active = m.score >= least_score_held(spec, held, params)
                     && covered_fraction <= params.max_covered_fraction;
                 matches.push((m, active));
                 next_templates.push(if covered_fraction > 0.0 { None } else { next });
@@ -840,6 +856,9 @@ pub fn track_trial(
                 params,
             );
             record_joint_turns(setup, &measured, frame_index, &mut joint_turns);
+            for (w, p) in was_active.iter_mut().zip(&measured.patches) {
+                *w = p.active;
+            }
             give_birth(setup, &gray, &measured, &mut states);
             for seg in &measured.segments {
                 if let Some(t) = seg.image_from_reference {
@@ -1469,6 +1488,11 @@ fn reject_inconsistent(
 /// few frames old, so where it is right it scores high; one that had wandered to 0.80 on the
 /// background had thrown out an operator's patch at 0.75 and lost the hip for 4 frames.
 pub const LATE_MIN_SCORE: f64 = 0.9;
+
+/// A late patch active in the previous frame of the pass stays active down to this score
+/// (from [`LATE_MIN_SCORE`]): a child's late pelvis patch, the only one on the pelvis, scored
+/// 0.89 on two frames among 0.90-0.93 and the hip was lost on both (85 → 90 of 90 frames).
+pub const LATE_HOLD_SCORE: f64 = 0.85;
 
 /// The largest distance between where `spec` placed at `a` and at `b` puts its centre and
 /// corners, pixels.
@@ -3377,6 +3401,34 @@ mod tests {
         setup.landmarks.remove("LM");
         let r = knee_run(&mut source, &setup, &TrackerParams::default());
         assert!(matches!(r, Err(TrackError::MissingLandmark { .. })));
+    }
+
+    /// A late patch needs 0.9 to become active, and once active keeps it down to 0.85; the
+    /// operator's patches and backups are not held.
+    #[test]
+    fn an_active_late_patch_is_held_down_to_its_hold_score() {
+        let params = TrackerParams::default();
+        let setup = knee_setup();
+        let operator = setup.patches[0].clone();
+        let backup = PatchSpec {
+            backup: true,
+            ..operator.clone()
+        };
+        let late = PatchSpec {
+            backup: true,
+            late: true,
+            ..operator.clone()
+        };
+        let active = |spec: &PatchSpec, held: bool, score: f64| {
+            score >= least_score_held(spec, held, &params)
+        };
+        assert!(!active(&late, false, 0.89) && active(&late, false, 0.9));
+        assert!(active(&late, true, 0.89) && active(&late, true, 0.85));
+        assert!(!active(&late, true, 0.84));
+        for held in [false, true] {
+            assert!(active(&operator, held, 0.6) && !active(&operator, held, 0.59));
+            assert!(active(&backup, held, 0.8) && !active(&backup, held, 0.79));
+        }
     }
 
     /// A segment's fit from its patches' five fit points each is the fit of every point of the
