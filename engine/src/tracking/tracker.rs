@@ -81,12 +81,7 @@ impl PatchSpec {
     /// The centre and the four corners of the patch placed at `pose`, in that order: the
     /// points a segment's rigid fit uses.
     pub fn points_at(&self, pose: Pose) -> [ImagePoint; 5] {
-        let (hw, hh) = (
-            f64::from(self.size_px[0]) / 2.0,
-            f64::from(self.size_px[1]) / 2.0,
-        );
-        [(0.0, 0.0), (-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh)]
-            .map(|(dx, dy)| pose.point_at(dx, dy))
+        self.diagonal_points_at(pose, 1.0)
     }
 
     /// The points a segment's rigid fit uses for this patch placed at `pose`: its centre and
@@ -99,7 +94,12 @@ impl PatchSpec {
     /// where the patch lies from its neighbours or from a joint.
     pub fn fit_points_at(&self, pose: Pose) -> [ImagePoint; 5] {
         // 4/5 (s w/2)² = w²/12 over the five points: s = √(5/12).
-        let s = (5.0_f64 / 12.0).sqrt();
+        self.diagonal_points_at(pose, (5.0_f64 / 12.0).sqrt())
+    }
+
+    /// The centre and four points on the diagonals, `s` of the way to the corners, placed at
+    /// `pose`.
+    fn diagonal_points_at(&self, pose: Pose, s: f64) -> [ImagePoint; 5] {
         let (hw, hh) = (
             s * f64::from(self.size_px[0]) / 2.0,
             s * f64::from(self.size_px[1]) / 2.0,
@@ -3513,6 +3513,58 @@ mod tests {
         assert_eq!(fit_rigid(&[]), None);
     }
 
+    /// Pastes a walker of two 30×44 blocks, `thigh` with its top-left corner at `(x0, y0)` and
+    /// `shank` right below it, into `img`.
+    fn paste_blocks(
+        img: &mut FloatImage,
+        thigh: &FloatImage,
+        shank: &FloatImage,
+        (x0, y0): (u32, u32),
+    ) {
+        for (tex, dy) in [(thigh, 0u32), (shank, 44)] {
+            for y in 0..44 {
+                for x in 0..30 {
+                    img.put_pixel(x0 + x, y0 + dy + y, *tex.get_pixel(x, y));
+                }
+            }
+        }
+    }
+
+    /// The knee trial of [`paste_blocks`]'s walker, its thigh's corner at `(x0, y0)` in the
+    /// reference frame: landmarks on the blocks' middle line, a 20×30 patch on each block.
+    fn blocks_knee_setup((x0, y0): (u32, u32), reference: usize, frames: usize) -> TrialSetup {
+        let (cx, top) = (f64::from(x0) + 14.5, f64::from(y0));
+        let landmarks: BTreeMap<String, ImagePoint> = [
+            ("GT", top + 2.0),
+            ("LE", top + 44.0),
+            ("HF", top + 46.0),
+            ("LM", top + 86.0),
+        ]
+        .into_iter()
+        .map(|(n, y)| (n.to_string(), ImagePoint::new(cx, y)))
+        .collect();
+        let patch = |segment, y| PatchSpec {
+            segment,
+            role: PatchRole::Main,
+            center: ImagePoint::new(cx, y),
+            size_px: [20, 30],
+            angle_deg: 0.0,
+            backup: false,
+            late: false,
+        };
+        TrialSetup {
+            protocol: Protocol::Knee,
+            direction: WalkingDirection::LeftToRight,
+            reference_frame: reference,
+            frame_range: (0, frames - 1),
+            landmarks,
+            patches: vec![
+                patch(Segment::Thigh, top + 22.0),
+                patch(Segment::Shank, top + 66.0),
+            ],
+        }
+    }
+
     /// A walker who leaves the view while the static background holds a copy of her
     /// texture just ahead of where she was last seen (the real clip's grass played that part): the patches
     /// find the copy with a perfect score, and only the background check says they are not
@@ -3526,15 +3578,7 @@ mod tests {
         let shank = texture_image(13, 30, 44, 90, 120.0);
         // Thigh block's top-left corner at frame k; the shank block sits right below it.
         let corner = |k: usize| (20 + 5 * k.min(GONE - 1) as u32, 20u32);
-        let paste = |img: &mut FloatImage, (x0, y0): (u32, u32)| {
-            for (tex, dy) in [(&thigh, 0u32), (&shank, 44)] {
-                for y in 0..44 {
-                    for x in 0..30 {
-                        img.put_pixel(x0 + x, y0 + dy + y, *tex.get_pixel(x, y));
-                    }
-                }
-            }
-        };
+        let paste = |img: &mut FloatImage, at| paste_blocks(img, &thigh, &shank, at);
         let mut background = texture_image(11, w, h, 500, 90.0);
         // The copy two frames' walk ahead of where she was last seen, blended with another
         // texture so that it scores as the grass did (0.7 to 0.9), not as a perfect match.
@@ -3558,37 +3602,7 @@ mod tests {
             })
             .collect();
         let reference = 4;
-        let (x0, y0) = corner(reference);
-        let (cx, top) = (f64::from(x0) + 14.5, f64::from(y0));
-        let landmarks: BTreeMap<String, ImagePoint> = [
-            ("GT", top + 2.0),
-            ("LE", top + 44.0),
-            ("HF", top + 46.0),
-            ("LM", top + 86.0),
-        ]
-        .into_iter()
-        .map(|(n, y)| (n.to_string(), ImagePoint::new(cx, y)))
-        .collect();
-        let patch = |segment, y| PatchSpec {
-            segment,
-            role: PatchRole::Main,
-            center: ImagePoint::new(cx, y),
-            size_px: [20, 30],
-            angle_deg: 0.0,
-            backup: false,
-            late: false,
-        };
-        let setup = TrialSetup {
-            protocol: Protocol::Knee,
-            direction: WalkingDirection::LeftToRight,
-            reference_frame: reference,
-            frame_range: (0, N - 1),
-            landmarks,
-            patches: vec![
-                patch(Segment::Thigh, top + 22.0),
-                patch(Segment::Shank, top + 66.0),
-            ],
-        };
+        let setup = blocks_knee_setup(corner(reference), reference, N);
         let knees = |params: &TrackerParams| -> Vec<Option<f64>> {
             let mut source = VecSource::from_float(frames.clone());
             let run = knee_run(&mut source, &setup, params).expect("tracks");
@@ -3655,49 +3669,12 @@ mod tests {
         let frames: Vec<FloatImage> = (0..N)
             .map(|k| {
                 let mut f = background.clone();
-                let (x0, y0) = corner(k);
-                for (tex, dy) in [(&thigh, 0u32), (&shank, 44)] {
-                    for y in 0..44 {
-                        for x in 0..30 {
-                            f.put_pixel(x0 + x, y0 + dy + y, *tex.get_pixel(x, y));
-                        }
-                    }
-                }
+                paste_blocks(&mut f, &thigh, &shank, corner(k));
                 f
             })
             .collect();
         let reference = 2;
-        let (x0, y0) = corner(reference);
-        let (cx, top) = (f64::from(x0) + 14.5, f64::from(y0));
-        let landmarks: BTreeMap<String, ImagePoint> = [
-            ("GT", top + 2.0),
-            ("LE", top + 44.0),
-            ("HF", top + 46.0),
-            ("LM", top + 86.0),
-        ]
-        .into_iter()
-        .map(|(n, y)| (n.to_string(), ImagePoint::new(cx, y)))
-        .collect();
-        let patch = |segment, y| PatchSpec {
-            segment,
-            role: PatchRole::Main,
-            center: ImagePoint::new(cx, y),
-            size_px: [20, 30],
-            angle_deg: 0.0,
-            backup: false,
-            late: false,
-        };
-        let setup = TrialSetup {
-            protocol: Protocol::Knee,
-            direction: WalkingDirection::LeftToRight,
-            reference_frame: reference,
-            frame_range: (0, N - 1),
-            landmarks,
-            patches: vec![
-                patch(Segment::Thigh, top + 22.0),
-                patch(Segment::Shank, top + 66.0),
-            ],
-        };
+        let setup = blocks_knee_setup(corner(reference), reference, N);
         let knees = |min_score_above_background: f64| -> Vec<Option<f64>> {
             let params = TrackerParams {
                 background_check: Some(BackgroundCheck {
