@@ -651,14 +651,23 @@ fn near_silhouette(
     // with the skin's main mode below that of the medium skin they were set on.
     let main_skin = (0..256).max_by_key(|&v| skin_hist[v]).unwrap_or(0) as f64;
     let scale = (main_skin / SKIN_REFERENCE_GREY).clamp(0.25, 1.0);
-    let smooth_bins = (4.0 * scale).round() as usize;
     let min_separation = (10.0 * scale).ceil() as usize;
     // On the darkest skins (main mode under 46) the sensor's noise is large beside the
     // 8 levels between the legs and the valley shallower: 0.7 of the far leg's mode, not
     // 0.6. On eight renders of skins 40-55 red, hip RMSD fell by 0.02-0.49 deg (1.8-5.2 deg
     // left, over the target on seven) and knee by 0.01-0.60, with 0-7 frames more; no render
     // of a paler skin changed.
-    let max_ratio = if scale < 0.5 { 0.7 } else { 0.6 };
+    let darkest = scale < 0.5;
+    let max_ratio = if darkest { 0.7 } else { 0.6 };
+    // And there the histogram is not smoothed: the near leg's mode is 3 levels wide and
+    // the valley under it 3-4, so 5 levels of smoothing filled the valley with the mode's
+    // shoulder (0.75 of the far mode on a frame whose raw valley is 0.36) and no far leg
+    // was found on a frame in six. The 3 x 3 mean has already taken the noise down.
+    let smooth_bins = if darkest {
+        0
+    } else {
+        (4.0 * scale).round() as usize
+    };
     if let Some(v) =
         ops::darker_mode_valley(&skin_hist, smooth_bins, min_separation, max_ratio, 0.02)
     {

@@ -331,6 +331,18 @@ fn dark_skin_far_leg_is_told_by_its_shade() {
     check_skin([60, 40, 30], 43, darker);
 }
 
+/// The darkest skins (main grey mode under 46): the near leg's mode is 3 levels wide and
+/// the valley between it and the far leg's shade 3-4, so the histogram is searched
+/// unsmoothed. With 5 levels of smoothing the mode's shoulder filled the valley and the far
+/// leg stayed in the near silhouette on a frame in six.
+#[test]
+fn darkest_skin_far_leg_is_told_by_its_unsmoothed_shade() {
+    for (skin, seed) in DARKEST_SKINS {
+        check_skin(skin, seed, None);
+    }
+}
+const DARKEST_SKINS: [([u8; 3], u64); 2] = [([48, 32, 24], 41), ([45, 30, 22], 43)];
+
 /// The white level of white, of skins pale to dark and of a grey: twice the darkest channel
 /// less the brightest, at 0 for strong colours, divided by the exposure gain.
 #[test]
