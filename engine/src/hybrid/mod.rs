@@ -2130,13 +2130,23 @@ const SATURATED_LEVEL: u8 = 254;
 /// whiter than that background: either brighter than it by more than `low` in every channel
 /// the camera did not saturate (in a saturated one how much brighter is lost: a white sock
 /// in a brightening light over a pale box reads 255 where the box does too), or darker in
-/// none by more than the camera's noise ([`NOT_DARKER_FRACTION`] of `low`). White reflects
-/// every channel at least as well as any surface behind it; a tinted one (a cream box)
-/// differs from it in the channel it absorbs only, and the box itself differs from its
-/// picture by the camera's noise, under half the threshold.
+/// none by more than the camera's noise ([`NOT_DARKER_FRACTION`] of `low`), or more neutral
+/// than it by more than `low` (its channels' spread that much under the background's). White
+/// reflects every channel at least as well as any surface behind it; a tinted one (a cream
+/// box) differs from it in the channel it absorbs only, and the box itself differs from its
+/// picture by the camera's noise, under half the threshold. But a sock is not quite white:
+/// at 232 over a pale pink box (248, 220, 249) it is darker by 16 in red and blue and
+/// brighter by 12 in green, and only its neutrality tells it. A shadow keeps the tint of
+/// what it falls on, scaled with it: one off the background by less than the threshold
+/// (stronger ones are foreground anyway) dims it by under 30 / 255 and takes under 12 % of
+/// the tint off, at most 8 levels of the strongest tint a pale surface has.
 fn whiter_than_behind(p: &[u8], d: [f32; 3], low: f32) -> bool {
+    let spread = |v: [f32; 3]| v[0].max(v[1]).max(v[2]) - v[0].min(v[1]).min(v[2]);
+    let pixel = [0, 1, 2].map(|c| f32::from(p[c]));
+    let behind = [0, 1, 2].map(|c| pixel[c] - d[c]);
     (0..3).all(|c| p[c] >= SATURATED_LEVEL || d[c] > low)
         || (0..3).all(|c| d[c] >= -NOT_DARKER_FRACTION * low)
+        || spread(behind) - spread(pixel) > low
 }
 
 /// How much darker than the background, as a fraction of half the threshold, a white

@@ -1297,6 +1297,45 @@ fn white_underwear_over_a_cream_box_is_foreground_where_it_joins_the_body() {
     assert!(!on(28, 54), "white over a box as white");
 }
 
+/// A sock is not quite white: at 232 over a pale pink box (248, 220, 249) it is darker than
+/// the box by 16 in red and blue, brighter by 12 in green. Its neutrality tells it: it is
+/// foreground where it joins the leg. A shadow on the box within the threshold (0.9 of its
+/// light) keeps the box's tint and is not.
+#[test]
+fn a_sock_greyer_than_a_pink_box_behind_it_is_foreground() {
+    let (w, h) = (60, 60);
+    let mut background = RgbImage::from_pixel(w, h, image::Rgb([72, 130, 110]));
+    fill_rect(&mut background, 10, 50, 40, 58, [248, 220, 249]);
+    let mut frame = background.clone();
+    // The shank down onto the box, the sock on it, and the leg's shadow beside the sock.
+    fill_rect(&mut frame, 26, 32, 0, 46, [120, 80, 60]);
+    fill_rect(&mut frame, 22, 40, 46, 54, [232, 232, 232]);
+    fill_rect(&mut frame, 40, 48, 46, 54, [223, 198, 224]);
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    for p in frame.pixels_mut() {
+        for c in p.0.iter_mut() {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            let n = (state >> 33) % 9;
+            *c = (i32::from(*c) + n as i32 - 4).clamp(0, 255) as u8;
+        }
+    }
+    let mask = foreground_from_background(&frame, &background, 30);
+    let on = |x: u32, y: u32| mask.get_pixel(x, y)[0] != 0;
+    let sock = (46..54)
+        .flat_map(|y| (22..40).map(move |x| (x, y)))
+        .filter(|&(x, y)| on(x, y))
+        .count();
+    assert!(sock >= 8 * 18 - 4, "sock pixels found: {sock} of 144");
+    let shadow = (46..54)
+        .flat_map(|y| (41..48).map(move |x| (x, y)))
+        .filter(|&(x, y)| on(x, y))
+        .count();
+    assert_eq!(shadow, 0, "shadow pixels taken");
+    assert!(!on(15, 50) && on(29, 20), "the box and the shank");
+}
+
 /// In a frame brighter than the background the white sock reads 255 in every channel, and
 /// so does the pale box behind it in its blue one: the sock is still foreground where it joins
 /// the leg (no channel the camera saturated counts against it), and the box is not.
