@@ -682,7 +682,9 @@ pub struct HybridFrameOverlay {
 ///
 /// The trial run may also have used the previous frame's ankle and foot, and it leaves
 /// empty the segment angles that jump away from their neighbours in time, so in frames
-/// where the socks touch its axes can differ from this frame-alone measurement.
+/// where the socks touch its axes can differ from this frame-alone measurement; on the
+/// darkest skins it may also have taken the far leg out at the shade its other frames
+/// showed, where this frame's own histogram shows none.
 ///
 /// # Errors
 /// [`PipelineError::Needs`] / [`PipelineError::Hybrid`] for a trial the protocol cannot

@@ -361,6 +361,9 @@ struct FrameAnalysis {
     /// [`HybridParams::min_garment_area_px`] pixels whose four neighbours are in it; the
     /// blurred fringe a bright wall leaves along the skin is not.
     thick: Vec<bool>,
+    /// The skin's valley over its main mode where [`near_silhouette`] found one in this
+    /// frame: where the far leg's shade lies, as a fraction of the near leg's light.
+    shade_ratio: Option<f64>,
 }
 
 /// Where [`analyse_frame`] takes the garments' white level from.
@@ -379,6 +382,7 @@ fn analyse_frame(
     foreground: &GrayImage,
     setup: &HybridSetup,
     params: &HybridParams,
+    shade_fallback: Option<f64>,
 ) -> Result<FrameAnalysis, HybridError> {
     setup.validate()?;
     let (fw, fh) = gray.dimensions();
@@ -426,15 +430,16 @@ fn analyse_frame(
     // torso against a light background) is not garment, and joined to the underwear it would
     // pull the upper edge, hence the pelvis, towards its end.
     let mut garments = dilate3(&erode3(&bright));
-    let foreground = if params.separate_far_leg {
+    let (foreground, shade_ratio) = if params.separate_far_leg {
         near_silhouette(
             &gray,
             &foreground,
             &mut garments,
             params.min_garment_area_px,
+            shade_fallback,
         )
     } else {
-        foreground
+        (foreground, None)
     };
     let labels = label_components(&garments);
     let leg_px = setup.m1_px() + setup.m2_px();
@@ -478,6 +483,7 @@ fn analyse_frame(
         skeleton_list,
         skeleton_distance,
         thick,
+        shade_ratio,
     })
 }
 
@@ -618,13 +624,16 @@ fn chamfer_distance_reference(mask: &GrayImage) -> Vec<f32> {
 /// the blob: the far thigh and shank, the far sock, not the one-pixel fringes that blur
 /// leaves along edges) are taken out of the silhouette, and the far sock out of `garments`.
 /// The largest 8-connected component that remains is the near silhouette. Without two
-/// populations the foreground is returned as it is.
+/// populations the foreground is returned as it is, except on the darkest skins, where
+/// `shade_fallback` (the skin's valley over its main mode in the trial's other frames) puts
+/// the valley in their place. Also returned: that ratio in this frame, where found.
 fn near_silhouette(
     gray: &GrayImage,
     foreground: &GrayImage,
     garments: &mut GrayImage,
     min_area_px: usize,
-) -> GrayImage {
+    shade_fallback: Option<f64>,
+) -> (GrayImage, Option<f64>) {
     let smooth = mean3(gray);
     let mut skin_hist = [0u64; 256];
     let mut white_hist = [0u64; 256];
@@ -668,9 +677,20 @@ fn near_silhouette(
     } else {
         (4.0 * scale).round() as usize
     };
-    if let Some(v) =
-        ops::darker_mode_valley(&skin_hist, smooth_bins, min_separation, max_ratio, 0.02)
-    {
+    let found = ops::darker_mode_valley(&skin_hist, smooth_bins, min_separation, max_ratio, 0.02);
+    let shade_ratio = found
+        .filter(|_| main_skin > 0.0)
+        .map(|v| f64::from(v) / main_skin);
+    // On the darkest skins, where the legs cross, the far leg's shade runs into the near
+    // leg's with no valley between them (a third shade fills it): the valley is then put
+    // where the trial's other frames found it, at the same fraction of the main mode. Of 14
+    // renders of skins 40-58 red, the 8 with such frames went from hip/knee RMSD 0.90-5.41
+    // to 0.67-2.87 deg, 16 of their angle cells gained 1-8 frames and one lost one; nothing
+    // else changed by over 0.01 deg.
+    let fallback = shade_fallback
+        .filter(|_| darkest)
+        .map(|r| (r * main_skin).round().clamp(0.0, 255.0) as u8);
+    if let Some(v) = found.or(fallback) {
         let dark = GrayImage::from_fn(w, h, |x, y| {
             let i = (y * w + x) as usize;
             let is =
@@ -691,15 +711,26 @@ fn near_silhouette(
         changed |= take_out_thick(&dim, min_area_px, &mut [&mut near, garments]);
     }
     if !changed {
-        return near;
+        return (near, shade_ratio);
     }
     // The far leg's blurred fringe along the near leg: slivers an opening removes.
     let near = dilate3(&erode3(&near));
     let labels = label_components(&near);
-    match labels.blobs.iter().max_by_key(|b| b.area_px) {
+    let near = match labels.blobs.iter().max_by_key(|b| b.area_px) {
         Some(b) => labels.mask_of(&[b.label]),
         None => near,
+    };
+    (near, shade_ratio)
+}
+
+/// The median of `ratios` once there are [`MIN_SHADE_FRAMES`] of them.
+fn shade_fallback_of(ratios: &[f64]) -> Option<f64> {
+    if ratios.len() < MIN_SHADE_FRAMES {
+        return None;
     }
+    let mut r = ratios.to_vec();
+    let k = r.len() / 2;
+    Some(*r.select_nth_unstable_by(k, f64::total_cmp).1)
 }
 
 /// The grey of the medium skin (122, 82, 60: 91-93 on the renders' near leg) on which the
@@ -1847,7 +1878,7 @@ fn measure_frame_with(
     params: &HybridParams,
     sock_hint: Option<ImagePoint>,
 ) -> Result<HybridFrameResult, HybridError> {
-    let analysis = analyse_frame(gray, white, foreground, setup, params)?;
+    let analysis = analyse_frame(gray, white, foreground, setup, params, None)?;
     let sock_hint = sock_hint.map(|h| analysis.to_crop(h));
     let sock = match sock_hint {
         Some(hint) => analysis.socks.iter().copied().min_by(|&a, &b| {
@@ -2336,8 +2367,11 @@ pub fn measure_hybrid_trial(
         first..end.min(first + TRIAL_BATCH_FRAMES),
     )?;
     let mut pos = 0usize;
+    // The skin's valley over its main mode in every frame so far where it was found.
+    let mut shade_ratios: Vec<f64> = Vec::new();
     while !next.is_empty() {
         let batch = std::mem::take(&mut next);
+        let shade_fallback = shade_fallback_of(&shade_ratios);
         let batch_end = first + pos + batch.len();
         let mut prepared: Vec<Result<PreparedFrame, HybridError>> = Vec::new();
         let mut read: Result<Vec<ReadFrame>, HybridError> = Ok(Vec::new());
@@ -2346,7 +2380,7 @@ pub fn measure_hybrid_trial(
             scope.spawn(move |_| {
                 *prepared = batch
                     .into_par_iter()
-                    .map(|f| prepare_frame(f, setup, params))
+                    .map(|f| prepare_frame(f, setup, params, shade_fallback))
                     .collect();
             });
             read = read_batch(
@@ -2358,6 +2392,7 @@ pub fn measure_hybrid_trial(
         next = read?;
         for frame in prepared {
             let frame = frame?;
+            shade_ratios.extend(frame.analysis.shade_ratio);
             times.push((frame.index, frame.time_s));
             track_frame(&frame, pos, n, step_px, &mut tracks, setup, params);
             pos += 1;
@@ -2407,6 +2442,11 @@ pub fn measure_hybrid_trial(
         sock_tracks: track_count,
     })
 }
+
+/// Frames of a trial with the far leg's shade found by the skin's histogram before its
+/// median place (the valley over the main mode) stands in where none is found
+/// ([`near_silhouette`]).
+pub const MIN_SHADE_FRAMES: usize = 5;
 
 /// Frames read ahead and analysed together in [`measure_hybrid_trial`].
 pub const TRIAL_BATCH_FRAMES: usize = 16;
@@ -2463,11 +2503,12 @@ fn prepare_frame(
     (frame, mask, gain): ReadFrame,
     setup: &HybridSetup,
     params: &HybridParams,
+    shade_fallback: Option<f64>,
 ) -> Result<PreparedFrame, HybridError> {
     let (index, time_s) = (frame.index, frame.time_s);
     let gray = gray_at_unit_gain(frame.gray(), gain);
     let white = WhiteSource::Colour(&frame.rgb, gain);
-    let analysis = analyse_frame(&gray, white, &mask, setup, params)?;
+    let analysis = analyse_frame(&gray, white, &mask, setup, params, shade_fallback)?;
     drop(frame);
     let socks = analysis
         .socks

@@ -343,6 +343,16 @@ fn darkest_skin_far_leg_is_told_by_its_unsmoothed_shade() {
 }
 const DARKEST_SKINS: [([u8; 3], u64); 2] = [([48, 32, 24], 41), ([45, 30, 22], 43)];
 
+/// Skin 40, 27, 20, the darkest rendered: where the legs cross a third shade fills the
+/// valley between the near leg's light and the far leg's shade, none is found, and the far
+/// thigh stayed in the near silhouette (knee RMSD 4.70 deg on 88 % of the frames). The valley
+/// is then put where the trial's other frames found it (1.87 deg on 98 %, close to the
+/// target: a regression limit).
+#[test]
+fn where_the_legs_cross_on_the_darkest_skin_the_trials_shade_stands_in() {
+    check_skin([40, 27, 20], 43, None);
+}
+
 /// The white level of white, of skins pale to dark and of a grey: twice the darkest channel
 /// less the brightest, at 0 for strong colours, divided by the exposure gain.
 #[test]
@@ -761,7 +771,7 @@ fn diagnose_both_legs() {
                 },
             ])
         });
-        let near = near_silhouette(&gray0, &mask, &mut garm, 30);
+        let near = near_silhouette(&gray0, &mask, &mut garm, 30, None).0;
         near.save(format!("/tmp/hyb_near_{n}.png")).expect("save");
         let mut hist = [0u64; 256];
         for ((g, m), w) in gray0.as_raw().iter().zip(mask.as_raw()).zip(garm.as_raw()) {
@@ -877,11 +887,12 @@ fn time_stages_640x480() {
             )
         });
         let s2 = std::time::Instant::now();
-        let near = near_silhouette(&g, &f, &mut garm, 30);
+        let near = near_silhouette(&g, &f, &mut garm, 30, None).0;
         let s3 = std::time::Instant::now();
         let _ = zhang_suen_thin(&near);
         let s4 = std::time::Instant::now();
-        let a = analyse_frame(&gray, WhiteSource::Gray, &mask, &setup, &params).expect("analysis");
+        let a = analyse_frame(&gray, WhiteSource::Gray, &mask, &setup, &params, None)
+            .expect("analysis");
         let s5 = std::time::Instant::now();
         for &l in &a.socks {
             let _ = measure_leg(&a, l, None, None, &setup, &params);
