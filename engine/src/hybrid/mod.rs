@@ -2172,12 +2172,14 @@ const SATURATED_LEVEL: u8 = 254;
 /// (stronger ones are foreground anyway) dims it by under 30 / 255 and takes under 12 % of
 /// the tint off, at most 8 levels of the strongest tint a pale surface has.
 fn whiter_than_behind(p: &[u8], d: [f32; 3], low: f32) -> bool {
-    let spread = |v: [f32; 3]| v[0].max(v[1]).max(v[2]) - v[0].min(v[1]).min(v[2]);
-    let pixel = [0, 1, 2].map(|c| f32::from(p[c]));
-    let behind = [0, 1, 2].map(|c| pixel[c] - d[c]);
+    let more_neutral = || {
+        let spread = |v: [f32; 3]| v[0].max(v[1]).max(v[2]) - v[0].min(v[1]).min(v[2]);
+        let pixel = [0, 1, 2].map(|c| f32::from(p[c]));
+        spread([0, 1, 2].map(|c| pixel[c] - d[c])) - spread(pixel) > low
+    };
     (0..3).all(|c| p[c] >= SATURATED_LEVEL || d[c] > low)
         || (0..3).all(|c| d[c] >= -NOT_DARKER_FRACTION * low)
-        || spread(behind) - spread(pixel) > low
+        || more_neutral()
 }
 
 /// How much darker than the background, as a fraction of half the threshold, a white

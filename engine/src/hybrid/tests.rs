@@ -1225,6 +1225,20 @@ fn taking_out_a_thick_dim_blob_leaves_the_thin_rim_it_touches() {
     assert!(untouched.as_raw().iter().all(|&v| v == ON));
 }
 
+/// The camera's noise: up to 4 grey levels either way in every channel, from `seed`.
+fn add_camera_noise(frame: &mut RgbImage, seed: u64) {
+    let mut state = seed;
+    for p in frame.pixels_mut() {
+        for c in p.0.iter_mut() {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            let n = (state >> 33) % 9;
+            *c = (i32::from(*c) + n as i32 - 4).clamp(0, 255) as u8;
+        }
+    }
+}
+
 /// Paints columns `x0..x1` of rows `y0..y1` of `img` in `rgb`.
 fn fill_rect(img: &mut RgbImage, x0: u32, x1: u32, y0: u32, y1: u32, rgb: [u8; 3]) {
     for y in y0..y1 {
@@ -1283,17 +1297,7 @@ fn white_underwear_over_a_cream_box_is_foreground_where_it_joins_the_body() {
     fill_rect(&mut frame, 25, 31, 40, 50, [120, 80, 60]);
     // A white patch as white as the lower box, below the leg.
     fill_rect(&mut frame, 24, 32, 50, 56, [244, 244, 244]);
-    // The camera's noise, up to 4 grey levels either way in every channel.
-    let mut state = 0x2545_f491_4f6c_dd1du64;
-    for p in frame.pixels_mut() {
-        for c in p.0.iter_mut() {
-            state = state
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            let n = (state >> 33) % 9;
-            *c = (i32::from(*c) + n as i32 - 4).clamp(0, 255) as u8;
-        }
-    }
+    add_camera_noise(&mut frame, 0x2545_f491_4f6c_dd1d);
     let mask = foreground_from_background(&frame, &background, 30);
     let on = |x: u32, y: u32| mask.get_pixel(x, y)[0] != 0;
     for y in 30..40 {
@@ -1322,16 +1326,7 @@ fn a_sock_greyer_than_a_pink_box_behind_it_is_foreground() {
     fill_rect(&mut frame, 26, 32, 0, 46, [120, 80, 60]);
     fill_rect(&mut frame, 22, 40, 46, 54, [232, 232, 232]);
     fill_rect(&mut frame, 40, 48, 46, 54, [223, 198, 224]);
-    let mut state = 0x9e37_79b9_7f4a_7c15u64;
-    for p in frame.pixels_mut() {
-        for c in p.0.iter_mut() {
-            state = state
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            let n = (state >> 33) % 9;
-            *c = (i32::from(*c) + n as i32 - 4).clamp(0, 255) as u8;
-        }
-    }
+    add_camera_noise(&mut frame, 0x9e37_79b9_7f4a_7c15);
     let mask = foreground_from_background(&frame, &background, 30);
     let on = |x: u32, y: u32| mask.get_pixel(x, y)[0] != 0;
     let sock = (46..54)

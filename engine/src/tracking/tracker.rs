@@ -2757,6 +2757,15 @@ mod tests {
         track_trial(source, setup, params, &mut ignore_progress)
     }
 
+    /// The default parameters with a search window that never widens past its start.
+    fn unwidened_params() -> TrackerParams {
+        let params = TrackerParams::default();
+        TrackerParams {
+            max_search_radius_px: params.search.radius_px,
+            ..params
+        }
+    }
+
     fn assert_knee_within(run: &TrackingRun, tolerance_deg: f64) -> f64 {
         assert_eq!(run.frames.len(), FRAMES);
         let mut worst: f64 = 0.0;
@@ -2979,12 +2988,7 @@ mod tests {
         let mut source = VecSource::from_float(frames);
         // The window does not widen: the covered patch is not found on a look-alike far off
         // (where it outscores the late one, and the late one stands by).
-        let params = TrackerParams::default();
-        let params = TrackerParams {
-            max_search_radius_px: params.search.radius_px,
-            ..params
-        };
-        let run = knee_run(&mut source, &setup, &params).expect("tracks");
+        let run = knee_run(&mut source, &setup, &unwidened_params()).expect("tracks");
         let born = clear_from + BIRTH_FRAMES;
         for f in &run.frames {
             let p = &f.patches[late];
@@ -3064,12 +3068,7 @@ mod tests {
             })
             .collect();
         let mut source = VecSource::from_float(frames);
-        let params = TrackerParams::default();
-        let params = TrackerParams {
-            max_search_radius_px: params.search.radius_px,
-            ..params
-        };
-        let run = knee_run(&mut source, &setup, &params).expect("tracks");
+        let run = knee_run(&mut source, &setup, &unwidened_params()).expect("tracks");
         for f in &run.frames {
             let got = f.angles[0]
                 .value_deg
