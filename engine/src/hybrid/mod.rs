@@ -668,11 +668,13 @@ fn near_silhouette(
     // of a paler skin changed.
     let darkest = scale < 0.5;
     let max_ratio = if darkest { 0.7 } else { 0.6 };
-    // And there the histogram is not smoothed: the near leg's mode is 3 levels wide and
-    // the valley under it 3-4, so 5 levels of smoothing filled the valley with the mode's
-    // shoulder (0.75 of the far mode on a frame whose raw valley is 0.36) and no far leg
-    // was found on a frame in six. The 3 x 3 mean has already taken the noise down.
-    let smooth_bins = if darkest {
+    // On dark skins (main mode under 64) the histogram is not smoothed: the far leg's shade
+    // lies about a fifth of the main mode under it, and the valley between the two, narrowed
+    // by the modes' widths (3 levels each side under 46), is a few levels wide, so smoothing
+    // over 5-7 levels filled it with the mode's shoulder (0.75 of the far mode on a frame
+    // whose raw valley is 0.36) and no far leg was found where the legs cross. The 3 x 3
+    // mean has already taken the noise down. Paler, the smoothing helps.
+    let smooth_bins = if scale < UNSMOOTHED_SCALE {
         0
     } else {
         (4.0 * scale).round() as usize
@@ -732,6 +734,15 @@ fn shade_fallback_of(ratios: &[f64]) -> Option<f64> {
     let k = r.len() / 2;
     Some(*r.select_nth_unstable_by(k, f64::total_cmp).1)
 }
+
+/// Below this fraction of [`SKIN_REFERENCE_GREY`] (a main skin mode under 64) the skin's
+/// histogram is searched unsmoothed ([`near_silhouette`]). Unsmoothed under 46 only, the
+/// 5 levels of smoothing on skin 63, 44, 33 (modes 47-50) hid the far leg where the legs
+/// cross: the knee 18-27 deg off and 3 frames lost, knee RMSD 3.70 deg, now 1.11. Over 117
+/// renders only the 20 with main modes under 64 changed: RMSDs fell by up to 2.6 deg (hip
+/// by up to 1.07) and rose by at most 0.08. At 0.8 nothing more improved and one render
+/// lost 0.1 deg; unsmoothed everywhere, 26 renders lost 0.05-0.4 deg and one its far sock.
+const UNSMOOTHED_SCALE: f64 = 0.7;
 
 /// The grey of the medium skin (122, 82, 60: 91-93 on the renders' near leg) on which the
 /// skin's valley search ([`near_silhouette`]) was set: 4 levels of smoothing, 10 of

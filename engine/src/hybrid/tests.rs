@@ -324,11 +324,10 @@ fn check_skin(skin: [u8; 3], seed: u64, limits: Limits) {
 /// cross). The search's smoothing and separation now shrink with the skin's main mode.
 #[test]
 fn dark_skin_far_leg_is_told_by_its_shade() {
-    // The darker skin loses the ankle on 5 of 60 frames (1.39/1.07/1.09 deg RMSD on the
-    // rest): a regression limit under the coverage target.
-    let darker = Some([(1.6, 1.0, 0.95), (1.3, 1.0, 0.95), (1.3, 1.0, 0.9)]);
+    // The darker skin lost the ankle on 5 of 60 frames until its histogram was searched
+    // unsmoothed too (main mode under 64): now 60 of 60, within 0.84 deg.
     check_skin([70, 45, 35], 41, None);
-    check_skin([60, 40, 30], 43, darker);
+    check_skin([60, 40, 30], 43, None);
 }
 
 /// The darkest skins (main grey mode under 46): the near leg's mode is 3 levels wide and
@@ -342,6 +341,27 @@ fn darkest_skin_far_leg_is_told_by_its_unsmoothed_shade() {
     }
 }
 const DARKEST_SKINS: [([u8; 3], u64); 2] = [([48, 32, 24], 41), ([45, 30, 22], 43)];
+
+/// Dark skins with main modes 46-63 are searched unsmoothed too: in crouch, where the legs
+/// cross longest, 5 levels of smoothing filled the valley under skin 63, 44, 33 (hip/knee
+/// RMSD 1.91/2.47 deg, now 0.68/0.91) and lost the far leg's shade on 7 % of the frames of
+/// skin 58, 40, 30 (now 100 %).
+#[test]
+fn dark_skin_in_crouch_is_told_by_its_unsmoothed_shade() {
+    for (skin, seed) in [([63, 44, 33], 43), ([58, 40, 30], 43)] {
+        let scene = Scene {
+            seed,
+            skin_rgb: skin,
+            ..Scene::realistic(WalkingDirection::LeftToRight)
+        };
+        check_case(
+            &format!("realistic crouch, skin {skin:?}"),
+            &scene,
+            true,
+            None,
+        );
+    }
+}
 
 /// Skin 40, 27, 20, the darkest rendered: where the legs cross a third shade fills the
 /// valley between the near leg's light and the far leg's shade, none is found, and the far
