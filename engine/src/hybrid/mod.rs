@@ -1276,13 +1276,15 @@ fn measure_leg(
                 &analysis.labels.mask_of(&underwear_labels),
                 PELVIS_END_TRIM_FRACTION,
             );
-            // Each column's top placed on the picture's edge to a fraction of a pixel.
+            // Only the columns whose top is a seen edge, each placed on the picture's edge to
+            // a fraction of a pixel.
             let up = ImageVector { dx: 0.0, dy: -1.0 };
-            let upper_points: Vec<ImagePoint> = to_points(&upper)
+            let seen = seen_edge(&analysis.gray, &analysis.white, to_points(&upper), up);
+            let upper_points: Vec<ImagePoint> = seen
                 .into_iter()
                 .map(|p| offset(p, up, edge_offset_px(&analysis.gray, p, up)))
                 .collect();
-            if upper.len() >= 6 {
+            if upper_points.len() >= 6 {
                 if let Some(line) = ops::fit_line_consensus(&upper_points, PELVIS_INLIER_PX) {
                     let mut d = line.direction;
                     if walk_from_image(d, dir).forward < 0.0 {
@@ -1549,6 +1551,40 @@ const PELVIS_INLIER_PX: f64 = 1.5;
 
 /// Share of the underwear's width left out at each end of its top edge (the corners).
 const PELVIS_END_TRIM_FRACTION: f64 = 0.1;
+
+/// The points of a garment's edge (`out` pointing away from the garment) that the picture
+/// shows: those whose step to what lies beyond, on the grey or on the white level, is at
+/// least [`SEEN_EDGE_FRACTION`] of the edge's strongest (its 90th percentile). Where white
+/// underwear passes in front of a white box of the background the box hides its edge, and
+/// the mask's top there is the box's lower side: on a render where that side lay level
+/// beside an edge tilted 5 deg, the pelvis was read 5-8 deg off for 5 frames.
+fn seen_edge(
+    gray: &GrayImage,
+    white: &GrayImage,
+    points: Vec<ImagePoint>,
+    out: ImageVector,
+) -> Vec<ImagePoint> {
+    let step = |p: ImagePoint| edge_contrast(gray, p, out).max(edge_contrast(white, p, out));
+    let steps: Vec<f64> = points.iter().map(|&p| step(p)).collect();
+    let mut sorted = steps.clone();
+    sorted.sort_by(f64::total_cmp);
+    let Some(&strong) = sorted.get(sorted.len() * 9 / 10) else {
+        return points;
+    };
+    points
+        .into_iter()
+        .zip(steps)
+        .filter(|&(_, s)| s >= SEEN_EDGE_FRACTION * strong)
+        .map(|(p, _)| p)
+        .collect()
+}
+
+/// Share of an edge's strongest step (grey or white level) that a point of it must reach to
+/// be seen ([`seen_edge`]). On 117 renders, at 0.5 only the render with the hidden edge
+/// changed much (hip RMSD 2.01 -> 1.02 deg); at 0.8 the columns at the edge's blurred
+/// corners go too (2.01 -> 0.91), and hip RMSD fell on 104 renders, by 0.045 deg in the mean
+/// (|delta| by 0.034), and rose on 7 by at most 0.04; at 0.9 six frames were lost.
+const SEEN_EDGE_FRACTION: f64 = 0.8;
 
 /// The topmost pixel of every column of a mask that has one, without `trim` of those columns at
 /// each end.

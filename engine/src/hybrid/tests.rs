@@ -1660,3 +1660,45 @@ fn a_frame_is_brought_back_to_the_background_s_exposure() {
     assert_eq!(line.get_pixel(99, 0)[0], 171);
     assert_eq!(gray_at_unit_gain(gray.clone(), (1.005, 0.0)), gray);
 }
+
+/// White underwear whose top edge, tilted 5.7 deg, passes in front of a white box for 35 of
+/// its 60 columns: there the mask's top is the box's level lower side. Only the 25 columns
+/// where the edge is seen (dark skin above, 190 levels of step) are the pelvis's; fitted on
+/// all, the consensus line is the box's side, 0 deg.
+#[test]
+fn an_underwear_edge_hidden_by_a_white_box_is_left_out() {
+    let (w, h) = (70u32, 50u32);
+    let edge_y = |x: u32| 15.0 + 0.1 * f64::from(x);
+    let box_bottom = 28u32;
+    let gray = GrayImage::from_fn(w, h, |x, y| {
+        let under = f64::from(y) >= edge_y(x);
+        let in_box = x < 35 && y < box_bottom;
+        Luma([if under || in_box { 240 } else { 50 }])
+    });
+    let white = gray.clone();
+    let points: Vec<ImagePoint> = (0..60u32)
+        .map(|x| {
+            let top = if x < 35 {
+                box_bottom
+            } else {
+                edge_y(x).ceil() as u32
+            };
+            ImagePoint::new(f64::from(x), f64::from(top))
+        })
+        .collect();
+    let up = ImageVector { dx: 0.0, dy: -1.0 };
+    let all = ops::fit_line_consensus(&points, PELVIS_INLIER_PX).expect("line");
+    assert!(
+        all.direction.dy.abs() < 0.01,
+        "the box's side wins on all points"
+    );
+    let seen = seen_edge(&gray, &white, points.clone(), up);
+    assert_eq!(seen.len(), 25);
+    assert!(seen.iter().all(|p| p.x >= 35.0));
+    let line = ops::fit_line_consensus(&seen, PELVIS_INLIER_PX).expect("line");
+    let tilt_deg = (line.direction.dy / line.direction.dx).atan().to_degrees();
+    assert!(
+        (tilt_deg - 0.1f64.atan().to_degrees()).abs() < 0.6,
+        "tilt {tilt_deg}"
+    );
+}
