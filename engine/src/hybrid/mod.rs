@@ -739,9 +739,10 @@ fn shade_fallback_of(ratios: &[f64]) -> Option<f64> {
 /// histogram is searched unsmoothed ([`near_silhouette`]). Unsmoothed under 46 only, the
 /// 5 levels of smoothing on skin 63, 44, 33 (modes 47-50) hid the far leg where the legs
 /// cross: the knee 18-27 deg off and 3 frames lost, knee RMSD 3.70 deg, now 1.11. Over 117
-/// renders only the 20 with main modes under 64 changed: RMSDs fell by up to 2.6 deg (hip
+/// renders only 20, all of skins 90 red or darker, changed: RMSDs fell by up to 2.6 deg (hip
 /// by up to 1.07) and rose by at most 0.08. At 0.8 nothing more improved and one render
-/// lost 0.1 deg; unsmoothed everywhere, 26 renders lost 0.05-0.4 deg and one its far sock.
+/// lost 0.09 deg; unsmoothed everywhere, 44 of 105 renders lost 0.05-0.42 deg and one its
+/// ankle (RMSD 0.5 -> 11 deg).
 const UNSMOOTHED_SCALE: f64 = 0.7;
 
 /// The grey of the medium skin (122, 82, 60: 91-93 on the renders' near leg) on which the

@@ -344,8 +344,8 @@ const DARKEST_SKINS: [([u8; 3], u64); 2] = [([48, 32, 24], 41), ([45, 30, 22], 4
 
 /// Dark skins with main modes 46-63 are searched unsmoothed too: in crouch, where the legs
 /// cross longest, 5 levels of smoothing filled the valley under skin 63, 44, 33 (hip/knee
-/// RMSD 1.91/2.47 deg, now 0.68/0.91) and lost the far leg's shade on 7 % of the frames of
-/// skin 58, 40, 30 (now 100 %).
+/// RMSD 1.91/2.47 deg, now 0.68/0.91), and skin 58, 40, 30 had its knee measured on 93 %
+/// of the frames (now 100 %).
 #[test]
 fn dark_skin_in_crouch_is_told_by_its_unsmoothed_shade() {
     for (skin, seed) in [([63, 44, 33], 43), ([58, 40, 30], 43)] {
@@ -1692,7 +1692,7 @@ fn an_underwear_edge_hidden_by_a_white_box_is_left_out() {
         all.direction.dy.abs() < 0.01,
         "the box's side wins on all points"
     );
-    let seen = seen_edge(&gray, &white, points.clone(), up);
+    let seen = seen_edge(&gray, &white, points, up);
     assert_eq!(seen.len(), 25);
     assert!(seen.iter().all(|p| p.x >= 35.0));
     let line = ops::fit_line_consensus(&seen, PELVIS_INLIER_PX).expect("line");
