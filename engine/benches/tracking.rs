@@ -71,10 +71,21 @@ fn ncc(c: &mut Criterion) {
     let template = Template::new(&patch).expect("textured");
     let mut window = FloatImage::new(1, 1);
     sample_patch(&frame, pose, 120, 120, &mut window);
+    // ±2 px (the rotation search's windows) and ±4 px: where the direct sum and the FFT are
+    // closest.
+    let mut tiny = FloatImage::new(1, 1);
+    sample_patch(&frame, pose, 44, 52, &mut tiny);
+    let mut small = FloatImage::new(1, 1);
+    sample_patch(&frame, pose, 48, 56, &mut small);
 
     let mut group = c.benchmark_group("ncc_40x48");
     group.sample_size(10);
-    for (name, image) in [("window_120x120", &window), ("frame_1280x720", &frame)] {
+    for (name, image) in [
+        ("window_44x52", &tiny),
+        ("window_48x56", &small),
+        ("window_120x120", &window),
+        ("frame_1280x720", &frame),
+    ] {
         let integral = IntegralImages::new(image);
         for method in [NumeratorMethod::Direct, NumeratorMethod::Fft] {
             let mut scratch = NccScratch::default();

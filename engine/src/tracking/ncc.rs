@@ -6,11 +6,12 @@
 //! the window sums and sums of squares of the denominator come from integral images, so
 //! they cost four look-ups per position whatever the template size.
 //! The numerator is computed either directly (an axpy per template pixel over a row of
-//! positions, which the compiler vectorises) or through the FFT (`rustfft`); see
+//! positions, which the compiler vectorises) or through the FFT of real data (`realfft` over `rustfft`); see
 //! [`NumeratorMethod`] and `engine/benches/README.md` for which is faster when.
 
 use std::sync::Arc;
 
+use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
@@ -148,7 +149,7 @@ impl Template {
         if n == 0 {
             return Err(TrackError::FlatTemplate);
         }
-        let mean = image.as_raw().iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64;
+        let mean = mean_f64(image.as_raw());
         let zero_mean: Vec<f32> = image
             .as_raw()
             .iter()
@@ -307,6 +308,37 @@ fn coefficient(numerator: f64, sum: f64, sum_sq: f64, n: f64, template_energy: f
     (numerator / (var * template_energy).sqrt()).clamp(-1.0, 1.0)
 }
 
+/// [`coefficient`] over a row of positions, in place on their numerators: the variance in
+/// `f64` (a difference of large sums), the square root and the division in `f32`, four
+/// positions at a time (the scalar `f64` ones were half of a 120x120 map).
+fn coefficient_row(numerators: &mut [f32], sums: &[f64], sums_sq: &[f64], n: f64, energy: f64) {
+    let flat_var = FLAT_VARIANCE_PER_PX * n;
+    for ((o, &s1), &s2) in numerators.iter_mut().zip(sums).zip(sums_sq) {
+        let var = s2 - s1 * s1 / n;
+        // Negative or zero on a flat window: the NaN it gives is not selected.
+        let denominator = (var * energy) as f32;
+        let r = (*o / denominator.sqrt()).clamp(-1.0, 1.0);
+        *o = if var > flat_var { r } else { 0.0 };
+    }
+}
+
+/// The mean of `values`, summed in `f64` over eight independent lanes (a single running sum
+/// waits on every addition: a fifth of a 120x120 map went there).
+fn mean_f64(values: &[f32]) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    let mut lanes = [0.0f64; 8];
+    let chunks = values.chunks_exact(8);
+    let rest: f64 = chunks.remainder().iter().map(|&v| f64::from(v)).sum();
+    for chunk in chunks {
+        for (lane, &v) in lanes.iter_mut().zip(chunk) {
+            *lane += f64::from(v);
+        }
+    }
+    (lanes.iter().sum::<f64>() + rest) / values.len() as f64
+}
+
 /// How the numerator of the correlation coefficient is computed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum NumeratorMethod {
@@ -322,10 +354,11 @@ pub enum NumeratorMethod {
 }
 
 /// Cost ratio used by [`NumeratorMethod::Auto`]: direct multiply-adds that take as long as one
-/// `N log2 N` unit of the FFT path, measured on this project's 2-core machine
-/// (`engine/benches/README.md`: 1.68 ms for 11.4 M multiply-adds direct, 0.2 ms by FFT for a
-/// 120x120 window).
-pub const FFT_MACS_PER_POINT_LOG: f64 = 7.0;
+/// `N log2 N` unit of the FFT path, measured on this project's 2-core machine where the two
+/// are closest (`engine/benches/README.md`, 2026-12-25: a 40x48 template over a 44x52 window,
+/// 48 k multiply-adds in 11.0 µs direct, 2430 FFT points in 7.3 µs). It was 7 while the FFT
+/// was complex and the coefficients scalar.
+pub const FFT_MACS_PER_POINT_LOG: f64 = 1.2;
 
 /// The correlation coefficient of `template` at every position of `image`.
 ///
@@ -396,13 +429,13 @@ pub fn ncc_map(
             &mut scratch.row_sums,
             &mut scratch.row_sums_sq,
         );
-        for ((o, &s1), &s2) in out
-            .iter_mut()
-            .zip(&scratch.row_sums)
-            .zip(&scratch.row_sums_sq)
-        {
-            *o = coefficient(f64::from(*o), s1, s2, n, template.energy) as f32;
-        }
+        coefficient_row(
+            out,
+            &scratch.row_sums,
+            &scratch.row_sums_sq,
+            n,
+            template.energy,
+        );
     }
     Ok(())
 }
@@ -425,8 +458,7 @@ fn masked_direct(
         zm[i as usize] = t;
         ones[i as usize] = 1.0;
     }
-    let mean = (image.as_raw().iter().map(|&v| f64::from(v)).sum::<f64>()
-        / image.as_raw().len() as f64) as f32;
+    let mean = mean_f64(image.as_raw()) as f32;
     let centred = FloatImage::from_raw(
         image.width(),
         image.height(),
@@ -532,11 +564,17 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// Reusable buffers and FFT plans for [`ncc_map`] with [`NumeratorMethod::Fft`].
 #[derive(Default)]
 pub struct NccScratch {
+    real_planner: Option<RealFftPlanner<f32>>,
     planner: Option<FftPlanner<f32>>,
     plans: Option<FftPlans>,
+    /// One padded row, real (the input of a row transform, the output of an inverse one).
+    real_row: Vec<f32>,
+    /// One row's half spectrum.
+    row_spectrum: Vec<Complex<f32>>,
+    /// The image's half spectrum, column-major: `width / 2 + 1` columns of `height` values.
     image_spectrum: Vec<Complex<f32>>,
+    /// The template's, conjugated, in the same layout.
     template_spectrum: Vec<Complex<f32>>,
-    transposed: Vec<Complex<f32>>,
     fft_scratch: Vec<Complex<f32>>,
     /// Which template and FFT size `template_spectrum` holds.
     cached_template: Option<(u64, usize, usize)>,
@@ -552,13 +590,31 @@ impl std::fmt::Debug for NccScratch {
     }
 }
 
+/// The plans of a `width x height` 2-D transform of real data: real-to-complex along the rows,
+/// complex along the `width / 2 + 1` columns of the half spectrum.
 struct FftPlans {
     width: usize,
     height: usize,
-    row_forward: Arc<dyn Fft<f32>>,
-    row_inverse: Arc<dyn Fft<f32>>,
+    row_forward: Arc<dyn RealToComplex<f32>>,
+    row_inverse: Arc<dyn ComplexToReal<f32>>,
     col_forward: Arc<dyn Fft<f32>>,
     col_inverse: Arc<dyn Fft<f32>>,
+}
+
+impl FftPlans {
+    /// Complex values per row of the half spectrum.
+    fn half_width(&self) -> usize {
+        self.width / 2 + 1
+    }
+
+    /// The scratch length every transform of these plans fits in.
+    fn scratch_len(&self) -> usize {
+        self.row_forward
+            .get_scratch_len()
+            .max(self.row_inverse.get_scratch_len())
+            .max(self.col_forward.get_inplace_scratch_len())
+            .max(self.col_inverse.get_inplace_scratch_len())
+    }
 }
 
 /// The smallest size `>= n` whose only prime factors are 2, 3 and 5 (fast FFT lengths).
@@ -585,12 +641,15 @@ impl NccScratch {
             .as_ref()
             .is_none_or(|p| p.width != width || p.height != height);
         if stale {
+            let real = self.real_planner.get_or_insert_with(RealFftPlanner::new);
+            let (row_forward, row_inverse) =
+                (real.plan_fft_forward(width), real.plan_fft_inverse(width));
             let planner = self.planner.get_or_insert_with(FftPlanner::new);
             self.plans = Some(FftPlans {
                 width,
                 height,
-                row_forward: planner.plan_fft_forward(width),
-                row_inverse: planner.plan_fft_inverse(width),
+                row_forward,
+                row_inverse,
                 col_forward: planner.plan_fft_forward(height),
                 col_inverse: planner.plan_fft_inverse(height),
             });
@@ -599,39 +658,49 @@ impl NccScratch {
     }
 }
 
-/// 2-D FFT of a `w x h` row-major buffer: rows in place, then the columns as the rows of
-/// `transposed`, which holds the result in column-major order (all the product needs).
-fn fft2_transposed(
-    data: &mut [Complex<f32>],
-    transposed: &mut Vec<Complex<f32>>,
-    scratch: &mut Vec<Complex<f32>>,
-    w: usize,
+/// The half spectrum of a real `pw x ph` image whose first `h` rows are `row(y)` written into
+/// the first `w` values of a zeroed row (the rest is zero padding), into `out` in
+/// [`NccScratch::image_spectrum`]'s column-major layout.
+#[allow(clippy::too_many_arguments)]
+fn half_spectrum(
+    plans: &FftPlans,
     h: usize,
-    rows: &Arc<dyn Fft<f32>>,
-    cols: &Arc<dyn Fft<f32>>,
+    mut row: impl FnMut(usize, &mut [f32]),
+    real_row: &mut Vec<f32>,
+    row_spectrum: &mut Vec<Complex<f32>>,
+    scratch: &mut [Complex<f32>],
+    out: &mut Vec<Complex<f32>>,
 ) {
-    let need = rows
-        .get_inplace_scratch_len()
-        .max(cols.get_inplace_scratch_len());
-    if scratch.len() < need {
-        scratch.resize(need, Complex::default());
-    }
-    rows.process_with_scratch(data, &mut scratch[..rows.get_inplace_scratch_len()]);
-    transpose(data, transposed, w, h);
-    cols.process_with_scratch(transposed, &mut scratch[..cols.get_inplace_scratch_len()]);
-}
-
-fn transpose(src: &[Complex<f32>], dst: &mut Vec<Complex<f32>>, w: usize, h: usize) {
-    dst.clear();
-    dst.resize(w * h, Complex::default());
-    for y in 0..h {
-        for x in 0..w {
-            dst[x * h + y] = src[y * w + x];
+    let (pw, ph, cw) = (plans.width, plans.height, plans.half_width());
+    out.clear();
+    out.resize(cw * ph, Complex::default());
+    real_row.resize(pw, 0.0);
+    row_spectrum.resize(cw, Complex::default());
+    for y in 0..h.min(ph) {
+        real_row.fill(0.0);
+        row(y, real_row);
+        plans
+            .row_forward
+            .process_with_scratch(
+                real_row,
+                row_spectrum,
+                &mut scratch[..plans.row_forward.get_scratch_len()],
+            )
+            .expect("buffers sized from the plan");
+        for (x, &v) in row_spectrum.iter().enumerate() {
+            out[x * ph + y] = v;
         }
     }
+    // The rows past `h` are zero, and so is their spectrum. Columns next, in place.
+    let n = plans.col_forward.get_inplace_scratch_len();
+    plans
+        .col_forward
+        .process_with_scratch(out, &mut scratch[..n]);
 }
 
-/// The numerator by correlation in the frequency domain: `IFFT(F * conj(T))`.
+/// The numerator by correlation in the frequency domain: `IFFT(F * conj(T))`, with transforms
+/// of real data (half spectra: about half the work of complex ones), and the inverse row
+/// transforms only for the rows of valid positions.
 /// The image is centred on its mean first, which keeps `f32` round-off small.
 fn numerator_fft(
     image: &FloatImage,
@@ -644,68 +713,84 @@ fn numerator_fft(
     let (ow, oh) = (dst.width() as usize, dst.height() as usize);
     // Circular correlation is exact at the valid positions when the size covers the image.
     let (pw, ph) = (fast_fft_len(iw), fast_fft_len(ih));
-    let plans = scratch.plans(pw, ph);
-    let (rf, ri, cf, ci) = (
-        Arc::clone(&plans.row_forward),
-        Arc::clone(&plans.row_inverse),
-        Arc::clone(&plans.col_forward),
-        Arc::clone(&plans.col_inverse),
-    );
-    let mean = image.as_raw().iter().map(|&v| f64::from(v)).sum::<f64>() / (iw * ih) as f64;
-    let mean = mean as f32;
-
-    let mut img = std::mem::take(&mut scratch.image_spectrum);
-    img.clear();
-    img.resize(pw * ph, Complex::default());
-    for y in 0..ih {
-        for x in 0..iw {
-            img[y * pw + x] = Complex::new(image.as_raw()[y * iw + x] - mean, 0.0);
-        }
-    }
-    let mut img_t = std::mem::take(&mut scratch.transposed);
-    let mut fs = std::mem::take(&mut scratch.fft_scratch);
-    // The template's spectrum (transposed, conjugated) is kept for the next call.
+    scratch.plans(pw, ph);
+    let NccScratch {
+        plans,
+        real_row,
+        row_spectrum,
+        image_spectrum,
+        template_spectrum,
+        fft_scratch,
+        cached_template,
+        ..
+    } = scratch;
+    let plans = plans.as_ref().expect("plans were just set");
+    let cw = plans.half_width();
+    fft_scratch.resize(plans.scratch_len(), Complex::default());
+    let pixels = image.as_raw();
+    let mean = mean_f64(pixels) as f32;
+    // The template's spectrum (conjugated) is kept for the next call.
     let key = (template.id, pw, ph);
-    if scratch.cached_template != Some(key) {
-        let mut tpl = vec![Complex::default(); pw * ph];
-        for y in 0..th {
-            for x in 0..tw {
-                tpl[y * pw + x] = Complex::new(template.zero_mean[y * tw + x], 0.0);
-            }
-        }
-        let mut tpl_t = std::mem::take(&mut scratch.template_spectrum);
-        fft2_transposed(&mut tpl, &mut tpl_t, &mut fs, pw, ph, &rf, &cf);
-        for v in &mut tpl_t {
+    if *cached_template != Some(key) {
+        let zero_mean = &template.zero_mean;
+        half_spectrum(
+            plans,
+            th,
+            |y, row| row[..tw].copy_from_slice(&zero_mean[y * tw..(y + 1) * tw]),
+            real_row,
+            row_spectrum,
+            fft_scratch,
+            template_spectrum,
+        );
+        for v in template_spectrum.iter_mut() {
             *v = v.conj();
         }
-        scratch.template_spectrum = tpl_t;
-        scratch.cached_template = Some(key);
+        *cached_template = Some(key);
     }
-    fft2_transposed(&mut img, &mut img_t, &mut fs, pw, ph, &rf, &cf);
-    for (a, b) in img_t.iter_mut().zip(&scratch.template_spectrum) {
+    half_spectrum(
+        plans,
+        ih,
+        |y, row| {
+            for (o, &p) in row[..iw].iter_mut().zip(&pixels[y * iw..(y + 1) * iw]) {
+                *o = p - mean;
+            }
+        },
+        real_row,
+        row_spectrum,
+        fft_scratch,
+        image_spectrum,
+    );
+    for (a, b) in image_spectrum.iter_mut().zip(template_spectrum.iter()) {
         *a *= b;
     }
-    // Inverse: columns (rows of the transposed buffer), transpose back, rows.
-    let need = ci
-        .get_inplace_scratch_len()
-        .max(ri.get_inplace_scratch_len());
-    if fs.len() < need {
-        fs.resize(need, Complex::default());
-    }
-    ci.process_with_scratch(&mut img_t, &mut fs[..ci.get_inplace_scratch_len()]);
-    transpose(&img_t, &mut img, ph, pw);
-    ri.process_with_scratch(&mut img, &mut fs[..ri.get_inplace_scratch_len()]);
+    // Inverse: the columns, then the rows of valid positions only.
+    let n = plans.col_inverse.get_inplace_scratch_len();
+    plans
+        .col_inverse
+        .process_with_scratch(image_spectrum, &mut fft_scratch[..n]);
+    let n = plans.row_inverse.get_scratch_len();
     let scale = 1.0 / (pw * ph) as f32;
-    // The template is zero-mean, so removing the image mean changed nothing in the numerator.
     let out = dst.as_mut();
     for v in 0..oh {
-        for u in 0..ow {
-            out[v * ow + u] = img[v * pw + u].re * scale;
+        for (x, s) in row_spectrum.iter_mut().enumerate() {
+            *s = image_spectrum[x * ph + v];
+        }
+        // The spectrum of a real row is real at 0 and at the Nyquist frequency; round-off
+        // leaves a trace there that the inverse would report as invalid input.
+        row_spectrum[0].im = 0.0;
+        if pw.is_multiple_of(2) {
+            row_spectrum[cw - 1].im = 0.0;
+        }
+        plans
+            .row_inverse
+            .process_with_scratch(row_spectrum, real_row, &mut fft_scratch[..n])
+            .expect("buffers sized from the plan");
+        // The template is zero-mean, so removing the image mean changed nothing in the
+        // numerator.
+        for (o, &r) in out[v * ow..(v + 1) * ow].iter_mut().zip(real_row.iter()) {
+            *o = r * scale;
         }
     }
-    scratch.image_spectrum = img;
-    scratch.transposed = img_t;
-    scratch.fft_scratch = fs;
 }
 
 #[cfg(test)]
@@ -899,16 +984,18 @@ mod tests {
         let template = Template::new(&random_image(&mut rng, 4, 4)).expect("contrast");
         let big_flat = FloatImage::from_pixel(12, 12, image::Luma([80.0]));
         let mut dst = FloatImage::new(1, 1);
-        ncc_map(
-            &big_flat,
-            &IntegralImages::new(&big_flat),
-            &template,
-            NumeratorMethod::Direct,
-            &mut NccScratch::default(),
-            &mut dst,
-        )
-        .expect("fits");
-        assert!(dst.as_raw().iter().all(|&s| s == 0.0));
+        for method in [NumeratorMethod::Direct, NumeratorMethod::Fft] {
+            ncc_map(
+                &big_flat,
+                &IntegralImages::new(&big_flat),
+                &template,
+                method,
+                &mut NccScratch::default(),
+                &mut dst,
+            )
+            .expect("fits");
+            assert!(dst.as_raw().iter().all(|&s| s == 0.0), "{method:?}");
+        }
         let too_big = Template::new(&random_image(&mut rng, 13, 4)).expect("contrast");
         assert!(ncc_map(
             &big_flat,
@@ -919,6 +1006,66 @@ mod tests {
             &mut dst,
         )
         .is_err());
+    }
+
+    #[test]
+    fn fast_ncc_equals_reference_at_the_size_of_a_search_window() {
+        // Odd width, even height, a patch of 40x48 as the tracker's; a scratch reused for a
+        // second image, as in tracking (cached template spectrum, same plans).
+        let mut rng = Lcg::new(11);
+        let timg = random_image(&mut rng, 40, 48);
+        let template = Template::new(&timg).expect("contrast");
+        let mut scratch = NccScratch::default();
+        for _ in 0..2 {
+            let image = random_image(&mut rng, 73, 82);
+            let want = ncc_reference(&image, &timg);
+            let mut dst = FloatImage::new(1, 1);
+            ncc_map(
+                &image,
+                &IntegralImages::new(&image),
+                &template,
+                NumeratorMethod::Fft,
+                &mut scratch,
+                &mut dst,
+            )
+            .expect("fits");
+            let worst = dst
+                .as_raw()
+                .iter()
+                .zip(&want)
+                .map(|(&g, &w)| (f64::from(g) - w).abs())
+                .fold(0.0, f64::max);
+            assert!(worst < 1e-4, "largest difference {worst}");
+        }
+    }
+
+    #[test]
+    fn lane_mean_equals_the_plain_mean() {
+        assert_eq!(mean_f64(&[]), 0.0);
+        let mut rng = Lcg::new(3);
+        for len in 1..40 {
+            let values: Vec<f32> = (0..len).map(|_| rng.below(256) as f32).collect();
+            let plain = values.iter().map(|&v| f64::from(v)).sum::<f64>() / len as f64;
+            assert!((mean_f64(&values) - plain).abs() < 1e-12, "length {len}");
+        }
+    }
+
+    #[test]
+    fn coefficient_row_equals_the_scalar_coefficient() {
+        // Windows of 4 pixels: a textured one, a flat one, one just above the flat limit.
+        let n = 4.0;
+        let energy = 20.0;
+        let sums = [10.0, 8.0, 2.0];
+        let sums_sq = [40.0, 16.0, 1.0 + FLAT_VARIANCE_PER_PX * n * 1.5];
+        let mut numerators = [3.0f32, 1.0, -0.05];
+        let want: Vec<f64> = (0..3)
+            .map(|k| coefficient(f64::from(numerators[k]), sums[k], sums_sq[k], n, energy))
+            .collect();
+        coefficient_row(&mut numerators, &sums, &sums_sq, n, energy);
+        assert_eq!(numerators[1], 0.0, "flat window");
+        for (k, (&got, &want)) in numerators.iter().zip(&want).enumerate() {
+            assert!((f64::from(got) - want).abs() < 1e-6, "{k}: {got} vs {want}");
+        }
     }
 
     #[test]
