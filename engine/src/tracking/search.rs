@@ -125,6 +125,11 @@ pub fn bilinear(image: &FloatImage, x: f64, y: f64) -> f32 {
     top * (1.0 - fy) + bottom * fy
 }
 
+/// One in the 32.32 fixed point of [`sample_patch`]'s inner loop.
+const FIXED_ONE: f64 = 4_294_967_296.0;
+/// The value of the fraction's least bit.
+const FIXED_FRACTION: f32 = 1.0 / 4_294_967_296.0;
+
 /// Samples `image` on a `width x height` grid centred on `pose.center`, rotated by
 /// `pose.angle_deg` ([`Pose`]), bilinearly, into `dst` (reallocated only if its size differs).
 /// Grid pixel `(a, b)` is at offset `(a - (width - 1) / 2, b - (height - 1) / 2)`.
@@ -155,20 +160,32 @@ pub fn sample_patch(image: &FloatImage, pose: Pose, width: u32, height: u32, dst
         let dy = b as f64 - hy;
         let (row_x, row_y) = (pose.center.x - s * dy, pose.center.y + c * dy);
         if inside {
-            // Incremental coordinates along the row (f64: no drift over a row).
-            let (mut x, mut y) = (row_x - c * hx, row_y - s * hx);
-            for out in row.iter_mut() {
-                // Inside, so both are non-negative: truncation is the floor.
-                let (x0, y0) = (x as usize, y as usize);
-                let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+            // Incremental coordinates along the row in 32.32 fixed point: the whole part is a
+            // shift, the fraction a mask, and the drift over a row stays under 1e-7 px.
+            // (Inside, so the coordinates are non-negative.)
+            let fixed = |v: f64| (v * FIXED_ONE).round() as i64;
+            let (mut x, mut y) = (fixed(row_x - c * hx), fixed(row_y - s * hx));
+            let (step_x, step_y) = (fixed(c), fixed(s));
+            for (a, out) in row.iter_mut().enumerate() {
+                let (x0, y0) = ((x >> 32) as usize, (y >> 32) as usize);
+                let fx = (x as u32) as f32 * FIXED_FRACTION;
+                let fy = (y as u32) as f32 * FIXED_FRACTION;
                 let i = y0 * iw + x0;
-                let (p00, p01) = (pixels[i], pixels[i + 1]);
-                let (p10, p11) = (pixels[i + iw], pixels[i + iw + 1]);
-                let top = p00 + (p01 - p00) * fx;
-                let bottom = p10 + (p11 - p10) * fx;
-                *out = top + (bottom - top) * fy;
-                x += c;
-                y += s;
+                // One bounds check for the four neighbours; a point the round-off put on the
+                // last column or row takes the clamped path.
+                *out = match pixels.get(i..i + iw + 2) {
+                    Some(q) => {
+                        let top = q[0] + (q[1] - q[0]) * fx;
+                        let bottom = q[iw] + (q[iw + 1] - q[iw]) * fx;
+                        top + (bottom - top) * fy
+                    }
+                    None => {
+                        let dx = a as f64 - hx;
+                        bilinear(image, row_x + c * dx, row_y + s * dx)
+                    }
+                };
+                x += step_x;
+                y += step_y;
             }
         } else {
             for (a, out) in row.iter_mut().enumerate() {
@@ -656,6 +673,44 @@ pub fn search_patch(
 mod tests {
     use super::*;
     use crate::tracking::test_util::{Lcg, Texture};
+
+    #[test]
+    fn sampled_patch_equals_bilinear_at_every_grid_point() {
+        // Inside the image (the fixed-point path), across its border (the clamped path) and
+        // touching its last column and row.
+        let mut rng = Lcg::new(21);
+        let image = crate::tracking::test_util::random_image(&mut rng, 61, 47);
+        let poses = [
+            (30.3, 22.7, 0.0),
+            (30.0, 23.0, 37.0),
+            (25.6, 20.1, -81.5),
+            (2.0, 3.0, 12.0),
+            (55.0, 40.0, -5.0),
+            (49.9, 35.4, 0.0),
+        ];
+        let mut dst = FloatImage::new(1, 1);
+        for (x, y, angle_deg) in poses {
+            let pose = Pose {
+                center: ImagePoint::new(x, y),
+                angle_deg,
+            };
+            let (w, h) = (21u32, 22u32);
+            sample_patch(&image, pose, w, h, &mut dst);
+            let (sn, cs) = angle_deg.to_radians().sin_cos();
+            let (hx, hy) = ((f64::from(w) - 1.0) / 2.0, (f64::from(h) - 1.0) / 2.0);
+            for b in 0..h {
+                for a in 0..w {
+                    let (dx, dy) = (f64::from(a) - hx, f64::from(b) - hy);
+                    let want = bilinear(&image, x + cs * dx - sn * dy, y + sn * dx + cs * dy);
+                    let got = dst.get_pixel(a, b).0[0];
+                    assert!(
+                        (got - want).abs() < 1e-3,
+                        "pose ({x}, {y}, {angle_deg}) at ({a}, {b}): {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
 
     /// A frame showing `texture` moved by `(tx, ty)` and turned by `angle_deg` about `pivot`.
     fn render(texture: &Texture, w: u32, h: u32, tx: f64, ty: f64, angle_deg: f64) -> FloatImage {
