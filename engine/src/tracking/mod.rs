@@ -36,7 +36,7 @@ pub use tracker::{
     TrialSetup,
 };
 
-use image::{GrayImage, ImageBuffer, Luma};
+use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 
 use crate::kinematics::Segment;
 use crate::segmentation::SegmentationError;
@@ -44,6 +44,25 @@ use crate::video::VideoError;
 
 /// A single-channel `f32` image: grey levels (0–255) or correlation scores.
 pub type FloatImage = ImageBuffer<Luma<f32>, Vec<f32>>;
+
+/// The BT.601 luma of `rgb` as floats, exactly `float_from_gray(&gray_from_rgb(rgb))`, in
+/// one pass and in bands of rows on the rayon pool: the tracker's one whole-frame step per
+/// frame, which otherwise ran on one core while the patches used both.
+pub fn float_luma_from_rgb(rgb: &RgbImage, dst: &mut FloatImage) {
+    use rayon::prelude::*;
+    if dst.dimensions() != rgb.dimensions() {
+        *dst = FloatImage::new(rgb.width(), rgb.height());
+    }
+    let band = (rgb.width() as usize * 32).max(1);
+    dst.as_mut()
+        .par_chunks_mut(band)
+        .zip(rgb.as_raw().par_chunks(band * 3))
+        .for_each(|(out, src)| {
+            for (d, px) in out.iter_mut().zip(src.chunks_exact(3)) {
+                *d = f32::from(crate::video::luma_bt601(px));
+            }
+        });
+}
 
 /// Grey levels as `f32`, into a caller-owned buffer (reallocated only when its size differs).
 pub fn float_from_gray(gray: &GrayImage, dst: &mut FloatImage) {
@@ -251,5 +270,30 @@ pub(crate) mod test_util {
             }
             v.clamp(0.0, 255.0)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::video::gray_from_rgb;
+
+    #[test]
+    fn float_luma_equals_the_two_step_conversion() {
+        // An odd width and more rows than one band, so the bands end mid-image.
+        let mut rng = test_util::Lcg::new(17);
+        let rgb = RgbImage::from_fn(37, 75, |_, _| {
+            image::Rgb([
+                rng.below(256) as u8,
+                rng.below(256) as u8,
+                rng.below(256) as u8,
+            ])
+        });
+        let mut want = FloatImage::new(1, 1);
+        float_from_gray(&gray_from_rgb(&rgb), &mut want);
+        let mut got = FloatImage::new(3, 3);
+        float_luma_from_rgb(&rgb, &mut got);
+        assert_eq!(got.dimensions(), (37, 75));
+        assert_eq!(got.as_raw(), want.as_raw());
     }
 }

@@ -38,7 +38,7 @@ use super::occlusion::{cell_index, cell_scores, CellCheck};
 use super::search::{
     lk_refine, sample_patch, search_patch, Match, Pose, SearchParams, SearchScratch,
 };
-use super::{float_from_gray, FloatImage, TrackError};
+use super::{float_from_gray, float_luma_from_rgb, FloatImage, TrackError};
 
 pub use crate::io::session::PatchRole;
 
@@ -739,7 +739,7 @@ pub fn track_trial(
             .collect();
         for frame_index in pass {
             let frame = source.frame(frame_index)?;
-            float_from_gray(&frame.gray(), &mut gray);
+            float_luma_from_rgb(&frame.rgb, &mut gray);
             let predictions: Vec<Pose> = setup
                 .patches
                 .iter()
