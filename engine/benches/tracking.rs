@@ -233,10 +233,10 @@ fn mog(c: &mut Criterion) {
     group.finish();
 }
 
-/// A textured thigh and shank swinging over a textured background, 640x480, 20 frames; the
-/// knee protocol with two 40x48 patches per segment.
-fn leg_trial() -> (MemorySource, TrialSetup, Vec<f64>) {
-    let (w, h, n) = (640u32, 480u32, 20usize);
+/// A textured thigh and shank swinging over a textured background of `w x h` (at least
+/// 640x480), 20 frames; the knee protocol with two 40x48 patches per segment.
+fn leg_trial(w: u32, h: u32) -> (MemorySource, TrialSetup, Vec<f64>) {
+    let n = 20usize;
     let background = texture(w, h, 4);
     let thigh = texture(120, 240, 5);
     let shank = texture(120, 240, 6);
@@ -352,8 +352,14 @@ fn leg_trial() -> (MemorySource, TrialSetup, Vec<f64>) {
 }
 
 fn pipeline(c: &mut Criterion) {
-    let (mut source, setup, truth) = leg_trial();
-    let mut group = c.benchmark_group("track_trial_640x480");
+    for (w, h) in [(640, 480), (800, 600)] {
+        pipeline_at(c, w, h);
+    }
+}
+
+fn pipeline_at(c: &mut Criterion, w: u32, h: u32) {
+    let (mut source, setup, truth) = leg_trial(w, h);
+    let mut group = c.benchmark_group(format!("track_trial_{w}x{h}"));
     group.sample_size(10);
     for (name, policy) in [
         (
@@ -378,7 +384,7 @@ fn pipeline(c: &mut Criterion) {
             })
             .fold(0.0, f64::max);
         eprintln!(
-            "{name}: largest knee angle error {worst:.3} deg over {} frames",
+            "{w}x{h} {name}: largest knee angle error {worst:.3} deg over {} frames",
             truth.len()
         );
         group.bench_function(name, |b| {
