@@ -6,8 +6,8 @@
 //! the window sums and sums of squares of the denominator come from integral images, so
 //! they cost four look-ups per position whatever the template size.
 //! The numerator is computed either directly (an axpy per template pixel over a row of
-//! positions, which the compiler vectorises) or through the FFT of real data (`realfft` over `rustfft`); see
-//! [`NumeratorMethod`] and `engine/benches/README.md` for which is faster when.
+//! positions, which the compiler vectorises) or through the FFT of real data (`realfft` over
+//! `rustfft`); see [`NumeratorMethod`] and `engine/benches/README.md` for which is faster when.
 
 use std::sync::Arc;
 
@@ -309,8 +309,9 @@ fn coefficient(numerator: f64, sum: f64, sum_sq: f64, n: f64, template_energy: f
 }
 
 /// [`coefficient`] over a row of positions, in place on their numerators: the variance in
-/// `f64` (a difference of large sums), the square root and the division in `f32`, four
-/// positions at a time (the scalar `f64` ones were half of a 120x120 map).
+/// `f64` (a difference of large sums), the square root and the division in `f32`, with no
+/// early return so the loop vectorises (two positions per instruction in the baseline x86-64
+/// build, by the profile; the scalar `f64` ones were half of a 120x120 map).
 fn coefficient_row(numerators: &mut [f32], sums: &[f64], sums_sq: &[f64], n: f64, energy: f64) {
     let flat_var = FLAT_VARIANCE_PER_PX * n;
     for ((o, &s1), &s2) in numerators.iter_mut().zip(sums).zip(sums_sq) {
