@@ -24,6 +24,7 @@ use std::ops::RangeInclusive;
 
 use image::{GrayImage, RgbImage};
 use rayon::prelude::*;
+use wide::{f32x8, CmpGt, CmpLe, CmpLt};
 
 use super::{clean_mask, SegmentationError, BACKGROUND, FOREGROUND};
 use crate::video::FrameSource;
@@ -98,19 +99,27 @@ impl MogParams {
     }
 }
 
+/// Pixels per block of the model's memory: within a block, each parameter of each Gaussian is
+/// a run of `LANES` consecutive pixels, so that [`update_lanes`] loads and stores eight
+/// pixels' values at once.
+const LANES: usize = 32;
+
+/// Blocks per parallel task (4096 pixels, about six rows at 640x480).
+const TASK_BLOCKS: usize = 128;
+
 /// The background model of a whole frame: `K` Gaussians per pixel.
+///
+/// Memory layout: blocks of [`LANES`] pixels; a block holds the `K` weight runs, then the `K`
+/// variance runs, then the `K x C` mean runs (Gaussian-major, then channel). The last block is
+/// padded; its padding pixels are updated like the others and never read.
 #[derive(Clone, Debug)]
 pub struct MogModel {
     params: MogParams,
     width: u32,
     height: u32,
     channels: usize,
-    /// `w`, per pixel then component; 0 marks an unused component.
-    weights: Vec<f32>,
-    /// `sigma^2`, per pixel then component.
-    variances: Vec<f32>,
-    /// `mu`, per pixel, component, channel.
-    means: Vec<f32>,
+    /// The blocks: `w` (0 marks an unused Gaussian), `sigma^2`, `mu`.
+    state: Vec<f32>,
     initialised: bool,
 }
 
@@ -124,16 +133,27 @@ impl MogModel {
         params.check()?;
         let n = width as usize * height as usize;
         let k = params.components;
+        let blocks = n.div_ceil(LANES);
+        let mut state = vec![0.0; blocks * LANES * k * (2 + channels)];
+        let initial_var = params.initial_sigma.powi(2);
+        for block in state.chunks_exact_mut(LANES * k * (2 + channels)) {
+            block[k * LANES..2 * k * LANES].fill(initial_var);
+        }
         Ok(Self {
-            weights: vec![0.0; n * k],
-            variances: vec![params.initial_sigma.powi(2); n * k],
-            means: vec![0.0; n * k * channels],
+            state,
             params,
             width,
             height,
             channels,
             initialised: false,
         })
+    }
+
+    /// Index in `state` of pixel `p`'s value in run `run` of its block (`0..K`: weights,
+    /// `K..2K`: variances, then the means, `2K + i C + c`).
+    fn slot(&self, p: usize, run: usize) -> usize {
+        let stride = LANES * self.params.components * (2 + self.channels);
+        (p / LANES) * stride + run * LANES + p % LANES
     }
 
     /// A grey model that learns its background from the first frame it is given.
@@ -185,12 +205,16 @@ impl MogModel {
 
     fn seed(&mut self, pixels: &[u8]) {
         let (k, c) = (self.params.components, self.channels);
+        let initial_var = self.params.initial_sigma.powi(2);
         for (p, value) in pixels.chunks_exact(c).enumerate() {
-            self.weights[p * k..(p + 1) * k].fill(0.0);
-            self.weights[p * k] = 1.0;
-            self.variances[p * k..(p + 1) * k].fill(self.params.initial_sigma.powi(2));
+            for i in 0..k {
+                let (w, var) = (self.slot(p, i), self.slot(p, k + i));
+                self.state[w] = if i == 0 { 1.0 } else { 0.0 };
+                self.state[var] = initial_var;
+            }
             for (ch, &v) in value.iter().enumerate() {
-                self.means[(p * k) * c + ch] = f32::from(v);
+                let mu = self.slot(p, 2 * k + ch);
+                self.state[mu] = f32::from(v);
             }
         }
         self.initialised = true;
@@ -198,11 +222,22 @@ impl MogModel {
 
     /// The mean of each pixel's most probable Gaussian, as a grey image (first channel).
     pub fn background_gray(&self) -> GrayImage {
-        let (k, c) = (self.params.components, self.channels);
+        let k = self.params.components;
         GrayImage::from_fn(self.width, self.height, |x, y| {
             let p = (y * self.width + x) as usize;
-            image::Luma([self.means[(p * k) * c].round().clamp(0.0, 255.0) as u8])
+            let mu = self.state[self.slot(p, 2 * k)];
+            image::Luma([mu.round().clamp(0.0, 255.0) as u8])
         })
+    }
+
+    /// Pixel `p`'s weights, variances and means (Gaussian-major), for tests.
+    #[cfg(test)]
+    fn pixel(&self, p: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let (k, c) = (self.params.components, self.channels);
+        let get = |runs: std::ops::Range<usize>| -> Vec<f32> {
+            runs.map(|r| self.state[self.slot(p, r)]).collect()
+        };
+        (get(0..k), get(k..2 * k), get(2 * k..2 * k + k * c))
     }
 
     /// Classifies a grey frame into `mask` (reallocated only when its size differs), updates
@@ -273,37 +308,36 @@ impl MogModel {
     fn update_all<const C: usize>(&mut self, pixels: &[u8], mask: &mut GrayImage) {
         let k = self.params.components;
         let p = PixelParams::new(&self.params, C);
-        // Bands of rows in parallel: pixels are independent, so the result does not depend
-        // on the thread count.
-        let band = (self.width as usize * 16).max(1);
+        let stride = LANES * k * (2 + C);
+        let task = LANES * TASK_BLOCKS;
+        // Tasks of whole blocks in parallel: pixels are independent, so the result does not
+        // depend on the thread count.
         let out: &mut [u8] = mask.as_mut();
         pixels
-            .par_chunks(band * C)
-            .zip(out.par_chunks_mut(band))
-            .zip(self.weights.par_chunks_mut(band * k))
-            .zip(self.variances.par_chunks_mut(band * k))
-            .zip(self.means.par_chunks_mut(band * k * C))
-            .for_each(|((((pixels, out), weights), variances), means)| {
-                for (((value, out), (w, var)), mu) in pixels
-                    .chunks_exact(C)
-                    .zip(out.iter_mut())
-                    .zip(
-                        weights
-                            .chunks_exact_mut(k)
-                            .zip(variances.chunks_exact_mut(k)),
-                    )
-                    .zip(means.chunks_exact_mut(k * C))
+            .par_chunks(task * C)
+            .zip(out.par_chunks_mut(task))
+            .zip(self.state.par_chunks_mut(stride * TASK_BLOCKS))
+            .for_each(|((pixels, out), state)| {
+                let mut scratch = Vec::new();
+                for ((pixels, out), block) in pixels
+                    .chunks(LANES * C)
+                    .zip(out.chunks_mut(LANES))
+                    .zip(state.chunks_exact_mut(stride))
                 {
-                    let mut x = [0.0f32; C];
-                    for (xi, &v) in x.iter_mut().zip(value) {
-                        *xi = f32::from(v);
+                    let mut x = [[0.0f32; LANES]; C];
+                    for (l, value) in pixels.chunks_exact(C).take(LANES).enumerate() {
+                        for (xc, &v) in x.iter_mut().zip(value) {
+                            xc[l] = f32::from(v);
+                        }
                     }
                     let foreground = match k {
-                        3 => update_pixel_k::<C, 3>(&p, &x, w, var, mu),
-                        5 => update_pixel_k::<C, 5>(&p, &x, w, var, mu),
-                        _ => update_pixel::<C>(&p, &x, w, var, mu),
+                        3 => update_block::<C, 3>(&p, &x, block),
+                        5 => update_block::<C, 5>(&p, &x, block),
+                        _ => update_block_any::<C>(&p, k, &x, block, &mut scratch),
                     };
-                    *out = if foreground { FOREGROUND } else { BACKGROUND };
+                    for (o, &f) in out.iter_mut().zip(&foreground) {
+                        *o = if f { FOREGROUND } else { BACKGROUND };
+                    }
                 }
             });
     }
@@ -332,7 +366,173 @@ impl PixelParams {
     }
 }
 
-/// [`update_pixel`] for a fixed number of Gaussians `K` (unrolled by the compiler), the same
+/// One block of [`LANES`] pixels with a fixed number of Gaussians `K`: [`update_lanes`].
+/// Returns which pixels are foreground.
+fn update_block<const C: usize, const K: usize>(
+    p: &PixelParams,
+    x: &[[f32; LANES]; C],
+    block: &mut [f32],
+) -> [bool; LANES] {
+    let mut foreground = [false; LANES];
+    let (runs, _) = block.as_chunks_mut::<LANES>();
+    let (w, rest) = runs.split_at_mut(K.min(runs.len()));
+    let (var, mu) = rest.split_at_mut(K.min(rest.len()));
+    let (Ok(w), Ok(var)) = (
+        <&mut [[f32; LANES]; K]>::try_from(w),
+        <&mut [[f32; LANES]; K]>::try_from(var),
+    ) else {
+        return foreground;
+    };
+    let (mu, _) = mu.as_chunks_mut::<C>();
+    let Ok(mu) = <&mut [[[f32; LANES]; C]; K]>::try_from(mu) else {
+        return foreground;
+    };
+    update_lanes::<C, K>(p, x, w, var, mu, &mut foreground);
+    foreground
+}
+
+/// [`update_pixel_k`] on a block of pixels, eight at a time: the common case on vectors, the
+/// others one pixel at a time.
+///
+/// The common case is a group of eight pixels that all match their first Gaussian and keep
+/// their order afterwards: then the update is the decay of every weight and the move of the
+/// first Gaussian towards the value, the same operations as [`update_pixel_k`]'s in the same
+/// order (IEEE add, multiply, divide, no fused multiply-add), lane by lane, so the result is
+/// bit for bit the same (a test checks it). Any other group (a pixel with no match, a match
+/// further down, an order that changes) is done by [`update_pixel_k`] pixel by pixel.
+fn update_lanes<const C: usize, const K: usize>(
+    p: &PixelParams,
+    x: &[[f32; LANES]; C],
+    w: &mut [[f32; LANES]; K],
+    var: &mut [[f32; LANES]; K],
+    mu: &mut [[[f32; LANES]; C]; K],
+    foreground: &mut [bool; LANES],
+) {
+    const V: usize = 8;
+    let load = |run: &[f32; LANES], o: usize| -> f32x8 {
+        let mut a = [0.0f32; V];
+        a.copy_from_slice(&run[o..o + V]);
+        f32x8::new(a)
+    };
+    let store = |run: &mut [f32; LANES], o: usize, v: f32x8| {
+        run[o..o + V].copy_from_slice(&v.to_array());
+    };
+    let zero = f32x8::splat(0.0);
+    let (alpha, one) = (f32x8::splat(p.alpha), f32x8::splat(1.0));
+    let decay = f32x8::splat(1.0 - p.alpha);
+    let match_sq = f32x8::splat(p.match_sq);
+    let min_var = f32x8::splat(p.min_var);
+    let channels = f32x8::splat(C as f32);
+    for o in (0..LANES).step_by(V) {
+        let mut xv = [zero; C];
+        for c in 0..C {
+            xv[c] = load(&x[c], o);
+        }
+        let (w0, v0) = (load(&w[0], o), load(&var[0], o));
+        let mut m0 = [zero; C];
+        let mut d2 = zero;
+        for c in 0..C {
+            m0[c] = load(&mu[0][c], o);
+            let d = xv[c] - m0[c];
+            d2 += d * d;
+        }
+        // The first Gaussian is used and matches at all eight.
+        let hit = !w0.cmp_le(zero) & d2.cmp_lt(match_sq * v0);
+        let mut fast = hit.all();
+        let mut wv = [zero; K];
+        let mut vv = [zero; K];
+        let (mut var0, mut mean0) = (zero, [zero; C]);
+        if fast {
+            for i in 0..K {
+                wv[i] = load(&w[i], o) * decay;
+                if i > 0 {
+                    vv[i] = load(&var[i], o);
+                }
+            }
+            wv[0] += alpha;
+            let rho = (alpha / wv[0]).min(one);
+            let mut d2 = zero;
+            for c in 0..C {
+                mean0[c] = m0[c] + rho * (xv[c] - m0[c]);
+                let d = xv[c] - mean0[c];
+                d2 += d * d;
+            }
+            var0 = ((one - rho) * v0 + rho * d2 / channels).max(min_var);
+            vv[0] = var0;
+            // The order holds when no adjacent pair would swap.
+            for j in 1..K {
+                let swap = (wv[j] * wv[j] * vv[j - 1]).cmp_gt(wv[j - 1] * wv[j - 1] * vv[j]);
+                fast &= swap.none();
+            }
+        }
+        if fast {
+            for i in 0..K {
+                store(&mut w[i], o, wv[i]);
+            }
+            store(&mut var[0], o, var0);
+            for c in 0..C {
+                store(&mut mu[0][c], o, mean0[c]);
+            }
+            foreground[o..o + V].fill(false);
+            continue;
+        }
+        for l in o..o + V {
+            let mut wl = [0.0f32; K];
+            let mut vl = [0.0f32; K];
+            let mut ml = [[0.0f32; C]; K];
+            let mut xl = [0.0f32; C];
+            for i in 0..K {
+                wl[i] = w[i][l];
+                vl[i] = var[i][l];
+                for c in 0..C {
+                    ml[i][c] = mu[i][c][l];
+                }
+            }
+            for c in 0..C {
+                xl[c] = x[c][l];
+            }
+            foreground[l] = update_pixel_k::<C, K>(p, &xl, &mut wl, &mut vl, ml.as_flattened_mut());
+            for i in 0..K {
+                w[i][l] = wl[i];
+                var[i][l] = vl[i];
+                for c in 0..C {
+                    mu[i][c][l] = ml[i][c];
+                }
+            }
+        }
+    }
+}
+
+/// One block with any number of Gaussians: [`update_pixel`] on each pixel in turn.
+fn update_block_any<const C: usize>(
+    p: &PixelParams,
+    k: usize,
+    x: &[[f32; LANES]; C],
+    block: &mut [f32],
+    scratch: &mut Vec<f32>,
+) -> [bool; LANES] {
+    let mut foreground = [false; LANES];
+    scratch.clear();
+    scratch.resize(k * (2 + C), 0.0);
+    for (l, fg) in foreground.iter_mut().enumerate() {
+        for (r, s) in scratch.iter_mut().enumerate() {
+            *s = block[r * LANES + l];
+        }
+        let mut xl = [0.0f32; C];
+        for (xc, plane) in xl.iter_mut().zip(x) {
+            *xc = plane[l];
+        }
+        let (w, rest) = scratch.split_at_mut(k);
+        let (var, mu) = rest.split_at_mut(k);
+        *fg = update_pixel::<C>(p, &xl, w, var, mu);
+        for (r, s) in scratch.iter().enumerate() {
+            block[r * LANES + l] = *s;
+        }
+    }
+    foreground
+}
+
+/// One pixel's update for a fixed number of Gaussians `K` (unrolled by the compiler): [`update_pixel`]'s
 /// arithmetic except that the ordering compares `w² / σ²` (no square roots) and the weights
 /// are renormalised only when a Gaussian was replaced (after a match they still sum to 1).
 fn update_pixel_k<const C: usize, const K: usize>(
@@ -395,7 +595,6 @@ fn update_pixel_k<const C: usize, const K: usize>(
             }
         }
     }
-    // Insertion sort by w / sigma, descending: w_j / s_j > w_i / s_i  <=>  w_j² v_i > w_i² v_j.
     for i in 1..K {
         let mut j = i;
         while j > 0 && w[j] * w[j] * var[j - 1] > w[j - 1] * w[j - 1] * var[j] {
@@ -743,5 +942,175 @@ mod tests {
             ..MogParams::default()
         };
         assert!(MogModel::new_gray(2, 1, bad).is_err());
+    }
+
+    /// The old per-pixel dispatch: the branching update for K = 3 and 5, the general one else.
+    fn reference_update(
+        p: &PixelParams,
+        x: &[f32],
+        w: &mut [f32],
+        var: &mut [f32],
+        mu: &mut [f32],
+    ) -> bool {
+        match (x.len(), w.len()) {
+            (1, 3) => update_pixel_k::<1, 3>(p, &[x[0]], w, var, mu),
+            (1, 5) => update_pixel_k::<1, 5>(p, &[x[0]], w, var, mu),
+            (3, 3) => update_pixel_k::<3, 3>(p, &[x[0], x[1], x[2]], w, var, mu),
+            (3, 5) => update_pixel_k::<3, 5>(p, &[x[0], x[1], x[2]], w, var, mu),
+            (1, _) => update_pixel::<1>(p, &[x[0]], w, var, mu),
+            _ => update_pixel::<3>(p, &[x[0], x[1], x[2]], w, var, mu),
+        }
+    }
+
+    /// The vectorised block update against the branching pixel update it replaced, bit for
+    /// bit: the same mask and the same weights, variances and means at every pixel after every
+    /// frame; grey and colour, K = 3 and 5 (the fixed-K kernel) and 2 and 4 (the general one),
+    /// on a frame that is not a whole number of blocks. The pixels are steady with noise,
+    /// constant (equal values, ties in the ordering), flickering between two values, or jumping
+    /// to fresh values (new Gaussians, replacements).
+    #[test]
+    fn block_update_is_bit_identical_to_the_pixel_update() {
+        let (width, height) = (37u32, 11u32);
+        let n = (width * height) as usize;
+        for (k, c) in [(3, 1), (3, 3), (5, 1), (5, 3), (4, 1), (2, 3)] {
+            let params = MogParams {
+                components: k,
+                min_blob_area_px: 0,
+                max_hole_area_px: 0,
+                ..MogParams::default()
+            };
+            let mut model = if c == 1 {
+                MogModel::new_gray(width, height, params.clone())
+            } else {
+                MogModel::new_rgb(width, height, params.clone())
+            }
+            .expect("params");
+            let p = PixelParams::new(&params, c);
+            let mut rw = vec![0.0f32; n * k];
+            let mut rv = vec![params.initial_sigma.powi(2); n * k];
+            let mut rm = vec![0.0f32; n * k * c];
+            let mut rng = Lcg::new(7 + k as u64 * 3 + c as u64);
+            let base: Vec<f64> = (0..n * c).map(|_| 20.0 + 200.0 * rng.unit()).collect();
+            let mut mask = GrayImage::new(1, 1);
+            let (mut foreground, mut background) = (0usize, 0usize);
+            for frame in 0..80 {
+                let pixels: Vec<u8> = (0..n * c)
+                    .map(|i| {
+                        // Runs of 12 pixels of a kind, so that some groups of eight are all steady.
+                        let v = match (i / c / 12) % 4 {
+                            0 => base[i] + 4.0 * (rng.unit() - 0.5),
+                            1 => base[i],
+                            2 => base[i] + if frame % 3 == 0 { 40.0 } else { 0.0 },
+                            _ if rng.unit() < 0.3 => 255.0 * rng.unit(),
+                            _ => base[i] + 2.0 * (rng.unit() - 0.5),
+                        };
+                        v.round().clamp(0.0, 255.0) as u8
+                    })
+                    .collect();
+                if c == 1 {
+                    let image = GrayImage::from_raw(width, height, pixels.clone()).expect("size");
+                    model.apply_gray(&image, &mut mask).expect("size");
+                } else {
+                    let image = RgbImage::from_raw(width, height, pixels.clone()).expect("size");
+                    model.apply_rgb(&image, &mut mask).expect("size");
+                }
+                for q in 0..n {
+                    let x: Vec<f32> = pixels[q * c..(q + 1) * c]
+                        .iter()
+                        .map(|&v| f32::from(v))
+                        .collect();
+                    let (w, var, mu) = (
+                        &mut rw[q * k..(q + 1) * k],
+                        &mut rv[q * k..(q + 1) * k],
+                        &mut rm[q * k * c..(q + 1) * k * c],
+                    );
+                    let expected = if frame == 0 {
+                        w.fill(0.0);
+                        w[0] = 1.0;
+                        mu[..c].copy_from_slice(&x);
+                        BACKGROUND
+                    } else if reference_update(&p, &x, w, var, mu) {
+                        foreground += 1;
+                        FOREGROUND
+                    } else {
+                        background += 1;
+                        BACKGROUND
+                    };
+                    assert_eq!(
+                        mask.as_raw()[q],
+                        expected,
+                        "K {k}, C {c}, frame {frame}, px {q}"
+                    );
+                    let (bw, bv, bm) = model.pixel(q);
+                    let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&bw), bits(w), "K {k}, C {c}, frame {frame}, px {q}: w");
+                    assert_eq!(
+                        bits(&bv),
+                        bits(var),
+                        "K {k}, C {c}, frame {frame}, px {q}: var"
+                    );
+                    assert_eq!(
+                        bits(&bm),
+                        bits(mu),
+                        "K {k}, C {c}, frame {frame}, px {q}: mu"
+                    );
+                }
+            }
+            // Both classes occur, so the comparison covers both branches.
+            assert!(
+                foreground > n * 5 && background > n * 20,
+                "{foreground} {background}"
+            );
+        }
+    }
+
+    /// Groups of eight pixels that all match their first Gaussian, near a tie with the second
+    /// so that the update sometimes reorders them: the vector path must see the reordering
+    /// and agree with [`update_pixel_k`] bit for bit.
+    #[test]
+    fn block_update_sees_a_reordering_after_a_first_gaussian_match() {
+        let params = MogParams::default();
+        let p = PixelParams::new(&params, 1);
+        let mut rng = Lcg::new(99);
+        let mut reordered = 0;
+        for _ in 0..200 {
+            let mut block = vec![0.0f32; LANES * 3 * 3];
+            let mut x = [[0.0f32; LANES]; 1];
+            let mut reference = Vec::new();
+            for l in 0..LANES {
+                let w0 = (0.4 + 0.1 * rng.unit()) as f32;
+                let w1 = w0 * (0.97 + 0.03 * rng.unit()) as f32;
+                let ws = [w0, w1, 1.0 - w0 - w1];
+                let var = (25.0 + 75.0 * rng.unit()) as f32;
+                let vs = [var, var, 225.0];
+                let ms = [100.0f32, 180.0, 30.0];
+                for i in 0..3 {
+                    block[i * LANES + l] = ws[i];
+                    block[(3 + i) * LANES + l] = vs[i];
+                    block[(6 + i) * LANES + l] = ms[i];
+                }
+                x[0][l] =
+                    (100.0 + (2.0 + 0.45 * rng.unit()) * f64::from(var).sqrt()).floor() as f32;
+                let (mut w, mut v, mut m) = (ws, vs, ms);
+                let f = update_pixel_k::<1, 3>(&p, &[x[0][l]], &mut w, &mut v, &mut m);
+                reordered += usize::from(m[0] > 150.0);
+                reference.push((f, w, v, m));
+            }
+            let foreground = update_block::<1, 3>(&p, &x, &mut block);
+            for (l, (f, w, v, m)) in reference.iter().enumerate() {
+                assert_eq!(foreground[l], *f);
+                for i in 0..3 {
+                    assert_eq!(
+                        block[i * LANES + l].to_bits(),
+                        w[i].to_bits(),
+                        "w{i} lane {l}"
+                    );
+                    assert_eq!(block[(3 + i) * LANES + l].to_bits(), v[i].to_bits());
+                    assert_eq!(block[(6 + i) * LANES + l].to_bits(), m[i].to_bits());
+                }
+            }
+        }
+        eprintln!("{reordered} of {} pixels reordered", 200 * LANES);
+        assert!(reordered > 100, "{reordered} reorderings");
     }
 }
