@@ -394,12 +394,13 @@ fn update_block<const C: usize, const K: usize>(
 /// [`update_pixel_k`] on a block of pixels, eight at a time: the common case on vectors, the
 /// others one pixel at a time.
 ///
-/// The common case is a group of eight pixels that all match their first Gaussian and keep
-/// their order afterwards: then the update is the decay of every weight and the move of the
-/// first Gaussian towards the value, the same operations as [`update_pixel_k`]'s in the same
-/// order (IEEE add, multiply, divide, no fused multiply-add), lane by lane, so the result is
-/// bit for bit the same (a test checks it). Any other group (a pixel with no match, a match
-/// further down, an order that changes) is done by [`update_pixel_k`] pixel by pixel.
+/// The common case is a pixel that matches its first Gaussian and keeps its order afterwards:
+/// then the update is the decay of every weight and the move of the first Gaussian towards
+/// the value, the same operations as [`update_pixel_k`]'s in the same order (IEEE add,
+/// multiply, divide, no fused multiply-add), lane by lane, so the result is bit for bit the
+/// same (a test checks it). The vector's values are kept for the pixels of the common case;
+/// the others (no match, a match further down, an order that changes) are then done by
+/// [`update_pixel_k`] one at a time.
 fn update_lanes<const C: usize, const K: usize>(
     p: &PixelParams,
     x: &[[f32; LANES]; C],
@@ -438,45 +439,51 @@ fn update_lanes<const C: usize, const K: usize>(
         }
         // The first Gaussian is used and matches at all eight.
         let hit = !w0.cmp_le(zero) & d2.cmp_lt(match_sq * v0);
-        let mut fast = hit.all();
-        let mut wv = [zero; K];
-        let mut vv = [zero; K];
-        let (mut var0, mut mean0) = (zero, [zero; C]);
-        if fast {
+        let mut ok = hit;
+        if ok.any() {
+            let mut wo = [zero; K];
+            let mut wv = [zero; K];
+            let mut vv = [zero; K];
             for i in 0..K {
-                wv[i] = load(&w[i], o) * decay;
-                if i > 0 {
-                    vv[i] = load(&var[i], o);
-                }
+                wo[i] = load(&w[i], o);
+                wv[i] = wo[i] * decay;
+                vv[i] = if i > 0 { load(&var[i], o) } else { v0 };
             }
             wv[0] += alpha;
             let rho = (alpha / wv[0]).min(one);
+            let mut mean0 = [zero; C];
             let mut d2 = zero;
             for c in 0..C {
                 mean0[c] = m0[c] + rho * (xv[c] - m0[c]);
                 let d = xv[c] - mean0[c];
                 d2 += d * d;
             }
-            var0 = ((one - rho) * v0 + rho * d2 / channels).max(min_var);
-            vv[0] = var0;
+            vv[0] = ((one - rho) * v0 + rho * d2 / channels).max(min_var);
             // The order holds when no adjacent pair would swap.
             for j in 1..K {
                 let swap = (wv[j] * wv[j] * vv[j - 1]).cmp_gt(wv[j - 1] * wv[j - 1] * vv[j]);
-                fast &= swap.none();
+                ok &= !swap;
+            }
+            // The pixels of the common case take the vector's values; the others keep theirs
+            // for the pixel update below.
+            for i in 0..K {
+                store(&mut w[i], o, ok.blend(wv[i], wo[i]));
+            }
+            store(&mut var[0], o, ok.blend(vv[0], v0));
+            for c in 0..C {
+                store(&mut mu[0][c], o, ok.blend(mean0[c], m0[c]));
             }
         }
-        if fast {
-            for i in 0..K {
-                store(&mut w[i], o, wv[i]);
-            }
-            store(&mut var[0], o, var0);
-            for c in 0..C {
-                store(&mut mu[0][c], o, mean0[c]);
-            }
+        let done = ok.move_mask();
+        if done == 0xff {
             foreground[o..o + V].fill(false);
             continue;
         }
         for l in o..o + V {
+            if done & (1 << (l - o)) != 0 {
+                foreground[l] = false;
+                continue;
+            }
             let mut wl = [0.0f32; K];
             let mut vl = [0.0f32; K];
             let mut ml = [[0.0f32; C]; K];
