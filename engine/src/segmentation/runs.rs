@@ -32,6 +32,22 @@ pub(crate) struct RunComponents {
     pub count: usize,
 }
 
+/// The first index from `x` on where `inside` is not `state` (`row.len()` if none). Where the
+/// next eight bytes are all equal (inside a silhouette, or in the background around it), they
+/// are passed over in one step.
+fn scan(row: &[u8], mut x: usize, inside: &impl Fn(u8) -> bool, state: bool) -> usize {
+    while let Some(&b) = row.get(x) {
+        if inside(b) != state {
+            return x;
+        }
+        x += match row[x..].first_chunk::<8>() {
+            Some(chunk) if u64::from_ne_bytes(*chunk) == u64::from(b) * 0x0101_0101_0101_0101 => 8,
+            _ => 1,
+        };
+    }
+    row.len()
+}
+
 /// Labels the connected components of the pixels of `mask` where `inside` holds, 8-connected
 /// or 4-connected.
 pub(crate) fn label_runs(
@@ -58,14 +74,11 @@ pub(crate) fn label_runs(
         let start = runs.len();
         let mut x = 0;
         while x < w {
-            if !inside(row[x]) {
-                x += 1;
-                continue;
+            let x0 = scan(row, x, &inside, false);
+            if x0 >= w {
+                break;
             }
-            let x0 = x;
-            while x < w && inside(row[x]) {
-                x += 1;
-            }
+            x = scan(row, x0, &inside, true);
             runs.push(Run {
                 y: y as u32,
                 x0: x0 as u32,
