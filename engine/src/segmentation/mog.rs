@@ -437,7 +437,7 @@ fn update_lanes<const C: usize, const K: usize>(
             let d = xv[c] - m0[c];
             d2 += d * d;
         }
-        // The first Gaussian is used and matches at all eight.
+        // Where the first Gaussian is used and matches.
         let hit = !w0.cmp_le(zero) & d2.cmp_lt(match_sq * v0);
         let mut ok = hit;
         if ok.any() {
@@ -445,7 +445,7 @@ fn update_lanes<const C: usize, const K: usize>(
             let mut wv = [zero; K];
             let mut vv = [zero; K];
             for i in 0..K {
-                wo[i] = load(&w[i], o);
+                wo[i] = if i > 0 { load(&w[i], o) } else { w0 };
                 wv[i] = wo[i] * decay;
                 vv[i] = if i > 0 { load(&var[i], o) } else { v0 };
             }
@@ -475,10 +475,6 @@ fn update_lanes<const C: usize, const K: usize>(
             }
         }
         let done = ok.move_mask();
-        if done == 0xff {
-            foreground[o..o + V].fill(false);
-            continue;
-        }
         for l in o..o + V {
             if done & (1 << (l - o)) != 0 {
                 foreground[l] = false;
